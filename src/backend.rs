@@ -1,0 +1,58 @@
+//! Run-time choice of the burn backend (burn 0.22 picks it through `Device`).
+
+use anyhow::{Result, bail};
+use burn::tensor::Device;
+
+use crate::env::Engine;
+
+/// A burn backend this binary may run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// burn-ndarray on the CPU (feature `ndarray`, the default).
+    Ndarray,
+    /// burn-flex, burn's newer pure-Rust CPU backend (feature `flex`).
+    Flex,
+    /// burn-wgpu on the best GPU (or Mesa lavapipe on the CPU) (feature `wgpu`).
+    Wgpu,
+}
+
+impl BackendKind {
+    /// The backend's name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ndarray => "ndarray",
+            Self::Flex => "flex",
+            Self::Wgpu => "wgpu",
+        }
+    }
+
+    /// Whether the backend computes on the CPU (host memory is its device memory).
+    pub fn is_cpu(self) -> bool {
+        !matches!(self, Self::Wgpu)
+    }
+
+    /// The environment engine that suits the backend: the fused kernel on CPU backends,
+    /// tensor ops on the GPU.
+    pub fn default_engine(self) -> Engine {
+        if self.is_cpu() { Engine::Fused } else { Engine::Tensor }
+    }
+
+    /// The device, or a clear error if this binary was built without the backend's feature.
+    pub fn device(self) -> Result<Device> {
+        match self {
+            #[cfg(feature = "ndarray")]
+            #[allow(deprecated)] // burn 0.22 deprecates ndarray in favour of flex; we keep both.
+            Self::Ndarray => Ok(Device::ndarray()),
+            #[cfg(feature = "flex")]
+            Self::Flex => Ok(Device::flex()),
+            #[cfg(feature = "wgpu")]
+            Self::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[allow(unreachable_patterns)]
+            other => bail!(
+                "this binary was built without the `{0}` backend: rebuild with `cargo build --release --features {0}`",
+                other.name()
+            ),
+        }
+    }
+}

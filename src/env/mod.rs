@@ -1,0 +1,312 @@
+//! The batched multi-UAV task environment (paper section 3 and 4.1; DESIGN section 2).
+//!
+//! E environments x N UAVs step in lockstep. Per step, each UAV takes one of 5 actions
+//! `<front, back, left, right, hover>` (+y, -y, -x, +x thrust, or brake); working UAVs move as
+//! point masses with drag and a speed limit; crashes (obstacle body, or two UAVs closer than the
+//! crash distance at any time in the step) and task reaches are checked along the swept path;
+//! each working UAV claims the nearest open task its path reached and each claimed task goes to
+//! its nearest claimant (eqs. 10-11), after which the UAV holds position. Rewards follow eq. 8:
+//! `R_i = R_F + R_L + R_c - w_E E_com-i` with `R_L = -w_L min_j L_ij / L` over open tasks (eq. 1),
+//! `R_c` from obstacle-buffer and UAV-safety intrusions (eq. 2) and crashes, and the Friis
+//! transmit power `P_T = (4 pi)^2 d^2 beta P_R / (G_T G_R lambda^2)` over the 3D distance `d` to the
+//! base station (eqs. 3-5), `E_com-i = sum_n P_T[n] delta` (eq. 6). An episode ends when every
+//! task is done or no UAV is working (terminated) or at the step limit (truncated); finished
+//! environments reset themselves inside the batch.
+//!
+//! Observation of UAV i (`D = 8 + 3M + 3(N-1) + 4K` values, lengths over the arena size L):
+//! own position / L (2), velocity / v_max (2), working flag, crashed flag; per task: offset / L (2)
+//! and open flag; per other UAV (ascending index): offset / L (2) and sensed flag, zeros when out
+//! of sensing range or crashed; per obstacle: offset / L (2), (radius + buffer) / L and sensed
+//! flag, zeros when its buffer edge is out of sensing range; 3D distance to the base station / L;
+//! step / T. The global state for centralized critics is all N observations, `[E, N * D]`.
+
+pub mod layout;
+pub mod params;
+pub mod state;
+pub mod tensor_step;
+
+use anyhow::{Context, Result};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use crate::config::Config;
+use crate::kernels::cpu_step::{self, HostStepOut, Scratch};
+pub use layout::Layout;
+pub use params::{EnvParams, NUM_ACTIONS, NUM_INFO, NUM_TERMS};
+pub use state::HostState;
+use tensor_step::{StepConsts, TensorState};
+
+/// Index of each value in [`StepOutput::episode`].
+pub mod info {
+    /// Tasks completed in the episode.
+    pub const COMPLETED: usize = 0;
+    /// UAVs crashed in the episode.
+    pub const CRASHES: usize = 1;
+    /// Team communication energy, J.
+    pub const ENERGY: usize = 2;
+    /// Steps the episode lasted.
+    pub const STEPS: usize = 3;
+    /// Team return (sum over UAVs and steps).
+    pub const RETURN: usize = 4;
+}
+
+/// Which implementation advances the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    /// The fused plain-Rust kernel over host memory (`kernels/cpu_step.rs`): for CPU backends.
+    Fused,
+    /// Batched burn tensor ops on the device (`src/env/tensor_step.rs`): for any backend.
+    Tensor,
+}
+
+/// Layouts kept on the device per environment by the tensor engine; the host tops the bank up
+/// every `LAYOUT_BANK_DEPTH` steps (one read-back of the reset counters).
+pub const LAYOUT_BANK_DEPTH: usize = 32;
+
+/// What one step returns.
+#[derive(Debug, Clone)]
+pub struct StepOutput {
+    /// Observations to act on `[E, N, D]`: of the new episode where one just ended.
+    pub obs: Tensor<3>,
+    /// Observations reached by this step `[E, N, D]`, before any auto-reset (for replay).
+    pub next_obs: Tensor<3>,
+    /// Reward of each UAV `[E, N]` (eq. 8).
+    pub reward: Tensor<2>,
+    /// Reward terms `[E, N, 4]`: R_F, R_L, R_c, and E_com-i in joules (weighted by
+    /// `reward.energy_weight_per_j` in `reward`).
+    pub terms: Tensor<3>,
+    /// 1 where the episode ended this step `[E]`.
+    pub done: Tensor<1>,
+    /// 1 where it ended by termination rather than the step limit `[E]`.
+    pub terminated: Tensor<1>,
+    /// Info of the episode that ended `[E, 5]` (see [`info`]; meaningful where `done`).
+    pub episode: Tensor<2>,
+}
+
+impl StepOutput {
+    /// The global state after this step `[E, N * D]` (all observations, for centralized critics).
+    pub fn state(&self) -> Tensor<2> {
+        let [e, n, d] = self.obs.dims();
+        self.obs.clone().reshape([e, n * d])
+    }
+}
+
+/// Device-side ring of upcoming layouts for the tensor engine: env `e` finds the layout of its
+/// reset `k` at slot `k mod LAYOUT_BANK_DEPTH`.
+struct LayoutBank {
+    /// `[E, depth, F]` on the device.
+    rows: Tensor<3>,
+    /// Host mirror of `rows`.
+    host: Vec<f32>,
+    /// Highest reset counter stored per env.
+    filled: Vec<u64>,
+    /// Steps since the last top-up.
+    since_refill: usize,
+}
+
+/// The layout row of reset `k` of env `e`; reuses `current` (or the fixed scene) and counts a
+/// failure if sampling cannot place every object.
+fn layout_row(p: &EnvParams, seed: u64, failures: &mut u64, e: usize, k: u64, current: Option<&[f32]>) -> Vec<f32> {
+    match Layout::sample(p, seed, e as u64, k) {
+        Some(l) => l.to_row(),
+        None => {
+            *failures += 1;
+            current.map(<[f32]>::to_vec).unwrap_or_else(|| p.fixed.to_row())
+        }
+    }
+}
+
+impl LayoutBank {
+    fn new(n_envs: usize, len: usize, device: &Device) -> Self {
+        Self {
+            rows: Tensor::zeros([n_envs, LAYOUT_BANK_DEPTH, len], device),
+            host: vec![0.0; n_envs * LAYOUT_BANK_DEPTH * len],
+            filled: vec![0; n_envs],
+            since_refill: 0,
+        }
+    }
+
+    /// Stores the layouts of resets `resets[e] + 1 ..= resets[e] + depth` not stored yet.
+    fn refill(&mut self, p: &EnvParams, seed: u64, failures: &mut u64, resets: &[u64], device: &Device) {
+        let len = p.layout_len();
+        let depth = LAYOUT_BANK_DEPTH as u64;
+        for (e, &k) in resets.iter().enumerate() {
+            for kk in self.filled[e].max(k) + 1..=k + depth {
+                let row = layout_row(p, seed, failures, e, kk, None);
+                let at = (e * LAYOUT_BANK_DEPTH + (kk % depth) as usize) * len;
+                self.host[at..at + len].copy_from_slice(&row);
+            }
+            self.filled[e] = k + depth;
+        }
+        self.rows =
+            Tensor::from_data(TensorData::new(self.host.clone(), [resets.len(), LAYOUT_BANK_DEPTH, len]), device);
+        self.since_refill = 0;
+    }
+}
+
+enum Inner {
+    Fused { state: HostState, out: HostStepOut, scratch: Scratch },
+    Tensor { state: TensorState, consts: StepConsts, bank: LayoutBank },
+}
+
+/// E environments stepping in lockstep on one device.
+pub struct BatchedEnv {
+    params: EnvParams,
+    device: Device,
+    seed: u64,
+    n_envs: usize,
+    layout_failures: u64,
+    inner: Inner,
+}
+
+impl BatchedEnv {
+    /// Builds `n_envs` environments, each at the first layout of its stream under `seed`.
+    pub fn new(cfg: &Config, n_envs: usize, seed: u64, device: &Device, engine: Engine) -> Result<Self> {
+        cfg.validate().context("invalid config")?;
+        anyhow::ensure!(n_envs >= 1, "the number of environments must be at least 1 (got {n_envs})");
+        let params = EnvParams::from_config(cfg);
+        Layout::check_sampling(&params, seed, 256)?;
+        let mut failures = 0;
+        let mut state = HostState::new(&params, n_envs);
+        for e in 0..n_envs {
+            let row = layout_row(&params, seed, &mut failures, e, 0, None);
+            state.load_layout(&params, e, &row);
+        }
+        let inner = match engine {
+            Engine::Fused => {
+                Inner::Fused { out: HostStepOut::new(&params, n_envs), state, scratch: Scratch::default() }
+            }
+            Engine::Tensor => {
+                let mut bank = LayoutBank::new(n_envs, params.layout_len(), device);
+                bank.refill(&params, seed, &mut failures, &state.resets, device);
+                Inner::Tensor {
+                    state: TensorState::from_host(&params, &state, device),
+                    consts: StepConsts::new(&params, device),
+                    bank,
+                }
+            }
+        };
+        Ok(Self { params, device: device.clone(), seed, n_envs, layout_failures: failures, inner })
+    }
+
+    /// The flattened scenario constants.
+    pub fn params(&self) -> &EnvParams {
+        &self.params
+    }
+
+    /// Number of environments E.
+    pub fn n_envs(&self) -> usize {
+        self.n_envs
+    }
+
+    /// The device the outputs live on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Which engine steps this batch.
+    pub fn engine(&self) -> Engine {
+        match self.inner {
+            Inner::Fused { .. } => Engine::Fused,
+            Inner::Tensor { .. } => Engine::Tensor,
+        }
+    }
+
+    /// How often a layout could not be sampled and the previous one was reused (0 for every
+    /// config that passes start-up checks; reported so that it never goes unnoticed).
+    pub fn layout_failures(&self) -> u64 {
+        self.layout_failures
+    }
+
+    /// Observations of the current state `[E, N, D]`.
+    pub fn observe(&self) -> Tensor<3> {
+        let p = &self.params;
+        match &self.inner {
+            Inner::Fused { state, .. } => {
+                let (n, d) = (p.n_uavs, p.obs_dim());
+                let mut obs = vec![0.0; self.n_envs * n * d];
+                for e in 0..self.n_envs {
+                    cpu_step::observe(p, state, e, &mut obs[e * n * d..(e + 1) * n * d]);
+                }
+                Tensor::from_data(TensorData::new(obs, [self.n_envs, n, d]), &self.device)
+            }
+            Inner::Tensor { state, consts, .. } => tensor_step::observe(p, consts, state),
+        }
+    }
+
+    /// Starts new episodes in every environment (each at the next layout of its stream) and
+    /// returns their observations `[E, N, D]`.
+    pub fn reset(&mut self) -> Tensor<3> {
+        let mut host = self.snapshot();
+        for e in 0..self.n_envs {
+            host.resets[e] += 1;
+            let row = layout_row(&self.params, self.seed, &mut self.layout_failures, e, host.resets[e], None);
+            host.load_layout(&self.params, e, &row);
+        }
+        self.load(host);
+        self.observe()
+    }
+
+    /// Replaces the whole state (tests, hand-made scenes); the reset counters are kept as given.
+    pub fn load(&mut self, host: HostState) {
+        assert_eq!(host.n_envs, self.n_envs, "a loaded state must hold the batch's number of environments");
+        match &mut self.inner {
+            Inner::Fused { state, .. } => *state = host,
+            Inner::Tensor { state, bank, .. } => {
+                bank.filled.iter_mut().for_each(|f| *f = 0);
+                bank.refill(&self.params, self.seed, &mut self.layout_failures, &host.resets, &self.device);
+                *state = TensorState::from_host(&self.params, &host, &self.device);
+            }
+        }
+    }
+
+    /// A host copy of the state (a read-back on the tensor engine).
+    pub fn snapshot(&self) -> HostState {
+        match &self.inner {
+            Inner::Fused { state, .. } => state.clone(),
+            Inner::Tensor { state, .. } => state.to_host(),
+        }
+    }
+
+    /// Advances every environment one step with `actions` `[E, N]` (0..5: front, back, left,
+    /// right, hover; any other value coasts).
+    pub fn step(&mut self, actions: Tensor<2, Int>) -> StepOutput {
+        let p = &self.params;
+        let (seed, failures, dev) = (self.seed, &mut self.layout_failures, &self.device);
+        match &mut self.inner {
+            Inner::Fused { state, out, scratch } => {
+                let acts = actions.try_into_vec_as::<i64>().expect("actions read back");
+                let len = p.layout_len();
+                cpu_step::step(p, state, &acts, out, scratch, |e, s| {
+                    layout_row(p, seed, failures, e, s.resets[e], Some(&s.layouts[e * len..(e + 1) * len]))
+                });
+                let (ne, n, d) = (self.n_envs, p.n_uavs, p.obs_dim());
+                StepOutput {
+                    obs: Tensor::from_data(TensorData::new(out.obs.clone(), [ne, n, d]), dev),
+                    next_obs: Tensor::from_data(TensorData::new(out.next_obs.clone(), [ne, n, d]), dev),
+                    reward: Tensor::from_data(TensorData::new(out.reward.clone(), [ne, n]), dev),
+                    terms: Tensor::from_data(TensorData::new(out.terms.clone(), [ne, n, NUM_TERMS]), dev),
+                    done: Tensor::from_data(TensorData::new(out.done.clone(), [ne]), dev),
+                    terminated: Tensor::from_data(TensorData::new(out.terminated.clone(), [ne]), dev),
+                    episode: Tensor::from_data(TensorData::new(out.episode.clone(), [ne, NUM_INFO]), dev),
+                }
+            }
+            Inner::Tensor { state, consts, bank } => {
+                let (next, out) = tensor_step::step(p, consts, state.clone(), actions, &bank.rows);
+                *state = next;
+                bank.since_refill += 1;
+                if bank.since_refill >= LAYOUT_BANK_DEPTH {
+                    let resets: Vec<u64> = state
+                        .resets
+                        .clone()
+                        .try_into_vec_as::<i64>()
+                        .expect("reset counters read back")
+                        .into_iter()
+                        .map(|r| r as u64)
+                        .collect();
+                    bank.refill(p, seed, failures, &resets, dev);
+                }
+                out
+            }
+        }
+    }
+}

@@ -1,0 +1,157 @@
+//! The environment's constants, flattened from the config into what the step needs.
+
+use super::layout::Layout;
+use crate::config::{Config, LayoutMode};
+
+/// Speed of light, m/s.
+const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+
+/// Unit thrust direction of each action `<front, back, left, right, hover>` (paper 4.1.2).
+pub const ACTION_DIRS: [[f32; 2]; NUM_ACTIONS] = [[0.0, 1.0], [0.0, -1.0], [-1.0, 0.0], [1.0, 0.0], [0.0, 0.0]];
+/// Number of discrete actions.
+pub const NUM_ACTIONS: usize = 5;
+/// Index of the "hover" (brake) action.
+pub const HOVER: usize = 4;
+/// Number of separately reported reward terms: R_F, R_L, R_c and E_com (joules).
+pub const NUM_TERMS: usize = 4;
+/// Number of per-episode info values: tasks completed, crashed UAVs, energy (J), steps, return.
+pub const NUM_INFO: usize = 5;
+
+/// Constants of one scenario, in SI units, ready for the step.
+#[derive(Debug, Clone)]
+pub struct EnvParams {
+    /// UAVs N.
+    pub n_uavs: usize,
+    /// Tasks M.
+    pub n_tasks: usize,
+    /// Obstacles K.
+    pub n_obstacles: usize,
+    /// Steps per episode T.
+    pub max_steps: usize,
+    /// Arena side L, m.
+    pub arena: f32,
+    /// Altitude h, m.
+    pub altitude: f32,
+    /// Time slot delta, s.
+    pub dt: f32,
+    /// Acceleration, m/s^2.
+    pub accel: f32,
+    /// Speed limit, m/s.
+    pub max_speed: f32,
+    /// Velocity kept per step by a moving action: `1 - drag`.
+    pub keep: f32,
+    /// Velocity kept per step by hover: `(1 - drag) (1 - hover_brake)`.
+    pub keep_hover: f32,
+    /// Sensing range, m.
+    pub sensing: f32,
+    /// Task completion radius, m.
+    pub task_radius: f32,
+    /// Minimum task separation in sampled layouts, m.
+    pub task_separation: f32,
+    /// Obstacle radius range, m.
+    pub obstacle_radius_min: f32,
+    /// Obstacle radius range, m.
+    pub obstacle_radius_max: f32,
+    /// Obstacle safety buffer, m.
+    pub buffer: f32,
+    /// UAV-UAV safety distance, m.
+    pub uav_safety: f32,
+    /// UAV-UAV crash distance, m.
+    pub uav_crash: f32,
+    /// Friis factor `(4 pi)^2 beta P_R / (G_T G_R lambda^2)`, W/m^2: `P_T = friis * d^2` (eq. 5).
+    pub friis: f32,
+    /// R_F.
+    pub task_reward: f32,
+    /// Distance weight over arena size: `R_L = -distance_scale * min_j L_ij`.
+    pub distance_scale: f32,
+    /// R_c per step at full obstacle-buffer intrusion.
+    pub buffer_penalty: f32,
+    /// R_c per step at full UAV safety intrusion.
+    pub safety_penalty: f32,
+    /// R_c at a crash.
+    pub crash_penalty: f32,
+    /// Reward per joule.
+    pub energy_weight: f32,
+    /// Layout mode.
+    pub layout: LayoutMode,
+    /// The fixed scene (used when `layout` is `Fixed`).
+    pub fixed: Layout,
+}
+
+impl EnvParams {
+    /// Flattens a (validated) config.
+    pub fn from_config(cfg: &Config) -> Self {
+        let c = &cfg.comm;
+        let lambda = SPEED_OF_LIGHT / c.carrier_hz;
+        let four_pi_sq = (4.0 * std::f64::consts::PI).powi(2);
+        let friis = four_pi_sq * c.system_loss * c.rx_power_w / (c.tx_gain * c.rx_gain * lambda * lambda);
+        let keep = 1.0 - cfg.dynamics.drag;
+        Self {
+            n_uavs: cfg.scenario.uavs,
+            n_tasks: cfg.scenario.tasks,
+            n_obstacles: cfg.scenario.obstacles,
+            max_steps: cfg.scenario.max_steps,
+            arena: cfg.arena.size_m,
+            altitude: cfg.arena.altitude_m,
+            dt: cfg.dynamics.dt_s,
+            accel: cfg.dynamics.accel_mps2,
+            max_speed: cfg.dynamics.max_speed_mps,
+            keep,
+            keep_hover: keep * (1.0 - cfg.dynamics.hover_brake),
+            sensing: cfg.sensing.radius_m,
+            task_radius: cfg.task.radius_m,
+            task_separation: cfg.task.min_separation_m,
+            obstacle_radius_min: cfg.obstacle.radius_min_m,
+            obstacle_radius_max: cfg.obstacle.radius_max_m,
+            buffer: cfg.obstacle.buffer_m,
+            uav_safety: cfg.collision.uav_safety_m,
+            uav_crash: cfg.collision.uav_crash_m,
+            friis: friis as f32,
+            task_reward: cfg.reward.task_completion,
+            distance_scale: cfg.reward.distance_weight / cfg.arena.size_m,
+            buffer_penalty: cfg.reward.obstacle_buffer_penalty,
+            safety_penalty: cfg.reward.uav_safety_penalty,
+            crash_penalty: cfg.reward.crash_penalty,
+            energy_weight: cfg.reward.energy_weight_per_j,
+            layout: cfg.scenario.layout,
+            fixed: Layout::fixed(cfg),
+        }
+    }
+
+    /// Length of one UAV's observation:
+    /// `8 + 3 M + 3 (N - 1) + 4 K` (see [`crate::env`] for the order).
+    pub fn obs_dim(&self) -> usize {
+        8 + 3 * self.n_tasks + 3 * (self.n_uavs - 1) + 4 * self.n_obstacles
+    }
+
+    /// Length of the global state (all observations): `N * obs_dim`.
+    pub fn state_dim(&self) -> usize {
+        self.n_uavs * self.obs_dim()
+    }
+
+    /// Length of a flat layout row: `2 N + 2 M + 3 K + 2`.
+    pub fn layout_len(&self) -> usize {
+        2 * self.n_uavs + 2 * self.n_tasks + 3 * self.n_obstacles + 2
+    }
+
+    /// Minimum transmit power at a horizontal offset `(dx, dy)` from the base station, W
+    /// (eqs. 3 and 5 with equality).
+    pub fn transmit_power(&self, dx: f32, dy: f32) -> f32 {
+        self.friis * (dx * dx + dy * dy + self.altitude * self.altitude)
+    }
+
+    /// Velocity kept after `action` (drag, plus the hover brake).
+    pub fn keep_of(&self, action: usize) -> f32 {
+        if action == HOVER { self.keep_hover } else { self.keep }
+    }
+
+    /// Buffer intrusion `clamp((r + b - d) / b, 0, 1)`; a zero buffer never penalizes.
+    pub fn buffer_intrusion(&self, dist: f32, radius: f32) -> f32 {
+        if self.buffer > 0.0 { ((radius + self.buffer - dist) / self.buffer).clamp(0.0, 1.0) } else { 0.0 }
+    }
+
+    /// UAV safety intrusion `clamp((s - d) / (s - c), 0, 1)`.
+    pub fn safety_intrusion(&self, dist: f32) -> f32 {
+        ((self.uav_safety - dist) / (self.uav_safety - self.uav_crash)).clamp(0.0, 1.0)
+    }
+}

@@ -1,0 +1,14 @@
+//! uav-marl: a batched, tensor-native multi-UAV cooperative task assignment environment and
+//! multi-agent RL toolkit on burn (paper: "A Method of Multi-UAV Cooperative Task Assignment
+//! Based on Reinforcement Learning", MA-SAC with centralized training and decentralized
+//! execution).
+
+pub mod backend;
+pub mod config;
+pub mod env;
+pub mod eval;
+pub mod oracle;
+
+/// Fused device kernels, each tested against the tensor-op reference in [`env`].
+#[path = "../kernels/mod.rs"]
+pub mod kernels;

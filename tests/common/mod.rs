@@ -1,0 +1,86 @@
+//! Shared helpers for the integration tests.
+#![allow(dead_code)] // each test binary uses a different subset
+
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use uav_marl::config::{Config, LayoutMode};
+use uav_marl::env::layout::SplitMix64;
+use uav_marl::env::{BatchedEnv, Engine, HostState, StepOutput};
+
+/// The CPU test device.
+#[allow(deprecated)]
+pub fn cpu() -> Device {
+    Device::ndarray()
+}
+
+/// The paper config with a fixed layout of `n` UAVs, `m` tasks and one obstacle, for hand-made states.
+pub fn hand_config(n: usize, m: usize) -> Config {
+    let mut cfg = Config::paper();
+    cfg.scenario.uavs = n;
+    cfg.scenario.tasks = m;
+    cfg.scenario.layout = LayoutMode::Fixed;
+    cfg.fixed_layout.uav_starts = (0..n).map(|i| [100.0 + 100.0 * i as f32, 50.0]).collect();
+    cfg.fixed_layout.tasks = (0..m).map(|j| [100.0 + 200.0 * j as f32, 900.0]).collect();
+    cfg.fixed_layout.obstacles = vec![[600.0, 500.0, 80.0]];
+    cfg.fixed_layout.base = [0.0, 0.0];
+    cfg
+}
+
+/// A one-environment state: UAVs `(x, y, vx, vy)`, tasks `(x, y)`, one obstacle, base at the origin.
+pub fn hand_state(env: &BatchedEnv, uavs: &[[f32; 4]], tasks: &[[f32; 2]], obstacle: [f32; 3]) -> HostState {
+    let mut s = env.snapshot();
+    assert_eq!(s.n_envs, 1);
+    for (i, u) in uavs.iter().enumerate() {
+        s.pos[2 * i..2 * i + 2].copy_from_slice(&u[..2]);
+        s.vel[2 * i..2 * i + 2].copy_from_slice(&u[2..]);
+        s.free[i] = 1.0;
+        s.crashed[i] = 0.0;
+    }
+    for (j, t) in tasks.iter().enumerate() {
+        s.task_pos[2 * j..2 * j + 2].copy_from_slice(t);
+        s.task_open[j] = 1.0;
+    }
+    s.obstacles.copy_from_slice(&obstacle);
+    s.base.copy_from_slice(&[0.0, 0.0]);
+    s
+}
+
+/// Actions tensor `[E, N]` from a flat list.
+pub fn actions(device: &Device, e: usize, n: usize, a: &[i64]) -> Tensor<2, Int> {
+    Tensor::from_data(TensorData::new(a.to_vec(), [e, n]), device)
+}
+
+/// Seeded host-random actions `[E, N]`.
+pub fn random_actions(rng: &mut SplitMix64, device: &Device, e: usize, n: usize) -> Tensor<2, Int> {
+    let a: Vec<i64> = (0..e * n).map(|_| i64::from(rng.below(5))).collect();
+    actions(device, e, n, &a)
+}
+
+/// All outputs of a step as host vectors, in a fixed order.
+pub fn flat(out: &StepOutput) -> Vec<Vec<f32>> {
+    vec![
+        out.obs.clone().try_into_vec_as::<f32>().unwrap(),
+        out.next_obs.clone().try_into_vec_as::<f32>().unwrap(),
+        out.reward.clone().try_into_vec_as::<f32>().unwrap(),
+        out.terms.clone().try_into_vec_as::<f32>().unwrap(),
+        out.done.clone().try_into_vec_as::<f32>().unwrap(),
+        out.terminated.clone().try_into_vec_as::<f32>().unwrap(),
+        out.episode.clone().try_into_vec_as::<f32>().unwrap(),
+    ]
+}
+
+/// Asserts two step outputs agree within `tol` (absolute, scaled by magnitude above 1).
+pub fn assert_close(a: &[Vec<f32>], b: &[Vec<f32>], tol: f32, what: &str) {
+    const NAMES: [&str; 7] = ["obs", "next_obs", "reward", "terms", "done", "terminated", "episode"];
+    for (k, (x, y)) in a.iter().zip(b).enumerate() {
+        assert_eq!(x.len(), y.len(), "{what}: {} lengths differ", NAMES[k]);
+        for (i, (u, v)) in x.iter().zip(y).enumerate() {
+            let scale = u.abs().max(v.abs()).max(1.0);
+            assert!((u - v).abs() <= tol * scale, "{what}: {}[{i}] differs: {u} vs {v}", NAMES[k]);
+        }
+    }
+}
+
+/// Builds a batch on the CPU test device.
+pub fn batch(cfg: &Config, e: usize, seed: u64, engine: Engine) -> BatchedEnv {
+    BatchedEnv::new(cfg, e, seed, &cpu(), engine).expect("valid test config")
+}

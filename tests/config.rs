@@ -1,0 +1,64 @@
+//! Config parsing and validation: every bad value is a clear error naming the key.
+
+use uav_marl::config::{Config, PAPER_TOML};
+
+fn err_of(toml: &str) -> String {
+    format!("{:#}", Config::from_toml_str(toml, "test.toml").unwrap_err())
+}
+
+#[test]
+fn paper_file_equals_the_defaults() {
+    assert_eq!(Config::from_toml_str(PAPER_TOML, "paper").unwrap(), Config::default());
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let smoke = Config::from_toml_str(&smoke, "smoke").unwrap();
+    assert_eq!(smoke.scenario.uavs, 2);
+    assert_eq!(smoke.comm, Config::default().comm, "keys not given keep the paper's values");
+}
+
+#[test]
+fn config_round_trips_through_toml() {
+    let cfg = Config::paper();
+    assert_eq!(Config::from_toml_str(&cfg.to_toml(), "round trip").unwrap(), cfg);
+}
+
+#[test]
+fn bad_values_name_their_key() {
+    for (toml, key) in [
+        ("[scenario]\nuavs = 0", "scenario.uavs"),
+        ("[scenario]\ntasks = 4", "must not exceed scenario.uavs"),
+        ("[scenario]\nmax_steps = 0", "scenario.max_steps"),
+        ("[task]\nradius_m = -1.0", "task.radius_m"),
+        ("[obstacle]\nbuffer_m = -5.0", "obstacle.buffer_m"),
+        ("[obstacle]\nradius_min_m = 100.0\nradius_max_m = 50.0", "obstacle.radius_max_m"),
+        ("[arena]\nsize_m = nan", "arena.size_m"),
+        ("[dynamics]\ndrag = 1.0", "dynamics.drag"),
+        ("[comm]\nsystem_loss = 0.5", "comm.system_loss"),
+        ("[collision]\nuav_safety_m = 1.0", "collision.uav_safety_m"),
+        ("[reward]\ncrash_penalty = -1.0", "reward.crash_penalty"),
+        ("[scenario]\nuavs = 40\ntasks = 40\n[task]\nmin_separation_m = 200.0", "too many tasks"),
+        ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\ntasks = [[1.0, 2.0]]", "fixed_layout.tasks has 1 entries"),
+        ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\nbase = [5000.0, 0.0]", "fixed_layout.base[0]"),
+    ] {
+        let e = err_of(toml);
+        assert!(e.contains(key), "error for {toml:?} should name {key:?}, got: {e}");
+        assert!(e.contains("test.toml"), "error should name the file: {e}");
+    }
+}
+
+#[test]
+fn unknown_keys_and_bad_types_are_errors() {
+    let e = err_of("[scenario]\nuav = 3");
+    assert!(e.contains("unknown field `uav`"), "{e}");
+    let e = err_of("[scenaro]\nuavs = 3");
+    assert!(e.contains("unknown field `scenaro`"), "{e}");
+    let e = err_of("[scenario]\nuavs = \"three\"");
+    assert!(e.contains("uavs"), "{e}");
+    let e = err_of("[scenario]\nlayout = \"grid\"");
+    assert!(e.contains("random") && e.contains("fixed"), "{e}");
+}
+
+#[test]
+fn unreadable_file_is_an_error() {
+    let e = format!("{:#}", Config::from_file(std::path::Path::new("/no/such/config.toml")).unwrap_err());
+    assert!(e.contains("cannot read config file /no/such/config.toml"), "{e}");
+}

@@ -1,0 +1,70 @@
+//! Determinism, and the fused CPU kernel against the tensor-op reference.
+
+mod common;
+
+use common::*;
+use uav_marl::config::Config;
+use uav_marl::env::Engine;
+use uav_marl::env::layout::SplitMix64;
+
+fn rollout(cfg: &Config, engine: Engine, e: usize, seed: u64, steps: usize) -> Vec<Vec<Vec<f32>>> {
+    let mut env = batch(cfg, e, seed, engine);
+    let n = cfg.scenario.uavs;
+    let mut rng = SplitMix64::new(seed);
+    (0..steps).map(|_| flat(&env.step(random_actions(&mut rng, &cpu(), e, n)))).collect()
+}
+
+#[test]
+fn same_seed_gives_identical_numbers() {
+    let cfg = Config::paper();
+    for engine in [Engine::Fused, Engine::Tensor] {
+        let a = rollout(&cfg, engine, 16, 3, 80);
+        let b = rollout(&cfg, engine, 16, 3, 80);
+        assert_eq!(a, b, "{engine:?}: same seed, same backend, same numbers");
+        let c = rollout(&cfg, engine, 16, 4, 80);
+        assert_ne!(a, c, "{engine:?}: another seed gives other layouts");
+    }
+}
+
+#[test]
+fn fused_kernel_matches_tensor_reference() {
+    // Random actions over several auto-resets (120 steps, episodes of at most 35) on the paper
+    // scenario and on a larger one (5 UAVs, 4 tasks, 2 obstacles).
+    let mut big = Config::paper();
+    big.scenario.uavs = 5;
+    big.scenario.tasks = 4;
+    big.scenario.obstacles = 2;
+    for (name, cfg) in [("paper", Config::paper()), ("5x4x2", big)] {
+        let fused = rollout(&cfg, Engine::Fused, 64, 9, 120);
+        let tensor = rollout(&cfg, Engine::Tensor, 64, 9, 120);
+        let mut dones = 0.0;
+        for (t, (a, b)) in fused.iter().zip(&tensor).enumerate() {
+            assert_close(a, b, 1e-4, &format!("{name} step {t}"));
+            dones += a[4].iter().sum::<f32>();
+        }
+        assert!(dones >= 64.0, "{name}: the rollout must cover auto-resets (saw {dones} episode ends)");
+    }
+}
+
+#[test]
+fn oracle_actions_agree_across_engines() {
+    // The oracle drives UAVs into tasks, buffers and near each other: binding and penalties
+    // are exercised far more than by random actions.
+    use uav_marl::oracle::{OraclePolicy, Policy};
+    let cfg = Config::paper();
+    let mut fused = batch(&cfg, 32, 5, Engine::Fused);
+    let mut tensor = batch(&cfg, 32, 5, Engine::Tensor);
+    let mut oracle = OraclePolicy;
+    let mut obs = fused.observe();
+    let mut completed = 0.0;
+    for t in 0..100 {
+        let a = oracle.act(&fused, &obs);
+        let out_f = fused.step(a.clone());
+        let out_t = tensor.step(a);
+        let (x, y) = (flat(&out_f), flat(&out_t));
+        assert_close(&x, &y, 1e-4, &format!("oracle step {t}"));
+        completed += x[3].chunks(4).map(|c| c[0]).sum::<f32>() / 100.0;
+        obs = out_f.obs;
+    }
+    assert!(completed > 50.0, "the oracle completed {completed} tasks");
+}

@@ -1,0 +1,286 @@
+//! Hand-computed physics, reward, binding, termination and auto-reset values, checked on both
+//! engines (fused CPU kernel and tensor ops) on ndarray.
+
+mod common;
+
+use common::*;
+use uav_marl::env::{BatchedEnv, Engine, StepOutput};
+
+const ENGINES: [Engine; 2] = [Engine::Fused, Engine::Tensor];
+
+/// Friis minimum transmit power for a UAV at horizontal offset (dx, dy) from the base, at the
+/// paper config's constants (2.4 GHz, unit gains, beta = 1, P_R = 1e-12 W, h = 100 m), computed
+/// here from eq. 5 without the crate's helpers.
+fn friis_w(dx: f64, dy: f64) -> f64 {
+    let lambda = 299_792_458.0 / 2.4e9; // 0.1249 m
+    let d2 = dx * dx + dy * dy + 100.0 * 100.0;
+    (4.0 * std::f64::consts::PI).powi(2) * d2 * 1.0e-12 / (lambda * lambda)
+}
+
+fn v(t: &burn::tensor::Tensor<3>) -> Vec<f32> {
+    t.clone().try_into_vec_as::<f32>().unwrap()
+}
+fn v2(t: &burn::tensor::Tensor<2>) -> Vec<f32> {
+    t.clone().try_into_vec_as::<f32>().unwrap()
+}
+fn v1(t: &burn::tensor::Tensor<1>) -> Vec<f32> {
+    t.clone().try_into_vec_as::<f32>().unwrap()
+}
+
+fn near(a: f32, b: f64, what: &str) {
+    assert!((f64::from(a) - b).abs() <= 1e-5 * b.abs().max(1.0), "{what}: got {a}, expected {b}");
+}
+
+fn one_step(
+    engine: Engine,
+    n: usize,
+    m: usize,
+    uavs: &[[f32; 4]],
+    tasks: &[[f32; 2]],
+    acts: &[i64],
+) -> (BatchedEnv, StepOutput) {
+    let cfg = hand_config(n, m);
+    let mut env = batch(&cfg, 1, 7, engine);
+    let s = hand_state(&env, uavs, tasks, [600.0, 500.0, 80.0]);
+    env.load(s);
+    let out = env.step(actions(&cpu(), 1, n, acts));
+    (env, out)
+}
+
+#[test]
+fn move_distance_reward_and_friis_energy() {
+    for engine in ENGINES {
+        // UAV 0 at (100, 100) at rest thrusts right: v = (30, 0), lands at (130, 100).
+        // UAV 1 hovers far away at (900, 900).
+        let (env, out) = one_step(
+            engine,
+            2,
+            2,
+            &[[100.0, 100.0, 0.0, 0.0], [900.0, 900.0, 0.0, 0.0]],
+            &[[400.0, 100.0], [130.0, 700.0]],
+            &[3, 4],
+        );
+        let s = env.snapshot();
+        assert_eq!(&s.pos[..4], &[130.0, 100.0, 900.0, 900.0], "{engine:?}");
+        assert_eq!(&s.vel[..4], &[30.0, 0.0, 0.0, 0.0], "{engine:?}");
+        let terms = v(&out.terms);
+        // R_L = -min(|(130,100)-(400,100)| = 270, |(130,100)-(130,700)| = 600) / 1000.
+        near(terms[1], -0.27, "R_L of UAV 0");
+        near(terms[0], 0.0, "R_F of UAV 0");
+        near(terms[2], 0.0, "R_c of UAV 0 (obstacle 617 m away, UAV 1110 m away)");
+        let p_t = friis_w(130.0, 100.0); // 3.7e-4 W
+        near(terms[3], p_t, "E_com of UAV 0 over one 1 s slot");
+        near(v2(&out.reward)[0], -0.27 - 100.0 * p_t, "total reward of UAV 0 (eq. 8)");
+        // UAV 1: R_L = -min(|(900,900)-(400,100)|, |(900,900)-(130,700)|) / 1000.
+        let d1 = ((500.0f64).powi(2) + 800.0f64.powi(2)).sqrt().min((770.0f64.powi(2) + 200.0f64.powi(2)).sqrt());
+        near(terms[4 + 1], -d1 / 1000.0, "R_L of UAV 1");
+        near(terms[4 + 3], friis_w(900.0, 900.0), "E_com of UAV 1");
+        // Observation of UAV 0 (D = 8 + 3*2 + 3*1 + 4*1 = 21).
+        let obs = v(&out.obs);
+        assert_eq!(obs.len(), 2 * 21);
+        let expect = [0.13, 0.1, 0.5, 0.0, 1.0, 0.0, 0.27, 0.0, 1.0, 0.0, 0.6, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        for (k, e) in expect.iter().enumerate() {
+            near(obs[k], *e, &format!("{engine:?} obs[0][{k}]"));
+        }
+        near(obs[19], (130.0f64 * 130.0 + 100.0 * 100.0 + 100.0 * 100.0).sqrt() / 1000.0, "distance to base / L");
+        near(obs[20], 1.0 / 35.0, "step / T");
+        assert_eq!(v1(&out.done), vec![0.0]);
+    }
+}
+
+#[test]
+fn speed_limit_drag_and_hover_brake() {
+    for engine in ENGINES {
+        // UAV 0 at 50 m/s thrusts on: 0.9 * 50 + 30 = 75 > 60, clamped to 60. UAV 1 at 50 m/s
+        // hovers: 50 * 0.9 * 0.5 = 22.5.
+        let (env, _) = one_step(
+            engine,
+            2,
+            2,
+            &[[100.0, 100.0, 50.0, 0.0], [100.0, 700.0, 0.0, 50.0]],
+            &[[900.0, 100.0], [900.0, 900.0]],
+            &[3, 4],
+        );
+        let s = env.snapshot();
+        near(s.vel[0], 60.0, "clamped speed");
+        near(s.pos[0], 160.0, "moved 60 m");
+        near(s.vel[3], 22.5, "hover brake");
+        near(s.pos[3], 722.5, "hover drift");
+    }
+}
+
+#[test]
+fn safety_buffer_penalty_and_obstacle_crash() {
+    for engine in ENGINES {
+        // Obstacle (600, 500), r = 80, buffer 50. UAV 0 hovers at rest 110 m from the centre:
+        // intrusion (80 + 50 - 110) / 50 = 0.4, R_c = -5 * 0.4 = -2.
+        // UAV 1 at (600, 645) moving down at 60 m/s thrusts down: 0.9 * 60 + 30 = 84, clamped
+        // to 60: lands at (600, 585), 85 m from the centre, outside the body: no crash;
+        // intrusion (130 - 85) / 50 = 0.9, R_c = -4.5.
+        let (env, out) = one_step(
+            engine,
+            2,
+            2,
+            &[[600.0, 390.0, 0.0, 0.0], [600.0, 645.0, 0.0, -60.0]],
+            &[[100.0, 900.0], [900.0, 900.0]],
+            &[4, 1],
+        );
+        let terms = v(&out.terms);
+        near(terms[2], -2.0, "buffer penalty of UAV 0");
+        near(terms[4 + 2], -4.5, "buffer penalty of UAV 1");
+        assert_eq!(env.snapshot().crashed, vec![0.0, 0.0], "{engine:?}");
+        // Start at 630: the path ends 70 m from the centre, inside the body: a crash, and the
+        // intrusion (130 - 70) / 50 clamps to 1.
+        let (env, out) = one_step(
+            engine,
+            2,
+            2,
+            &[[600.0, 390.0, 0.0, 0.0], [600.0, 630.0, 0.0, -60.0]],
+            &[[100.0, 900.0], [900.0, 900.0]],
+            &[4, 1],
+        );
+        let terms = v(&out.terms);
+        near(terms[4 + 2], -100.0 - 5.0, "crash penalty plus full intrusion");
+        let s = env.snapshot();
+        assert_eq!(s.crashed, vec![0.0, 1.0], "{engine:?}");
+        assert_eq!(s.free, vec![1.0, 0.0], "{engine:?}");
+        assert_eq!(v1(&out.done), vec![0.0], "one UAV still works: the episode goes on");
+    }
+}
+
+#[test]
+fn uavs_that_swap_places_crash_mid_step() {
+    for engine in ENGINES {
+        // Head-on at 60 m/s, 60 m apart: the end points are again 60 m apart, but the paths
+        // meet halfway through the step.
+        let (env, out) = one_step(
+            engine,
+            2,
+            2,
+            &[[100.0, 300.0, 60.0, 0.0], [160.0, 300.0, -60.0, 0.0]],
+            &[[100.0, 900.0], [900.0, 900.0]],
+            &[3, 2],
+        );
+        let s = env.snapshot();
+        assert_eq!(s.crashed, vec![1.0, 1.0], "{engine:?}");
+        let reward = v2(&out.reward);
+        assert!(reward[0] < -100.0 && reward[1] < -100.0, "{engine:?}: {reward:?}");
+        assert_eq!(v1(&out.done), vec![1.0], "no UAV left: terminated");
+        assert_eq!(v1(&out.terminated), vec![1.0]);
+        let ep = v2(&out.episode);
+        assert_eq!(&ep[..2], &[0.0, 2.0], "no task, two crashes");
+    }
+}
+
+#[test]
+fn two_uavs_racing_for_one_task() {
+    for engine in ENGINES {
+        // Task 0 at (500, 200). UAV 0 from (470, 200) thrusts right and lands on it (path
+        // distance 0); UAV 1 from (500, 250) thrusts down to (500, 220) (path distance 20 <= 30).
+        // Both claim task 0; the nearer claimant, UAV 0, gets it (eqs. 10-11).
+        let (env, out) = one_step(
+            engine,
+            2,
+            2,
+            &[[470.0, 200.0, 0.0, 0.0], [500.0, 250.0, 0.0, 0.0]],
+            &[[500.0, 200.0], [900.0, 900.0]],
+            &[3, 1],
+        );
+        let s = env.snapshot();
+        assert_eq!(s.bound_task, vec![0.0, -1.0], "{engine:?}");
+        assert_eq!(s.free, vec![0.0, 1.0]);
+        assert_eq!(s.task_open, vec![0.0, 1.0]);
+        assert_eq!(&s.vel[..2], &[0.0, 0.0], "a bound UAV holds position");
+        let terms = v(&out.terms);
+        near(terms[0], 100.0, "R_F to the winner");
+        near(terms[1], 0.0, "no distance term once bound");
+        near(terms[4], 0.0, "no R_F to the loser");
+        // The loser is measured against the only open task: |(500,220)-(900,900)|.
+        near(terms[4 + 1], -((400.0f64).powi(2) + 680.0f64.powi(2)).sqrt() / 1000.0, "R_L of UAV 1");
+        // They end 20 m apart, inside the 40 m safety distance (crash at 5 m):
+        // intrusion (40 - 20) / 35, times the penalty 5, for each working UAV.
+        near(terms[2], -5.0 * 20.0 / 35.0, "UAV safety penalty of UAV 0");
+        near(terms[4 + 2], -5.0 * 20.0 / 35.0, "UAV safety penalty of UAV 1");
+        assert_eq!(v1(&out.done), vec![0.0]);
+        // Next step UAV 1 cannot take task 0: it is done. It holds, the winner stays put.
+        let mut env = env;
+        let out = env.step(actions(&cpu(), 1, 2, &[0, 1]));
+        let s = env.snapshot();
+        assert_eq!(&s.pos[..2], &[500.0, 200.0]);
+        near(v(&out.terms)[0], 0.0, "R_F is paid once");
+    }
+}
+
+#[test]
+fn termination_and_final_observation() {
+    for engine in ENGINES {
+        // One UAV, one task 20 m ahead: completing it ends the episode (terminated).
+        let (env, out) = one_step(engine, 1, 1, &[[500.0, 180.0, 0.0, 0.0]], &[[500.0, 200.0]], &[0]);
+        assert_eq!(v1(&out.done), vec![1.0], "{engine:?}");
+        assert_eq!(v1(&out.terminated), vec![1.0]);
+        let ep = v2(&out.episode);
+        assert_eq!(ep[0], 1.0, "one task completed");
+        assert_eq!(ep[3], 1.0, "one step");
+        let reward = v2(&out.reward)[0];
+        near(ep[4], f64::from(reward), "episode return = the single step's reward");
+        // next_obs is the final state (UAV bound: working flag 0), obs the new episode's start.
+        let next_obs = v(&out.next_obs);
+        let obs = v(&out.obs);
+        assert_eq!(next_obs[4], 0.0, "bound UAV is no longer working");
+        assert_eq!(obs[4], 1.0, "the new episode starts working");
+        assert_eq!(*obs.last().unwrap(), 0.0, "the new episode is at step 0");
+        let s = env.snapshot();
+        assert_eq!(s.resets, vec![1]);
+        assert_eq!(s.steps, vec![0.0]);
+    }
+}
+
+#[test]
+fn step_limit_truncates() {
+    for engine in ENGINES {
+        let cfg = hand_config(2, 2);
+        let mut env = batch(&cfg, 1, 7, engine);
+        let mut s = hand_state(
+            &env,
+            &[[100.0, 100.0, 0.0, 0.0], [900.0, 100.0, 0.0, 0.0]],
+            &[[100.0, 900.0], [900.0, 900.0]],
+            [500.0, 500.0, 80.0],
+        );
+        s.steps[0] = 34.0;
+        env.load(s);
+        let out = env.step(actions(&cpu(), 1, 2, &[4, 4]));
+        assert_eq!(v1(&out.done), vec![1.0], "{engine:?}");
+        assert_eq!(v1(&out.terminated), vec![0.0], "the step limit truncates, it does not terminate");
+        assert_eq!(v2(&out.episode)[3], 35.0);
+    }
+}
+
+#[test]
+fn one_env_resets_while_the_other_goes_on() {
+    for engine in ENGINES {
+        let mut cfg = hand_config(1, 1);
+        cfg.scenario.layout = uav_marl::config::LayoutMode::Random;
+        let mut env = batch(&cfg, 2, 11, engine);
+        let mut s = env.snapshot();
+        // Env 0: the UAV sits 20 m below its task; env 1: its UAV is far from its task.
+        s.pos[..2].copy_from_slice(&[500.0, 180.0]);
+        s.task_pos[..2].copy_from_slice(&[500.0, 200.0]);
+        s.obstacles[..3].copy_from_slice(&[800.0, 800.0, 60.0]);
+        s.pos[2..4].copy_from_slice(&[100.0, 100.0]);
+        s.task_pos[2..4].copy_from_slice(&[900.0, 900.0]);
+        s.obstacles[3..6].copy_from_slice(&[500.0, 500.0, 60.0]);
+        s.steps = vec![5.0, 5.0];
+        env.load(s);
+        let out = env.step(actions(&cpu(), 2, 1, &[0, 3]));
+        assert_eq!(v1(&out.done), vec![1.0, 0.0], "{engine:?}");
+        let s = env.snapshot();
+        assert_eq!(s.steps, vec![0.0, 6.0]);
+        assert_eq!(s.resets, vec![1, 0]);
+        // Env 0 restarted at reset 1 of its layout stream; env 1 moved on.
+        let layout = uav_marl::env::Layout::sample(env.params(), 11, 0, 1).unwrap();
+        assert_eq!(&s.pos[..2], &layout.uavs[0]);
+        assert_eq!(&s.task_pos[..2], &layout.tasks[0]);
+        assert_eq!(&s.pos[2..4], &[130.0, 100.0]);
+        assert_eq!(s.task_open, vec![1.0, 1.0]);
+    }
+}
