@@ -82,8 +82,9 @@ fn keep_outs(p: &EnvParams, s: &HostState, e: usize) -> Vec<([f32; 2], f32)> {
 }
 
 /// The next waypoint from `from` toward `to` and the length of the path through it: `to`
-/// itself when the straight line clears every keep-out disc, else the nearer tangent point of
-/// the first blocking disc (pushed slightly outward).
+/// itself when the straight line clears every keep-out disc; else, outside the first blocking
+/// disc, its tangent point on the shorter side; inside it, a point ahead along the circle
+/// around it (toward the goal's side), bent slightly outward.
 fn waypoint(from: [f32; 2], to: [f32; 2], discs: &[([f32; 2], f32)]) -> ([f32; 2], f32) {
     let blocking = discs
         .iter()
@@ -92,9 +93,18 @@ fn waypoint(from: [f32; 2], to: [f32; 2], discs: &[([f32; 2], f32)]) -> ([f32; 2
     let Some(&(c, r)) = blocking else { return (to, len(sub(to, from))) };
     let rel = sub(from, c);
     let d = len(rel).max(EPS);
+    let out = [rel[0] / d, rel[1] / d];
+    if d <= r {
+        // Tangent directions (counter-clockwise and clockwise); take the one facing the goal.
+        let goal = sub(to, from);
+        let ccw = [-out[1], out[0]];
+        let side = if ccw[0] * goal[0] + ccw[1] * goal[1] >= 0.0 { 1.0 } else { -1.0 };
+        let dir = [side * ccw[0] + 0.5 * out[0], side * ccw[1] + 0.5 * out[1]];
+        let wp = [from[0] + dir[0] * r, from[1] + dir[1] * r];
+        return (wp, len(sub(wp, from)) + len(sub(to, wp)));
+    }
     let base = rel[1].atan2(rel[0]);
-    // Inside the disc: head along its tangent, away from the centre.
-    let half = if d > r { (r / d).acos() } else { std::f32::consts::FRAC_PI_2 * 1.2 };
+    let half = (r / d).acos();
     let r_out = r * 1.05;
     [base + half, base - half]
         .iter()
@@ -172,7 +182,7 @@ fn steer(p: &EnvParams, s: &HostState, e: usize, i: usize, j: usize) -> usize {
             // Penalize going deeper into the buffer, never leaving it.
             let deeper = p.buffer_intrusion(len(sub(next, [o[0], o[1]])), o[2])
                 - p.buffer_intrusion(len(sub(pos, [o[0], o[1]])), o[2]);
-            score += 10.0 * deeper.max(0.0) * p.max_speed;
+            score += 2.0 * deeper.max(0.0) * p.max_speed;
         }
         for other in (0..n).filter(|&o| o != i && s.crashed[e * n + o] == 0.0) {
             let po = point(&s.pos, e * n + other);

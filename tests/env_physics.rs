@@ -161,8 +161,11 @@ fn uavs_that_swap_places_crash_mid_step() {
             &[[100.0, 900.0], [900.0, 900.0]],
             &[3, 2],
         );
-        let s = env.snapshot();
-        assert_eq!(s.crashed, vec![1.0, 1.0], "{engine:?}");
+        // Both crashed (crashed flag of each UAV in the final observation, D = 21).
+        let next_obs = v(&out.next_obs);
+        assert_eq!((next_obs[5], next_obs[21 + 5]), (1.0, 1.0), "{engine:?}");
+        // With no UAV left the episode ended and the environment restarted.
+        assert_eq!(env.snapshot().crashed, vec![0.0, 0.0]);
         let reward = v2(&out.reward);
         assert!(reward[0] < -100.0 && reward[1] < -100.0, "{engine:?}: {reward:?}");
         assert_eq!(v1(&out.done), vec![1.0], "no UAV left: terminated");
@@ -202,9 +205,9 @@ fn two_uavs_racing_for_one_task() {
         near(terms[2], -5.0 * 20.0 / 35.0, "UAV safety penalty of UAV 0");
         near(terms[4 + 2], -5.0 * 20.0 / 35.0, "UAV safety penalty of UAV 1");
         assert_eq!(v1(&out.done), vec![0.0]);
-        // Next step UAV 1 cannot take task 0: it is done. It holds, the winner stays put.
+        // Next step UAV 1 flies right (task 0 is done); the winner ignores its action and stays put.
         let mut env = env;
-        let out = env.step(actions(&cpu(), 1, 2, &[0, 1]));
+        let out = env.step(actions(&cpu(), 1, 2, &[0, 3]));
         let s = env.snapshot();
         assert_eq!(&s.pos[..2], &[500.0, 200.0]);
         near(v(&out.terms)[0], 0.0, "R_F is paid once");
