@@ -18,6 +18,12 @@ pub enum BackendKind {
 }
 
 impl BackendKind {
+    /// The default backend of this build: flex where compiled in (about 1.2x faster than
+    /// ndarray for the environment step here, `benches/env_step.rs`), else ndarray.
+    pub fn default_cpu() -> Self {
+        if cfg!(feature = "flex") { Self::Flex } else { Self::Ndarray }
+    }
+
     /// The backend's name as on the command line.
     pub fn name(self) -> &'static str {
         match self {

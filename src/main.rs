@@ -52,8 +52,8 @@ struct EvalArgs {
     /// Seed of the test layouts and of the random policy.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Backend to run on.
-    #[arg(long, value_enum, default_value_t = BackendKind::Ndarray)]
+    /// Backend to run on (default: flex where built in, else ndarray).
+    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
     backend: BackendKind,
     /// Parallel environments (default: min(episodes, 256)).
     #[arg(long)]

@@ -31,9 +31,10 @@ impl Policy for RandomPolicy {
 const CLEARANCE: f32 = 15.0;
 
 /// The oracle: each step, assigns working UAVs to open tasks by the Hungarian algorithm on
-/// obstacle-aware path lengths (one task per UAV, eqs. 10-11), then steers each UAV toward its
-/// task, around the inflated obstacle buffer, choosing the action whose next velocity best
-/// matches the desired one while avoiding obstacles and other UAVs.
+/// path lengths that detour around the obstacles each UAV senses (one task per UAV, eqs.
+/// 10-11), then steers each UAV toward its task, around the inflated obstacle buffer, choosing
+/// the action whose next velocity best matches the desired one without entering an obstacle,
+/// going deeper into a buffer, or meeting another UAV.
 ///
 /// It reads the state on the host (a read-back on GPU backends): it is a reference, not a
 /// learner, and runs once per step per batch.
@@ -70,14 +71,15 @@ fn len(a: [f32; 2]) -> f32 {
     (a[0] * a[0] + a[1] * a[1]).sqrt()
 }
 
-/// The inflated obstacles of env `e`: centre and keep-out radius.
-fn keep_outs(p: &EnvParams, s: &HostState, e: usize) -> Vec<([f32; 2], f32)> {
+/// The inflated obstacles that UAV `i` of env `e` senses (buffer edge within the sensing
+/// radius): centre and keep-out radius. Obstacles are unknown until sensed (paper 3.2).
+fn keep_outs(p: &EnvParams, s: &HostState, e: usize, i: usize) -> Vec<([f32; 2], f32)> {
     let k = p.n_obstacles;
+    let me = point(&s.pos, e * p.n_uavs + i);
     (0..k)
-        .map(|q| {
-            let o = &s.obstacles[(e * k + q) * 3..(e * k + q) * 3 + 3];
-            ([o[0], o[1]], o[2] + p.buffer + CLEARANCE)
-        })
+        .map(|q| &s.obstacles[(e * k + q) * 3..(e * k + q) * 3 + 3])
+        .filter(|o| len(sub(me, [o[0], o[1]])) - (o[2] + p.buffer) <= p.sensing)
+        .map(|o| ([o[0], o[1]], o[2] + p.buffer + CLEARANCE))
         .collect()
 }
 
@@ -119,7 +121,6 @@ fn waypoint(from: [f32; 2], to: [f32; 2], discs: &[([f32; 2], f32)]) -> ([f32; 2
 /// Hungarian assignment of working UAVs to open tasks in env `e`: `targets[i]` is UAV i's task.
 fn assign(p: &EnvParams, s: &HostState, e: usize) -> Vec<Option<usize>> {
     let (n, m) = (p.n_uavs, p.n_tasks);
-    let discs = keep_outs(p, s, e);
     let uavs: Vec<usize> = (0..n).filter(|&i| s.free[e * n + i] != 0.0).collect();
     let tasks: Vec<usize> = (0..m).filter(|&j| s.task_open[e * m + j] != 0.0).collect();
     let mut targets = vec![None; n];
@@ -130,7 +131,7 @@ fn assign(p: &EnvParams, s: &HostState, e: usize) -> Vec<Option<usize>> {
     let cost = |i: usize, j: usize| {
         let from = point(&s.pos, e * n + i);
         let to = point(&s.task_pos, e * m + j);
-        (waypoint(from, to, &discs).1 * 100.0) as i64
+        (waypoint(from, to, &keep_outs(p, s, e, i)).1 * 100.0) as i64
     };
     if uavs.len() <= tasks.len() {
         let w = Matrix::from_fn(uavs.len(), tasks.len(), |(a, b)| cost(uavs[a], tasks[b]));
@@ -151,7 +152,7 @@ fn assign(p: &EnvParams, s: &HostState, e: usize) -> Vec<Option<usize>> {
 /// The action that steers UAV `i` of env `e` toward task `j`.
 fn steer(p: &EnvParams, s: &HostState, e: usize, i: usize, j: usize) -> usize {
     let (n, m) = (p.n_uavs, p.n_tasks);
-    let discs = keep_outs(p, s, e);
+    let discs = keep_outs(p, s, e, i);
     let pos = point(&s.pos, e * n + i);
     let vel = point(&s.vel, e * n + i);
     let goal = point(&s.task_pos, e * m + j);

@@ -68,3 +68,26 @@ fn oracle_actions_agree_across_engines() {
     }
     assert!(completed > 50.0, "the oracle completed {completed} tasks");
 }
+
+#[cfg(feature = "flex")]
+#[test]
+fn flex_backend_matches_ndarray() {
+    // Both engines on flex against the fused kernel on ndarray.
+    let cfg = Config::paper();
+    let (e, n) = (16, cfg.scenario.uavs);
+    let flex = burn::tensor::Device::flex();
+    let mut reference = batch(&cfg, e, 13, Engine::Fused);
+    let mut on_flex: Vec<_> = [Engine::Fused, Engine::Tensor]
+        .into_iter()
+        .map(|engine| uav_marl::env::BatchedEnv::new(&cfg, e, 13, &flex, engine).unwrap())
+        .collect();
+    let mut rng = SplitMix64::new(17);
+    for t in 0..80 {
+        let a = random_actions(&mut rng, &cpu(), e, n);
+        let want = flat(&reference.step(a.clone()));
+        for env in &mut on_flex {
+            let got = flat(&env.step(burn::tensor::Tensor::from_data(a.to_data(), &flex)));
+            assert_close(&got, &want, 1e-4, &format!("flex {:?} step {t}", env.engine()));
+        }
+    }
+}
