@@ -29,12 +29,17 @@ fn same_seed_gives_identical_numbers() {
 #[test]
 fn fused_kernel_matches_tensor_reference() {
     // Random actions over several auto-resets (120 steps, episodes of at most 35) on the paper
-    // scenario and on a larger one (5 UAVs, 4 tasks, 2 obstacles).
+    // scenario, a larger one (5 UAVs, 4 tasks, 2 obstacles) and the smallest (1 UAV, 1 task,
+    // no obstacle).
     let mut big = Config::paper();
     big.scenario.uavs = 5;
     big.scenario.tasks = 4;
     big.scenario.obstacles = 2;
-    for (name, cfg) in [("paper", Config::paper()), ("5x4x2", big)] {
+    let mut lone = Config::paper();
+    lone.scenario.uavs = 1;
+    lone.scenario.tasks = 1;
+    lone.scenario.obstacles = 0;
+    for (name, cfg) in [("paper", Config::paper()), ("5x4x2", big), ("1x1x0", lone)] {
         let fused = rollout(&cfg, Engine::Fused, 64, 9, 120);
         let tensor = rollout(&cfg, Engine::Tensor, 64, 9, 120);
         let mut dones = 0.0;

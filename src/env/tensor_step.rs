@@ -213,7 +213,12 @@ fn episode_start(p: &EnvParams, rows: Tensor<2>, like: &TensorState) -> TensorSt
         bound_task: like.bound_task.ones_like().neg(),
         task_pos: rows.clone().narrow(1, 2 * n, 2 * m).reshape([e, m, 2]),
         task_open: like.task_open.ones_like(),
-        obstacles: rows.clone().narrow(1, 2 * n + 2 * m, 3 * k).reshape([e, k, 3]),
+        // Zero-length tensors cannot be narrowed: without obstacles keep the empty one.
+        obstacles: if k > 0 {
+            rows.clone().narrow(1, 2 * n + 2 * m, 3 * k).reshape([e, k, 3])
+        } else {
+            like.obstacles.clone()
+        },
         base: rows.clone().narrow(1, 2 * n + 2 * m + 3 * k, 2),
         steps: like.steps.zeros_like(),
         ep_return: like.ep_return.zeros_like(),
@@ -364,7 +369,11 @@ pub fn step(
         bound_task: after.bound_task.mask_where(m2.clone().expand([e, n]), fresh.bound_task),
         task_pos: after.task_pos.mask_where(m3.clone().expand([e, m, 2]), fresh.task_pos),
         task_open: after.task_open.mask_where(m2.clone().expand([e, m]), fresh.task_open),
-        obstacles: after.obstacles.mask_where(m3.expand([e, k, 3]), fresh.obstacles),
+        obstacles: if k > 0 {
+            after.obstacles.mask_where(m3.expand([e, k, 3]), fresh.obstacles)
+        } else {
+            after.obstacles
+        },
         base: after.base.mask_where(m2.clone().expand([e, 2]), fresh.base),
         steps: after.steps.mask_where(is_done.clone(), fresh.steps),
         ep_return: after.ep_return.mask_where(is_done.clone(), fresh.ep_return),
