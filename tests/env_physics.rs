@@ -287,3 +287,29 @@ fn one_env_resets_while_the_other_goes_on() {
         assert_eq!(s.task_open, vec![1.0, 1.0]);
     }
 }
+
+#[test]
+fn episode_energy_is_the_sum_of_slot_energies() {
+    for engine in ENGINES {
+        // One UAV from (500, 100) at rest flies "front" toward its task at (500, 300):
+        // speeds 30, 57, 81.3 -> 60, 84 -> 60; end points y = 130, 187, 247, 307; the fourth
+        // step's path passes the task, which ends the episode. Base station at the origin.
+        let cfg = hand_config(1, 1);
+        let mut env = batch(&cfg, 1, 7, engine);
+        let s = hand_state(&env, &[[500.0, 100.0, 0.0, 0.0]], &[[500.0, 300.0]], [600.0, 500.0, 80.0]);
+        env.load(s);
+        let mut energy = 0.0;
+        for (step, y) in [130.0, 187.0, 247.0, 307.0].into_iter().enumerate() {
+            let out = env.step(actions(&cpu(), 1, 1, &[0]));
+            near(v(&out.terms)[3], friis_w(500.0, y), &format!("{engine:?} E_com of slot {step}"));
+            energy += friis_w(500.0, y);
+            let done = v1(&out.done)[0];
+            assert_eq!(done, f32::from(step == 3), "{engine:?}: ends at the fourth step");
+            if step == 3 {
+                let ep = v2(&out.episode);
+                near(ep[2], energy, "episode energy E_com-i = sum_n P_T[n] delta (eq. 6)");
+                assert_eq!((ep[0], ep[3]), (1.0, 4.0));
+            }
+        }
+    }
+}
