@@ -9,6 +9,8 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+pub use crate::algo::masac::MasacConfig;
+
 /// The paper's setting, embedded in the binary: the default when no `--config` is given.
 pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
 
@@ -36,6 +38,10 @@ pub struct Config {
     pub reward: Reward,
     /// The scene used when `scenario.layout = "fixed"`.
     pub fixed_layout: FixedLayout,
+    /// The training loop (Algorithm 1).
+    pub train: Train,
+    /// MA-SAC hyper-parameters (paper section 4.3, Table 2).
+    pub masac: MasacConfig,
 }
 
 /// Counts and episode length (paper Table 2).
@@ -164,6 +170,40 @@ pub struct Reward {
     pub energy_weight_per_j: f32,
 }
 
+/// The lockstep training loop (paper Algorithm 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Train {
+    /// Finished episodes over all environments (the paper: 50,000).
+    pub episodes: usize,
+    /// Environments stepping in lockstep.
+    pub envs: usize,
+    /// Transitions per gradient update (the paper: not given).
+    pub batch_size: usize,
+    /// Updates start once the buffer holds this many transitions (Algorithm 1, line 11).
+    pub warmup_transitions: usize,
+    /// Gradient updates per lockstep step (of `envs` transitions).
+    pub updates_per_step: usize,
+    /// Replay capacity in transitions (Table 2: 1,000,000).
+    pub buffer_capacity: usize,
+    /// Episodes per row of the training log (the paper averages per 1,000).
+    pub log_every_episodes: usize,
+}
+
+impl Default for Train {
+    fn default() -> Self {
+        Self {
+            episodes: 50_000,
+            envs: 64,
+            batch_size: 1024,
+            warmup_transitions: 10_000,
+            updates_per_step: 1,
+            buffer_capacity: 1_000_000,
+            log_every_episodes: 1000,
+        }
+    }
+}
+
 /// A hand-placed scene (`scenario.layout = "fixed"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -191,6 +231,8 @@ impl Default for Config {
             comm: Comm::default(),
             reward: Reward::default(),
             fixed_layout: FixedLayout::default(),
+            train: Train::default(),
+            masac: MasacConfig::default(),
         }
     }
 }
@@ -407,6 +449,31 @@ impl Config {
                 "too many tasks and UAVs for arena.size_m at task.min_separation_m (they would cover over 25% of the arena)",
             );
         }
+        let t = &self.train;
+        for (key, v, lo) in [
+            ("train.episodes", t.episodes, 1),
+            ("train.envs", t.envs, 1),
+            ("train.batch_size", t.batch_size, 1),
+            ("train.updates_per_step", t.updates_per_step, 0),
+            ("train.buffer_capacity", t.buffer_capacity, 1),
+            ("train.log_every_episodes", t.log_every_episodes, 1),
+        ] {
+            check(v >= lo, key, v.to_string(), if lo == 0 { "must be >= 0" } else { "must be at least 1" });
+        }
+        check(
+            t.warmup_transitions <= t.buffer_capacity,
+            "train.warmup_transitions",
+            t.warmup_transitions.to_string(),
+            "must not exceed train.buffer_capacity",
+        );
+        let a = &self.masac;
+        let unit = |v: f32| v.is_finite() && v > 0.0 && v <= 1.0;
+        check(a.lr.is_finite() && a.lr > 0.0, "masac.lr", a.lr.to_string(), "must be > 0");
+        check(a.gamma.is_finite() && (0.0..=1.0).contains(&a.gamma), "masac.gamma", a.gamma.to_string(), "must be in [0, 1]");
+        check(unit(a.tau), "masac.tau", a.tau.to_string(), "must be in (0, 1]");
+        check(a.hidden >= 1, "masac.hidden", a.hidden.to_string(), "must be at least 1");
+        check(a.init_alpha.is_finite() && a.init_alpha > 0.0, "masac.init_alpha", a.init_alpha.to_string(), "must be > 0");
+        check(unit(a.target_entropy_ratio), "masac.target_entropy_ratio", a.target_entropy_ratio.to_string(), "must be in (0, 1]");
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
         }

@@ -3,11 +3,14 @@
 //! Based on Reinforcement Learning", MA-SAC with centralized training and decentralized
 //! execution).
 
+pub mod algo;
 pub mod backend;
 pub mod config;
 pub mod env;
 pub mod eval;
 pub mod oracle;
+pub mod replay;
+pub mod train;
 
 /// Fused device kernels, each tested against the tensor-op reference in [`env`].
 #[path = "../kernels/mod.rs"]

@@ -25,6 +25,8 @@ struct Cli {
 enum Command {
     /// Evaluate a non-learning policy on test episodes (held-out layout seeds).
     Eval(EvalArgs),
+    /// Train MA-SAC (paper Algorithm 1) and evaluate the greedy policy on test episodes.
+    Train(TrainArgs),
     /// Print the embedded default config (the paper's setting) as TOML.
     Config,
 }
@@ -64,6 +66,62 @@ struct EvalArgs {
     /// Print exactly one JSON object on stdout instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainArgs {
+    /// Config file (TOML); default: the embedded paper config.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the training layouts, the network initialization and the sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Backend to run on (default: flex where built in, else ndarray).
+    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
+    backend: BackendKind,
+    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    #[arg(long, value_enum)]
+    engine: Option<Engine>,
+    /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`)
+    /// and `eval.json` (greedy policy on 500 test episodes).
+    #[arg(long, default_value = "runs/masac")]
+    out: PathBuf,
+    /// Test episodes of the final evaluation.
+    #[arg(long, default_value_t = 500)]
+    eval_episodes: usize,
+}
+
+fn train(args: TrainArgs) -> Result<()> {
+    use std::io::Write as _;
+    let cfg = Config::load(args.config.as_deref())?;
+    let episodes = args.episodes.unwrap_or(cfg.train.episodes);
+    anyhow::ensure!(episodes >= 1, "--episodes must be at least 1 (got {episodes})");
+    let device = args.backend.device()?;
+    device.seed(args.seed);
+    let engine = args.engine.unwrap_or(args.backend.default_engine());
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::write(args.out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
+    let csv_path = args.out.join("metrics.csv");
+    let mut csv = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
+    writeln!(csv, "{}", uav_marl::train::LogRow::CSV_HEADER)?;
+    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, |row| {
+        writeln!(csv, "{}", row.csv_line())?;
+        csv.flush()?;
+        eprintln!(
+            "episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
+            row.episodes, row.mean_return, row.completion_rate, row.crash_rate, row.alpha, row.critic_loss, row.seconds
+        );
+        Ok(())
+    })?;
+    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(args.seed), &device, engine)?;
+    let run = evaluate(&mut env, &mut uav_marl::train::Greedy(&learner), args.eval_episodes, true)?;
+    let text = serde_json::to_string(&run.metrics)?;
+    std::fs::write(args.out.join("eval.json"), &text).context("writing eval.json")?;
+    println!("{text}");
+    Ok(())
 }
 
 /// What `eval --json` prints.
@@ -141,6 +199,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval(args),
+        Command::Train(args) => train(args),
         Command::Config => {
             print!("{}", uav_marl::config::PAPER_TOML);
             Ok(())

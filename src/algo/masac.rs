@@ -1,0 +1,205 @@
+//! MA-SAC (paper section 4.3, Algorithm 1): discrete soft actor-critic with centralized critics
+//! and decentralized actors, every per-UAV network stacked along a leading group axis.
+//!
+//! Per UAV i: an actor `pi_i(a | o_i)` (softmax over the 5 actions), a target actor, twin critics
+//! `Q_i^k(X, a_-i, .)` that see the global state X and the other UAVs' actions and output one value
+//! per own action, and their targets. Expectations over UAV i's own action are exact (a sum over
+//! the 5 actions, no Gumbel sampling):
+//! - target (eq. 15): `y_i = r_i + gamma (1 - term) sum_a pi'_i(a|o'_i) [min_k Q'_i^k(X', a'_-i, a) - alpha_i log pi'_i(a|o'_i)]`,
+//!   with `a'_-i` drawn from the other UAVs' target actors;
+//! - critics (eq. 14): `(Q_i^k(X, a_-i, a_i) - y_i)^2`;
+//! - actor (eq. 13): `sum_a pi_i(a|o_i) [alpha_i log pi_i(a|o_i) - min_k Q_i^k(X, a_-i, a)]`;
+//! - temperature: `log alpha_i (H_i - H_target)`, or fixed;
+//! - soft target updates with tau (eqs. 16-17).
+
+use burn::module::{Module, Param};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::nets::{StackedMlp, one_hot};
+use crate::env::NUM_ACTIONS;
+use crate::replay::Batch;
+
+/// MA-SAC hyper-parameters (paper Table 2 where it gives them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MasacConfig {
+    /// Adam learning rate of actors, critics and temperature (Table 2: 0.001).
+    pub lr: f64,
+    /// Discount factor (Table 2: 0.99).
+    pub gamma: f32,
+    /// Soft target update ratio (Table 2: 0.001).
+    pub tau: f32,
+    /// Hidden units per layer (Table 2: 128).
+    pub hidden: usize,
+    /// Initial entropy temperature alpha.
+    pub init_alpha: f32,
+    /// Tune alpha toward `target_entropy_ratio * ln(5)` (else keep `init_alpha`).
+    pub auto_alpha: bool,
+    /// Target entropy as a fraction of the maximum, ln(5) (the paper gives none).
+    pub target_entropy_ratio: f32,
+}
+
+impl Default for MasacConfig {
+    fn default() -> Self {
+        Self { lr: 1e-3, gamma: 0.99, tau: 0.001, hidden: 128, init_alpha: 0.2, auto_alpha: true, target_entropy_ratio: 0.3 }
+    }
+}
+
+/// Per-UAV log temperatures `[N]`.
+#[derive(Module, Debug)]
+pub struct Temperature {
+    /// `[N]` log alpha.
+    pub log_alpha: Param<Tensor<1>>,
+}
+
+/// Scalars of one update, left on the device (read them back once per logging interval).
+#[derive(Debug, Clone)]
+pub struct UpdateStats {
+    /// Sum over UAVs and twins of the mean critic loss.
+    pub critic_loss: Tensor<1>,
+    /// Sum over UAVs of the mean actor loss.
+    pub actor_loss: Tensor<1>,
+    /// Mean alpha over UAVs.
+    pub alpha: Tensor<1>,
+    /// Mean policy entropy over UAVs.
+    pub entropy: Tensor<1>,
+}
+
+/// The MA-SAC learner: networks, targets, optimizers.
+pub struct Masac {
+    cfg: MasacConfig,
+    n: usize,
+    /// `[N (N - 1)]` the other UAVs of each UAV: `j` for each `i`, `j != i`.
+    others: Tensor<1, Int>,
+    actor: StackedMlp,
+    critic: StackedMlp,
+    temperature: Temperature,
+    target_actor: StackedMlp,
+    target_critic: StackedMlp,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    alpha_opt: ModuleOptimizer,
+    device: Device,
+}
+
+impl Masac {
+    /// Fresh networks for `n` UAVs with `obs_dim` observation values each, on `device`
+    /// (autodiff is enabled on it for the online networks).
+    pub fn new(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+        let ad = device.clone().autodiff();
+        let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS;
+        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::new(2 * n, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
+        let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
+        let others: Vec<i64> = (0..n * n).filter(|x| x / n != x % n).map(|x| (x % n) as i64).collect();
+        Self {
+            n,
+            others: Tensor::from_data(TensorData::new(others.clone(), [others.len()]), device),
+            target_actor: actor.valid(),
+            target_critic: critic.valid(),
+            actor,
+            critic,
+            temperature: Temperature { log_alpha: Param::from_tensor(log_alpha) },
+            actor_opt: AdamConfig::new().init(),
+            critic_opt: AdamConfig::new().init(),
+            alpha_opt: AdamConfig::new().init(),
+            device: device.clone(),
+            cfg,
+        }
+    }
+
+    /// Action probabilities `[N, B, 5]` of the online actors for observations `[B, N, D]`.
+    pub fn probs(&self, obs: Tensor<3>) -> Tensor<3> {
+        softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2)
+    }
+
+    /// Actions `[E, N]` for observations `[E, N, D]`: sampled from the policies when
+    /// `explore`, else the most probable (greedy, for evaluation).
+    pub fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        let p = self.probs(obs); // [N, E, 5]
+        let a = if explore { sample(p) } else { p.argmax(2).float() };
+        a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+    }
+
+    /// Critic input per UAV `[N, B, N D + (N - 1) 5]`: the global state and the others' one-hot
+    /// actions (`actions` `[B, N]`).
+    fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
+        let [b, n, d] = obs.dims();
+        let state = obs.clone().reshape([1, b, n * d]).expand([n, b, n * d]);
+        let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
+        let others = onehot.select(1, self.others.clone()).reshape([b, n, (n - 1) * NUM_ACTIONS]).swap_dims(0, 1);
+        Tensor::cat(vec![state, others], 2)
+    }
+
+    /// One gradient update of critics, actors and temperature on `batch`, then soft target
+    /// updates. Nothing is read back to the host.
+    pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let n = self.n;
+        let [b, _, _] = batch.obs.dims();
+        let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([n, 1, 1]);
+        // Target (eq. 15), without autodiff.
+        let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
+        let next_p = softmax(next_logits.clone(), 2);
+        let next_logp = log_softmax(next_logits, 2);
+        let next_a = sample(next_p.clone()).squeeze_dim::<2>(2).swap_dims(0, 1); // [B, N]
+        let next_x = self.critic_input(&batch.next_obs, next_a);
+        let next_q = self.target_critic.forward(Tensor::cat(vec![next_x.clone(), next_x], 0));
+        let next_min = next_q.clone().narrow(0, 0, n).min_pair(next_q.narrow(0, n, n));
+        let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [N, B, 1]
+        let reward = batch.reward.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2);
+        let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
+        let y = reward + next_v * not_term * self.cfg.gamma;
+        // Critics (eq. 14): twins stacked as 2N groups, one backward.
+        let x = self.critic_input(&batch.obs, batch.actions.clone());
+        let x2 = Tensor::cat(vec![x.clone(), x.clone()], 0);
+        let own = batch.actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2); // [N, B, 1]
+        let own2 = Tensor::cat(vec![own.clone(), own], 0).int();
+        let q = self.critic.forward(x2.autodiff()).gather(2, own2.autodiff());
+        let critic_loss = (q - Tensor::cat(vec![y.clone(), y], 0)).powi_scalar(2).mean_dim(1).sum();
+        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
+        let critic = std::mem::replace(&mut self.critic, self.target_critic.clone());
+        self.critic = self.critic_opt.step(self.cfg.lr, critic, grads);
+        // Actors (eq. 13) against the updated critics, exact expectation over own actions.
+        let q_now = self.critic.valid().forward(Tensor::cat(vec![x.clone(), x], 0));
+        let q_min = q_now.clone().narrow(0, 0, n).min_pair(q_now.narrow(0, n, n));
+        let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
+        let p = softmax(logits.clone(), 2);
+        let logp = log_softmax(logits, 2);
+        let actor_loss = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1).sum();
+        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        let actor = std::mem::replace(&mut self.actor, self.target_actor.clone());
+        self.actor = self.actor_opt.step(self.cfg.lr, actor, grads);
+        // Temperature toward the target entropy.
+        let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([n]).without_autodiff(); // [N]
+        if self.cfg.auto_alpha {
+            let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
+            let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
+            let grads = GradientsParams::from_grads(alpha_loss.backward(), &self.temperature);
+            let t = std::mem::replace(&mut self.temperature, Temperature { log_alpha: Param::from_tensor(Tensor::zeros([n], &self.device.clone().autodiff())) });
+            self.temperature = self.alpha_opt.step(self.cfg.lr, t, grads);
+        }
+        // Soft target updates (eqs. 16-17).
+        let tau = self.cfg.tau;
+        let ta = std::mem::replace(&mut self.target_actor, self.actor.valid());
+        self.target_actor = ta.soft_update(&self.actor.valid(), tau);
+        let tc = std::mem::replace(&mut self.target_critic, self.critic.valid());
+        self.target_critic = tc.soft_update(&self.critic.valid(), tau);
+        UpdateStats {
+            critic_loss: critic_loss.without_autodiff(),
+            actor_loss: actor_loss.without_autodiff(),
+            alpha: alpha.reshape([n]).mean(),
+            entropy: entropy.mean(),
+        }
+    }
+}
+
+/// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices
+/// (as floats), by comparing a uniform draw with the cumulative distribution.
+pub fn sample(p: Tensor<3>) -> Tensor<3> {
+    let [g, b, _] = p.dims();
+    let u = Tensor::<3>::random([g, b, 1], Distribution::Default, &p.device());
+    p.cumsum(2).lower(u).float().sum_dim(2).clamp_max((NUM_ACTIONS - 1) as f32)
+}

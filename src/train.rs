@@ -1,0 +1,222 @@
+//! The lockstep training loop (paper Algorithm 1): act -> step -> store -> update over E
+//! environments. Episode statistics accumulate on the device and are read back once per
+//! `SYNC_STEPS` lockstep steps (progress, logging, stopping); `act` and `update` never read back.
+
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use burn::tensor::{Device, Tensor};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::algo::masac::Masac;
+use crate::config::Config;
+use crate::env::{BatchedEnv, Engine, NUM_TERMS, info};
+use crate::oracle::{Policy, RandomPolicy};
+use crate::replay::{Batch, ReplayBuffer};
+
+/// Lockstep steps between two read-backs of the episode counters.
+const SYNC_STEPS: usize = 8;
+
+/// One row of the training log: means over the episodes that finished since the last row.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogRow {
+    /// Episodes finished so far (all environments).
+    pub episodes: u64,
+    /// Episodes this row averages over.
+    pub row_episodes: u64,
+    /// Mean team return.
+    pub mean_return: f64,
+    /// Mean team R_F per episode.
+    pub r_f: f64,
+    /// Mean team R_L per episode.
+    pub r_l: f64,
+    /// Mean team R_c per episode.
+    pub r_c: f64,
+    /// Mean team communication energy per episode, J.
+    pub energy_j: f64,
+    /// Mean completed tasks / tasks.
+    pub completion_rate: f64,
+    /// Fraction of episodes with a crash.
+    pub crash_rate: f64,
+    /// Mean alpha over UAVs at the row's end (NaN before the first update).
+    pub alpha: f64,
+    /// Critic loss of the last update (NaN before the first update).
+    pub critic_loss: f64,
+    /// Actor loss of the last update (NaN before the first update).
+    pub actor_loss: f64,
+    /// Policy entropy of the last update, nats (NaN before the first update).
+    pub entropy: f64,
+    /// Gradient updates so far.
+    pub updates: u64,
+    /// Wall-clock seconds since the start.
+    pub seconds: f64,
+}
+
+impl LogRow {
+    /// Column names of [`LogRow::csv_line`].
+    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds";
+
+    /// The row as one CSV line.
+    pub fn csv_line(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+            self.episodes,
+            self.row_episodes,
+            self.mean_return,
+            self.r_f,
+            self.r_l,
+            self.r_c,
+            self.energy_j,
+            self.completion_rate,
+            self.crash_rate,
+            self.alpha,
+            self.critic_loss,
+            self.actor_loss,
+            self.entropy,
+            self.updates,
+            self.seconds
+        )
+    }
+}
+
+/// Indices into the device-side accumulator `[ACC]`.
+mod acc {
+    pub const EPISODES: usize = 0;
+    pub const RETURN: usize = 1;
+    pub const COMPLETED: usize = 2;
+    pub const CRASHED: usize = 3;
+    pub const ENERGY: usize = 4;
+    /// R_F, R_L, R_c follow.
+    pub const TERMS: usize = 5;
+    pub const LEN: usize = 8;
+}
+
+/// Trains MA-SAC on `cfg` for `episodes` episodes; calls `on_row` for each log row.
+pub fn train(
+    cfg: &Config,
+    seed: u64,
+    device: &Device,
+    engine: Engine,
+    episodes: usize,
+    progress: bool,
+    mut on_row: impl FnMut(&LogRow) -> Result<()>,
+) -> Result<Masac> {
+    let t = &cfg.train;
+    let mut env = BatchedEnv::new(cfg, t.envs, seed, device, engine)?;
+    let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
+    let m = env.params().n_tasks as f64;
+    let mut learner = Masac::new(cfg.masac.clone(), n, d, device);
+    let mut buffer = ReplayBuffer::new(t.buffer_capacity, n, d, device);
+    let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}")
+            .expect("valid template"),
+    );
+    let start = Instant::now();
+    let mut obs = env.observe();
+    // Per-env running sums of the team reward terms in the current episode [E, 3].
+    let mut ep_terms = Tensor::<2>::zeros([e, 3], device);
+    let mut totals = Tensor::<1>::zeros([acc::LEN], device);
+    let mut last_row = vec![0.0f64; acc::LEN];
+    let mut stats = None;
+    let (mut updates, mut steps) = (0u64, 0usize);
+    let mut next_row = t.log_every_episodes as u64;
+    loop {
+        let actions = if buffer.len() < t.warmup_transitions {
+            RandomPolicy.act(&env, &obs)
+        } else {
+            learner.act(obs.clone(), true)
+        };
+        let out = env.step(actions.clone());
+        buffer.push(&Batch {
+            obs,
+            actions: actions.float(),
+            reward: out.reward.clone(),
+            next_obs: out.next_obs.clone(),
+            terminated: out.terminated.clone(),
+        });
+        if buffer.len() >= t.warmup_transitions.max(t.batch_size) {
+            for _ in 0..t.updates_per_step {
+                stats = Some(learner.update(&buffer.sample(t.batch_size)));
+                updates += 1;
+            }
+        }
+        // Episode statistics, on the device.
+        let done = out.done.clone().reshape([e, 1]);
+        ep_terms = ep_terms + out.terms.clone().sum_dim(1).reshape([e, NUM_TERMS]).narrow(1, 0, 3);
+        let ep = out.episode.clone();
+        let col = |k: usize| ep.clone().narrow(1, k, 1);
+        let row = Tensor::cat(
+            vec![
+                done.clone(),
+                col(info::RETURN),
+                col(info::COMPLETED),
+                col(info::CRASHES).greater_elem(0.0).float(),
+                col(info::ENERGY),
+                ep_terms.clone(),
+            ],
+            1,
+        ) * done.clone();
+        totals = totals + row.sum_dim(0).reshape([acc::LEN]);
+        ep_terms = ep_terms * (done.neg() + 1.0);
+        obs = out.obs;
+        steps += 1;
+        if steps % SYNC_STEPS != 0 {
+            continue;
+        }
+        let now: Vec<f64> = totals.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect();
+        let finished = now[acc::EPISODES] as u64;
+        bar.set_position(finished.min(episodes as u64));
+        let stop = finished >= episodes as u64;
+        if finished >= next_row || stop {
+            let count = now[acc::EPISODES] - last_row[acc::EPISODES];
+            let mean = |k: usize| if count > 0.0 { (now[k] - last_row[k]) / count } else { f64::NAN };
+            let read = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
+            let (alpha, critic_loss, actor_loss, entropy) = match &stats {
+                Some(s) => (read(&s.alpha), read(&s.critic_loss), read(&s.actor_loss), read(&s.entropy)),
+                None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
+            };
+            if stats.is_some() && !(critic_loss.is_finite() && actor_loss.is_finite()) {
+                bail!("training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}");
+            }
+            let row = LogRow {
+                episodes: finished,
+                row_episodes: count as u64,
+                mean_return: mean(acc::RETURN),
+                r_f: mean(acc::TERMS),
+                r_l: mean(acc::TERMS + 1),
+                r_c: mean(acc::TERMS + 2),
+                energy_j: mean(acc::ENERGY),
+                completion_rate: mean(acc::COMPLETED) / m,
+                crash_rate: mean(acc::CRASHED),
+                alpha,
+                critic_loss,
+                actor_loss,
+                entropy,
+                updates,
+                seconds: start.elapsed().as_secs_f64(),
+            };
+            bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
+            on_row(&row)?;
+            last_row = now;
+            while next_row <= finished {
+                next_row += t.log_every_episodes as u64;
+            }
+        }
+        if stop {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(learner)
+}
+
+/// The greedy policy of a trained learner (evaluation: the most probable action).
+pub struct Greedy<'a>(pub &'a Masac);
+
+impl Policy for Greedy<'_> {
+    fn act(&mut self, _env: &BatchedEnv, obs: &Tensor<3>) -> Tensor<2, burn::tensor::Int> {
+        self.0.act(obs.clone(), false)
+    }
+}

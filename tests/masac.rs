@@ -1,0 +1,121 @@
+//! MA-SAC building blocks: the replay ring, stacked layers, soft updates, on-device sampling,
+//! and an update that fits its critics.
+
+mod common;
+
+use burn::tensor::{Tensor, TensorData};
+use common::*;
+use uav_marl::algo::masac::{Masac, MasacConfig, sample};
+use uav_marl::algo::nets::{StackedLinear, one_hot};
+use uav_marl::replay::{Batch, ReplayBuffer, bytes_per_transition};
+
+fn step_batch(values: &[f32], n: usize, d: usize) -> Batch {
+    let dev = cpu();
+    let e = values.len();
+    let obs: Vec<f32> = values.iter().flat_map(|&v| std::iter::repeat_n(v, n * d)).collect();
+    let per_uav: Vec<f32> = values.iter().flat_map(|&v| std::iter::repeat_n(v, n)).collect();
+    Batch {
+        obs: Tensor::from_data(TensorData::new(obs.clone(), [e, n, d]), &dev),
+        actions: Tensor::from_data(TensorData::new(per_uav.iter().map(|v| v % 5.0).collect::<Vec<_>>(), [e, n]), &dev),
+        reward: Tensor::from_data(TensorData::new(per_uav, [e, n]), &dev),
+        next_obs: Tensor::from_data(TensorData::new(obs, [e, n, d]), &dev),
+        terminated: Tensor::from_data(TensorData::new(values.to_vec(), [e]), &dev),
+    }
+}
+
+#[test]
+fn replay_ring_overwrites_the_oldest_and_samples_what_it_holds() {
+    let mut buf = ReplayBuffer::new(5, 2, 3, &cpu());
+    assert_eq!(bytes_per_transition(3, 27), 676);
+    buf.push(&step_batch(&[10.0, 11.0, 12.0], 2, 3));
+    assert_eq!(buf.len(), 3);
+    buf.push(&step_batch(&[13.0, 14.0, 15.0], 2, 3));
+    assert_eq!(buf.len(), 5, "full");
+    // Slot 0 held 10 and was overwritten by 15: the ring holds 11..=15.
+    let b = buf.sample(400);
+    let rewards = b.reward.try_into_vec_as::<f32>().unwrap();
+    let obs = b.obs.try_into_vec_as::<f32>().unwrap();
+    for v in [11.0, 12.0, 13.0, 14.0, 15.0] {
+        assert!(rewards.contains(&v), "{v} never sampled");
+    }
+    assert!(rewards.iter().all(|v| (11.0..=15.0).contains(v)), "10 was overwritten");
+    // Rows stay whole: each sample's observation equals its reward.
+    for (k, r) in rewards.chunks(2).enumerate() {
+        assert!(obs[k * 6..(k + 1) * 6].iter().all(|o| o == &r[0]));
+    }
+}
+
+#[test]
+fn stacked_linear_is_one_linear_layer_per_group() {
+    let dev = cpu();
+    let layer = StackedLinear::new(3, 4, 2, &dev);
+    let x = Tensor::<3>::random([3, 5, 4], burn::tensor::Distribution::Default, &dev);
+    let y = layer.forward(x.clone()).try_into_vec_as::<f32>().unwrap();
+    let w = layer.weight.val().try_into_vec_as::<f32>().unwrap();
+    let b = layer.bias.val().try_into_vec_as::<f32>().unwrap();
+    let x = x.try_into_vec_as::<f32>().unwrap();
+    for g in 0..3 {
+        for r in 0..5 {
+            for o in 0..2 {
+                let want: f32 = (0..4).map(|i| x[(g * 5 + r) * 4 + i] * w[(g * 4 + i) * 2 + o]).sum::<f32>() + b[g * 2 + o];
+                assert!((y[(g * 5 + r) * 2 + o] - want).abs() < 1e-5);
+            }
+        }
+    }
+    // Kaiming uniform bound sqrt(3) * gain / sqrt(fan_in) = 1 / sqrt(4).
+    assert!(w.iter().all(|v| v.abs() <= 0.5 + 1e-6));
+}
+
+#[test]
+fn soft_update_moves_tau_of_the_way() {
+    let dev = cpu();
+    let online = StackedLinear::new(2, 3, 3, &dev);
+    let target = StackedLinear::new(2, 3, 3, &dev);
+    let (w_o, w_t) = (online.weight.val().try_into_vec_as::<f32>().unwrap(), target.weight.val().try_into_vec_as::<f32>().unwrap());
+    let mixed = target.soft_update(&online, 0.25).weight.val().try_into_vec_as::<f32>().unwrap();
+    for k in 0..w_o.len() {
+        assert!((mixed[k] - (0.25 * w_o[k] + 0.75 * w_t[k])).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn sampling_follows_the_probabilities() {
+    let dev = cpu();
+    dev.seed(3);
+    let p: Vec<f32> = (0..2000).flat_map(|_| [0.0, 0.25, 0.0, 0.75, 0.0]).collect();
+    let a = sample(Tensor::from_data(TensorData::new(p, [1, 2000, 5]), &dev)).try_into_vec_as::<f32>().unwrap();
+    assert!(a.iter().all(|&v| v == 1.0 || v == 3.0), "only actions with mass");
+    let share = a.iter().filter(|&&v| v == 3.0).count() as f32 / 2000.0;
+    assert!((share - 0.75).abs() < 0.04, "share of action 3: {share}");
+    let oh = one_hot(Tensor::<2>::from_data(TensorData::new(vec![2.0, 0.0], [2, 1]), &dev), 3).try_into_vec_as::<f32>().unwrap();
+    assert_eq!(oh, vec![0.0, 0.0, 1.0, 1.0, 0.0, 0.0]);
+}
+
+#[test]
+fn updates_fit_the_critics_on_a_fixed_batch() {
+    let dev = cpu();
+    dev.seed(5);
+    let (n, d) = (3, 27);
+    let mut buf = ReplayBuffer::new(512, n, d, &dev);
+    let mut env = batch(&uav_marl::config::Config::paper(), 256, 1, uav_marl::env::Engine::Fused);
+    let mut rng = uav_marl::env::layout::SplitMix64::new(2);
+    let mut obs = env.observe();
+    for _ in 0..2 {
+        let a = random_actions(&mut rng, &dev, 256, n);
+        let out = env.step(a.clone());
+        buf.push(&Batch { obs, actions: a.float(), reward: out.reward, next_obs: out.next_obs, terminated: out.terminated });
+        obs = out.obs;
+    }
+    let fixed = buf.sample(256);
+    let mut learner = Masac::new(MasacConfig::default(), n, d, &dev);
+    let first = learner.update(&fixed).critic_loss.into_scalar::<f32>();
+    let mut last = first;
+    for _ in 0..60 {
+        let s = learner.update(&fixed);
+        last = s.critic_loss.into_scalar::<f32>();
+        assert!(last.is_finite() && s.actor_loss.into_scalar::<f32>().is_finite());
+    }
+    assert!(last < 0.5 * first, "critic loss went from {first} to {last}");
+    let greedy = learner.act(fixed.obs, false).try_into_vec_as::<i64>().unwrap();
+    assert!(greedy.iter().all(|a| (0..5).contains(a)));
+}

@@ -1,0 +1,44 @@
+//! A short MA-SAC training on the small scenario beats the random policy by a clear margin.
+
+mod common;
+
+use common::*;
+use uav_marl::config::Config;
+use uav_marl::env::Engine;
+use uav_marl::eval::{evaluate, test_seed};
+use uav_marl::oracle::RandomPolicy;
+use uav_marl::train::{Greedy, LogRow, train};
+
+#[test]
+fn short_masac_training_beats_random() {
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&smoke, "smoke").unwrap();
+    cfg.train.episodes = 5000;
+    cfg.train.envs = 32;
+    cfg.train.batch_size = 256;
+    cfg.train.warmup_transitions = 2000;
+    cfg.train.updates_per_step = 2;
+    cfg.train.buffer_capacity = 100_000;
+    cfg.train.log_every_episodes = 1000;
+    cfg.masac.tau = 0.01;
+    let device = cpu();
+    device.seed(0);
+    let mut rows: Vec<LogRow> = Vec::new();
+    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, |r| {
+        rows.push(r.clone());
+        Ok(())
+    })
+    .unwrap();
+    assert!(rows.len() >= 5, "one log row per 1,000 episodes: {}", rows.len());
+    assert!(rows.last().unwrap().episodes >= 5000);
+    assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite() && r.alpha > 0.0));
+    let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);
+    let trained = evaluate(&mut env, &mut Greedy(&learner), 500, false).unwrap().metrics;
+    let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);
+    let random = evaluate(&mut env, &mut RandomPolicy, 500, false).unwrap().metrics;
+    eprintln!("trained: {trained:?}\nrandom: {random:?}");
+    assert!(
+        trained.completion_rate >= random.completion_rate + 0.1 && trained.mean_return > random.mean_return,
+        "trained {trained:?} vs random {random:?}"
+    );
+}
