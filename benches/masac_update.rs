@@ -28,9 +28,18 @@ fn bench_update(c: &mut Criterion) {
         let mut obs = env.observe();
         for _ in 0..16 {
             let a: Vec<i64> = (0..e * n).map(|_| i64::from(rng.below(5))).collect();
-            let a = burn::tensor::Tensor::<2, burn::tensor::Int>::from_data(burn::tensor::TensorData::new(a, [e, n]), &device);
+            let a = burn::tensor::Tensor::<2, burn::tensor::Int>::from_data(
+                burn::tensor::TensorData::new(a, [e, n]),
+                &device,
+            );
             let out = env.step(a.clone());
-            buffer.push(&Batch { obs, actions: a.float(), reward: out.reward, next_obs: out.next_obs, terminated: out.terminated });
+            buffer.push(&Batch {
+                obs,
+                actions: a.float(),
+                reward: out.reward,
+                next_obs: out.next_obs,
+                terminated: out.terminated,
+            });
             obs = out.obs;
         }
         for batch in [256usize, 1024] {

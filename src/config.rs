@@ -188,6 +188,8 @@ pub struct Train {
     pub buffer_capacity: usize,
     /// Episodes per row of the training log (the paper averages per 1,000).
     pub log_every_episodes: usize,
+    /// Episodes between two checkpoints (one is also written at the end).
+    pub checkpoint_every_episodes: usize,
 }
 
 impl Default for Train {
@@ -200,6 +202,7 @@ impl Default for Train {
             updates_per_step: 1,
             buffer_capacity: 1_000_000,
             log_every_episodes: 1000,
+            checkpoint_every_episodes: 10_000,
         }
     }
 }
@@ -457,6 +460,7 @@ impl Config {
             ("train.updates_per_step", t.updates_per_step, 0),
             ("train.buffer_capacity", t.buffer_capacity, 1),
             ("train.log_every_episodes", t.log_every_episodes, 1),
+            ("train.checkpoint_every_episodes", t.checkpoint_every_episodes, 1),
         ] {
             check(v >= lo, key, v.to_string(), if lo == 0 { "must be >= 0" } else { "must be at least 1" });
         }
@@ -469,11 +473,26 @@ impl Config {
         let a = &self.masac;
         let unit = |v: f32| v.is_finite() && v > 0.0 && v <= 1.0;
         check(a.lr.is_finite() && a.lr > 0.0, "masac.lr", a.lr.to_string(), "must be > 0");
-        check(a.gamma.is_finite() && (0.0..=1.0).contains(&a.gamma), "masac.gamma", a.gamma.to_string(), "must be in [0, 1]");
+        check(
+            a.gamma.is_finite() && (0.0..=1.0).contains(&a.gamma),
+            "masac.gamma",
+            a.gamma.to_string(),
+            "must be in [0, 1]",
+        );
         check(unit(a.tau), "masac.tau", a.tau.to_string(), "must be in (0, 1]");
         check(a.hidden >= 1, "masac.hidden", a.hidden.to_string(), "must be at least 1");
-        check(a.init_alpha.is_finite() && a.init_alpha > 0.0, "masac.init_alpha", a.init_alpha.to_string(), "must be > 0");
-        check(unit(a.target_entropy_ratio), "masac.target_entropy_ratio", a.target_entropy_ratio.to_string(), "must be in (0, 1]");
+        check(
+            a.init_alpha.is_finite() && a.init_alpha > 0.0,
+            "masac.init_alpha",
+            a.init_alpha.to_string(),
+            "must be > 0",
+        );
+        check(
+            unit(a.target_entropy_ratio),
+            "masac.target_entropy_ratio",
+            a.target_entropy_ratio.to_string(),
+            "must be in (0, 1]",
+        );
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
         }

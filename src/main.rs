@@ -7,11 +7,13 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
+use uav_marl::algo::masac::Masac;
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
+use uav_marl::train::Greedy;
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -42,9 +44,13 @@ enum PolicyKind {
 
 #[derive(Debug, clap::Args)]
 struct EvalArgs {
-    /// Policy to evaluate.
+    /// Policy to evaluate (ignored with --checkpoint).
     #[arg(long, value_enum, default_value_t = PolicyKind::Oracle)]
     policy: PolicyKind,
+    /// A `train --out` folder: evaluate its checkpoint's greedy policy (with its config.toml
+    /// unless --config is given).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
     /// Number of test episodes.
     #[arg(long, default_value_t = 500)]
     episodes: usize,
@@ -85,8 +91,9 @@ struct TrainArgs {
     /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
     #[arg(long)]
     episodes: Option<usize>,
-    /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`)
-    /// and `eval.json` (greedy policy on 500 test episodes).
+    /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`),
+    /// `checkpoint/` (burn records, every `train.checkpoint_every_episodes` and at the end,
+    /// written atomically) and `eval.json` (greedy policy on the test episodes).
     #[arg(long, default_value = "runs/masac")]
     out: PathBuf,
     /// Test episodes of the final evaluation.
@@ -107,7 +114,7 @@ fn train(args: TrainArgs) -> Result<()> {
     let csv_path = args.out.join("metrics.csv");
     let mut csv = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
     writeln!(csv, "{}", uav_marl::train::LogRow::CSV_HEADER)?;
-    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, |row| {
+    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, Some(&args.out), |row| {
         writeln!(csv, "{}", row.csv_line())?;
         csv.flush()?;
         eprintln!(
@@ -141,7 +148,8 @@ struct EvalReport {
 }
 
 fn eval(args: EvalArgs) -> Result<()> {
-    let cfg = Config::load(args.config.as_deref())?;
+    let run_config = args.checkpoint.as_ref().map(|d| d.join("config.toml"));
+    let cfg = Config::load(args.config.as_deref().or(run_config.as_deref()))?;
     anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1 (got {})", args.episodes);
     let envs = args.envs.unwrap_or(args.episodes.min(256));
     anyhow::ensure!(envs >= 1, "--envs must be at least 1 (got {envs})");
@@ -149,18 +157,33 @@ fn eval(args: EvalArgs) -> Result<()> {
     device.seed(args.seed);
     let engine = args.engine.unwrap_or(args.backend.default_engine());
     let mut env = BatchedEnv::new(&cfg, envs, test_seed(args.seed), &device, engine)?;
-    let mut policy: Box<dyn Policy> = match args.policy {
-        PolicyKind::Oracle => Box::new(OraclePolicy),
-        PolicyKind::Random => Box::new(RandomPolicy),
+    let learner = match &args.checkpoint {
+        Some(dir) => {
+            let p = env.params();
+            Some(Masac::load(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device, &dir.join("checkpoint"))?)
+        }
+        None => None,
+    };
+    let mut policy: Box<dyn Policy + '_> = match (&learner, args.policy) {
+        (Some(l), _) => Box::new(Greedy(l)),
+        (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
+        (None, PolicyKind::Random) => Box::new(RandomPolicy),
     };
     let run = evaluate(&mut env, policy.as_mut(), args.episodes, !args.json)?;
+    drop(policy);
     let report = EvalReport {
-        policy: format!("{:?}", args.policy).to_lowercase(),
+        policy: match &args.checkpoint {
+            Some(dir) => format!("masac ({})", dir.display()),
+            None => format!("{:?}", args.policy).to_lowercase(),
+        },
         backend: args.backend.name().to_string(),
         engine: format!("{engine:?}").to_lowercase(),
         envs,
         seed: args.seed,
-        config: args.config.map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string()),
+        config: args
+            .config
+            .or(run_config)
+            .map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string()),
         metrics: run.metrics,
         env_steps: run.env_steps,
         seconds: run.seconds,

@@ -88,10 +88,14 @@ impl ReplayBuffer {
                 continue;
             }
             let dst = at..at + rows.len();
-            self.obs = take(&mut self.obs).slice_assign([dst.clone(), 0..n, 0..d], step.obs.clone().slice([rows.clone(), 0..n, 0..d]));
-            self.next_obs = take(&mut self.next_obs).slice_assign([dst.clone(), 0..n, 0..d], step.next_obs.clone().slice([rows.clone(), 0..n, 0..d]));
-            self.actions = take(&mut self.actions).slice_assign([dst.clone(), 0..n], step.actions.clone().slice([rows.clone(), 0..n]));
-            self.reward = take(&mut self.reward).slice_assign([dst.clone(), 0..n], step.reward.clone().slice([rows.clone(), 0..n]));
+            self.obs = take(&mut self.obs)
+                .slice_assign([dst.clone(), 0..n, 0..d], step.obs.clone().slice([rows.clone(), 0..n, 0..d]));
+            self.next_obs = take(&mut self.next_obs)
+                .slice_assign([dst.clone(), 0..n, 0..d], step.next_obs.clone().slice([rows.clone(), 0..n, 0..d]));
+            self.actions = take(&mut self.actions)
+                .slice_assign([dst.clone(), 0..n], step.actions.clone().slice([rows.clone(), 0..n]));
+            self.reward = take(&mut self.reward)
+                .slice_assign([dst.clone(), 0..n], step.reward.clone().slice([rows.clone(), 0..n]));
             self.terminated = take(&mut self.terminated).slice_assign([dst], step.terminated.clone().slice([rows]));
         }
         self.head = (self.head + e_kept) % self.capacity;

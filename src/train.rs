@@ -2,9 +2,10 @@
 //! environments. Episode statistics accumulate on the device and are read back once per
 //! `SYNC_STEPS` lockstep steps (progress, logging, stopping); `act` and `update` never read back.
 
+use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
@@ -92,7 +93,35 @@ mod acc {
     pub const LEN: usize = 8;
 }
 
-/// Trains MA-SAC on `cfg` for `episodes` episodes; calls `on_row` for each log row.
+/// Writes a checkpoint of `learner` to `dir/checkpoint` atomically: into `checkpoint.tmp`, then
+/// swapped in, so that a killed run always leaves the last complete checkpoint.
+pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64) -> Result<()> {
+    let tmp = dir.join("checkpoint.tmp");
+    let old = dir.join("checkpoint.old");
+    let target = dir.join("checkpoint");
+    for d in [&tmp, &old] {
+        if d.exists() {
+            std::fs::remove_dir_all(d).with_context(|| format!("removing {}", d.display()))?;
+        }
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    learner.save(&tmp)?;
+    let meta = serde_json::json!({ "episodes": episodes, "updates": updates });
+    std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
+    if target.exists() {
+        std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
+    }
+    std::fs::rename(&tmp, &target).context("moving the new checkpoint in place")?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).context("removing the previous checkpoint")?;
+    }
+    Ok(())
+}
+
+/// Trains MA-SAC on `cfg` for `episodes` episodes; calls `on_row` for each log row and, when
+/// `checkpoints` names a folder, writes a checkpoint there every
+/// `train.checkpoint_every_episodes` episodes and at the end.
+#[allow(clippy::too_many_arguments)]
 pub fn train(
     cfg: &Config,
     seed: u64,
@@ -100,6 +129,7 @@ pub fn train(
     engine: Engine,
     episodes: usize,
     progress: bool,
+    checkpoints: Option<&Path>,
     mut on_row: impl FnMut(&LogRow) -> Result<()>,
 ) -> Result<Masac> {
     let t = &cfg.train;
@@ -110,8 +140,10 @@ pub fn train(
     let mut buffer = ReplayBuffer::new(t.buffer_capacity, n, d, device);
     let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
     bar.set_style(
-        ProgressStyle::with_template("{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}")
-            .expect("valid template"),
+        ProgressStyle::with_template(
+            "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
+        )
+        .expect("valid template"),
     );
     let start = Instant::now();
     let mut obs = env.observe();
@@ -122,6 +154,7 @@ pub fn train(
     let mut stats = None;
     let (mut updates, mut steps) = (0u64, 0usize);
     let mut next_row = t.log_every_episodes as u64;
+    let mut next_checkpoint = t.checkpoint_every_episodes as u64;
     loop {
         let actions = if buffer.len() < t.warmup_transitions {
             RandomPolicy.act(&env, &obs)
@@ -202,6 +235,14 @@ pub fn train(
             last_row = now;
             while next_row <= finished {
                 next_row += t.log_every_episodes as u64;
+            }
+        }
+        if let Some(dir) = checkpoints
+            && (finished >= next_checkpoint || stop)
+        {
+            write_checkpoint(&learner, dir, finished, updates)?;
+            while next_checkpoint <= finished {
+                next_checkpoint += t.checkpoint_every_episodes as u64;
             }
         }
         if stop {

@@ -41,3 +41,57 @@ fn eval_table_and_errors() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("oracle"));
 }
+
+#[test]
+fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let cfg = dir.path().join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        format!("{smoke}\n[train]\nenvs = 16\nbatch_size = 64\nwarmup_transitions = 300\nbuffer_capacity = 5000\nlog_every_episodes = 100\ncheckpoint_every_episodes = 100\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let (cfg, out_s) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    let res = uav_marl(&[
+        "train",
+        "--config",
+        cfg,
+        "--episodes",
+        "300",
+        "--out",
+        out_s,
+        "--eval-episodes",
+        "20",
+        "--backend",
+        "ndarray",
+    ]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert!(
+        lines.next().unwrap().starts_with("episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate")
+    );
+    assert!(lines.count() >= 3, "a row per 100 episodes: {csv}");
+    for f in ["config.toml", "eval.json", "checkpoint/meta.json", "checkpoint/actor.bpk", "checkpoint/critic_opt.bpk"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let res = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "20", "--json", "--backend", "ndarray"]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert_eq!(v["episodes"], 20);
+    assert!(v["policy"].as_str().unwrap().starts_with("masac"));
+    // The same checkpoint evaluated twice gives the same numbers.
+    let again = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "20", "--json", "--backend", "ndarray"]);
+    let w: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(v["completion_rate"], w["completion_rate"]);
+    assert_eq!(v["mean_return"], w["mean_return"]);
+    let res = uav_marl(&["eval", "--checkpoint", dir.path().to_str().unwrap(), "--config", cfg, "--episodes", "5"]);
+    assert!(!res.status.success());
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("checkpoint file"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+}

@@ -57,7 +57,8 @@ fn stacked_linear_is_one_linear_layer_per_group() {
     for g in 0..3 {
         for r in 0..5 {
             for o in 0..2 {
-                let want: f32 = (0..4).map(|i| x[(g * 5 + r) * 4 + i] * w[(g * 4 + i) * 2 + o]).sum::<f32>() + b[g * 2 + o];
+                let want: f32 =
+                    (0..4).map(|i| x[(g * 5 + r) * 4 + i] * w[(g * 4 + i) * 2 + o]).sum::<f32>() + b[g * 2 + o];
                 assert!((y[(g * 5 + r) * 2 + o] - want).abs() < 1e-5);
             }
         }
@@ -71,7 +72,8 @@ fn soft_update_moves_tau_of_the_way() {
     let dev = cpu();
     let online = StackedLinear::new(2, 3, 3, &dev);
     let target = StackedLinear::new(2, 3, 3, &dev);
-    let (w_o, w_t) = (online.weight.val().try_into_vec_as::<f32>().unwrap(), target.weight.val().try_into_vec_as::<f32>().unwrap());
+    let (w_o, w_t) =
+        (online.weight.val().try_into_vec_as::<f32>().unwrap(), target.weight.val().try_into_vec_as::<f32>().unwrap());
     let mixed = target.soft_update(&online, 0.25).weight.val().try_into_vec_as::<f32>().unwrap();
     for k in 0..w_o.len() {
         assert!((mixed[k] - (0.25 * w_o[k] + 0.75 * w_t[k])).abs() < 1e-6);
@@ -87,7 +89,9 @@ fn sampling_follows_the_probabilities() {
     assert!(a.iter().all(|&v| v == 1.0 || v == 3.0), "only actions with mass");
     let share = a.iter().filter(|&&v| v == 3.0).count() as f32 / 2000.0;
     assert!((share - 0.75).abs() < 0.04, "share of action 3: {share}");
-    let oh = one_hot(Tensor::<2>::from_data(TensorData::new(vec![2.0, 0.0], [2, 1]), &dev), 3).try_into_vec_as::<f32>().unwrap();
+    let oh = one_hot(Tensor::<2>::from_data(TensorData::new(vec![2.0, 0.0], [2, 1]), &dev), 3)
+        .try_into_vec_as::<f32>()
+        .unwrap();
     assert_eq!(oh, vec![0.0, 0.0, 1.0, 1.0, 0.0, 0.0]);
 }
 
@@ -103,7 +107,13 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     for _ in 0..2 {
         let a = random_actions(&mut rng, &dev, 256, n);
         let out = env.step(a.clone());
-        buf.push(&Batch { obs, actions: a.float(), reward: out.reward, next_obs: out.next_obs, terminated: out.terminated });
+        buf.push(&Batch {
+            obs,
+            actions: a.float(),
+            reward: out.reward,
+            next_obs: out.next_obs,
+            terminated: out.terminated,
+        });
         obs = out.obs;
     }
     let fixed = buf.sample(256);
@@ -118,4 +128,50 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     assert!(last < 0.5 * first, "critic loss went from {first} to {last}");
     let greedy = learner.act(fixed.obs, false).try_into_vec_as::<i64>().unwrap();
     assert!(greedy.iter().all(|a| (0..5).contains(a)));
+}
+
+#[test]
+fn checkpoint_round_trip_and_clear_errors() {
+    let dev = cpu();
+    dev.seed(8);
+    let (n, d) = (3, 27);
+    let mut env = batch(&uav_marl::config::Config::paper(), 64, 1, uav_marl::env::Engine::Fused);
+    let obs = env.observe();
+    let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
+    let out = env.step(a.clone());
+    let step = Batch {
+        obs: obs.clone(),
+        actions: a.float(),
+        reward: out.reward,
+        next_obs: out.next_obs,
+        terminated: out.terminated,
+    };
+    let mut learner = Masac::new(MasacConfig::default(), n, d, &dev);
+    for _ in 0..3 {
+        learner.update(&step);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    learner.save(dir.path()).unwrap();
+    let mut restored = Masac::load(MasacConfig::default(), n, d, &dev, dir.path()).unwrap();
+    let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
+    assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
+    // Both go on identically: the optimizer state came back too, and the restored learner trains.
+    dev.seed(9);
+    let a1 = learner.update(&step).critic_loss.into_scalar::<f32>();
+    dev.seed(9);
+    let a2 = restored.update(&step).critic_loss.into_scalar::<f32>();
+    assert_eq!(a1, a2);
+    assert_eq!(p(&learner), p(&restored));
+    let before = p(&restored);
+    restored.update(&step);
+    assert_ne!(before, p(&restored), "a restored learner still learns");
+    // Missing and corrupt files are clear errors.
+    let e = format!(
+        "{:#}",
+        Masac::load(MasacConfig::default(), n, d, &dev, std::path::Path::new("/no/such/ckpt")).err().unwrap()
+    );
+    assert!(e.contains("checkpoint file /no/such/ckpt/actor.bpk is missing"), "{e}");
+    std::fs::write(dir.path().join("critic.bpk"), b"not a burnpack").unwrap();
+    let e = format!("{:#}", Masac::load(MasacConfig::default(), n, d, &dev, dir.path()).err().unwrap());
+    assert!(e.contains("cannot load checkpoint file") && e.contains("critic.bpk"), "{e}");
 }

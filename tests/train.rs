@@ -24,7 +24,8 @@ fn short_masac_training_beats_random() {
     let device = cpu();
     device.seed(0);
     let mut rows: Vec<LogRow> = Vec::new();
-    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, |r| {
+    let dir = tempfile::tempdir().unwrap();
+    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), |r| {
         rows.push(r.clone());
         Ok(())
     })
@@ -32,6 +33,9 @@ fn short_masac_training_beats_random() {
     assert!(rows.len() >= 5, "one log row per 1,000 episodes: {}", rows.len());
     assert!(rows.last().unwrap().episodes >= 5000);
     assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite() && r.alpha > 0.0));
+    let meta = std::fs::read_to_string(dir.path().join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains(&format!("\"episodes\":{}", rows.last().unwrap().episodes)), "{meta}");
+    assert!(!dir.path().join("checkpoint.tmp").exists());
     let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);
     let trained = evaluate(&mut env, &mut Greedy(&learner), 500, false).unwrap().metrics;
     let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);

@@ -12,6 +12,9 @@
 //! - temperature: `log alpha_i (H_i - H_target)`, or fixed;
 //! - soft target updates with tau (eqs. 16-17).
 
+use std::path::Path;
+
+use anyhow::{Context, Result};
 use burn::module::{Module, Param};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
@@ -44,7 +47,15 @@ pub struct MasacConfig {
 
 impl Default for MasacConfig {
     fn default() -> Self {
-        Self { lr: 1e-3, gamma: 0.99, tau: 0.001, hidden: 128, init_alpha: 0.2, auto_alpha: true, target_entropy_ratio: 0.3 }
+        Self {
+            lr: 1e-3,
+            gamma: 0.99,
+            tau: 0.001,
+            hidden: 128,
+            init_alpha: 0.2,
+            auto_alpha: true,
+            target_entropy_ratio: 0.3,
+        }
     }
 }
 
@@ -178,7 +189,10 @@ impl Masac {
             let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
             let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
             let grads = GradientsParams::from_grads(alpha_loss.backward(), &self.temperature);
-            let t = std::mem::replace(&mut self.temperature, Temperature { log_alpha: Param::from_tensor(Tensor::zeros([n], &self.device.clone().autodiff())) });
+            let t = std::mem::replace(
+                &mut self.temperature,
+                Temperature { log_alpha: Param::from_tensor(Tensor::zeros([n], &self.device.clone().autodiff())) },
+            );
             self.temperature = self.alpha_opt.step(self.cfg.lr, t, grads);
         }
         // Soft target updates (eqs. 16-17).
@@ -193,6 +207,58 @@ impl Masac {
             alpha: alpha.reshape([n]).mean(),
             entropy: entropy.mean(),
         }
+    }
+}
+
+/// Files of a checkpoint folder, besides `meta.json`.
+const PARTS: [&str; 5] = ["actor", "critic", "target_actor", "target_critic", "temperature"];
+const OPTIMIZERS: [&str; 3] = ["actor_opt", "critic_opt", "alpha_opt"];
+
+impl Masac {
+    /// Writes every network, target, temperature and optimizer state into `dir` (burnpack
+    /// files `*.bpk`), which must exist.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        let modules: [(&str, Box<dyn Fn(&Path) -> Result<(), burn::store::RecordError>>); 5] = [
+            ("actor", Box::new(|p| self.actor.valid().save_file(p))),
+            ("critic", Box::new(|p| self.critic.valid().save_file(p))),
+            ("target_actor", Box::new(|p| self.target_actor.clone().save_file(p))),
+            ("target_critic", Box::new(|p| self.target_critic.clone().save_file(p))),
+            ("temperature", Box::new(|p| self.temperature.valid().save_file(p))),
+        ];
+        for (name, save) in modules {
+            let path = dir.join(format!("{name}.bpk"));
+            save(&path).map_err(|e| anyhow::anyhow!("{e:?}")).with_context(|| format!("writing {}", path.display()))?;
+        }
+        for (name, opt) in OPTIMIZERS.iter().zip([&self.actor_opt, &self.critic_opt, &self.alpha_opt]) {
+            let path = dir.join(format!("{name}.bpk"));
+            opt.save(&path)
+                .map_err(|e| anyhow::anyhow!("{e:?}"))
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+        Ok(())
+    }
+
+    /// Restores a learner saved by [`Masac::save`]; a missing or unreadable part is an error
+    /// that names the file.
+    pub fn load(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
+        let mut m = Self::new(cfg, n, obs_dim, device);
+        for name in PARTS.iter().chain(&OPTIMIZERS) {
+            let path = dir.join(format!("{name}.bpk"));
+            anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
+        }
+        let err = |name: &str| {
+            let path = dir.join(format!("{name}.bpk"));
+            move |e: burn::store::RecordError| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display())
+        };
+        m.actor = m.actor.try_load_file(dir.join("actor.bpk")).map_err(err("actor"))?;
+        m.critic = m.critic.try_load_file(dir.join("critic.bpk")).map_err(err("critic"))?;
+        m.target_actor = m.target_actor.try_load_file(dir.join("target_actor.bpk")).map_err(err("target_actor"))?;
+        m.target_critic = m.target_critic.try_load_file(dir.join("target_critic.bpk")).map_err(err("target_critic"))?;
+        m.temperature = m.temperature.try_load_file(dir.join("temperature.bpk")).map_err(err("temperature"))?;
+        m.actor_opt = m.actor_opt.load(dir.join("actor_opt.bpk")).map_err(err("actor_opt"))?;
+        m.critic_opt = m.critic_opt.load(dir.join("critic_opt.bpk")).map_err(err("critic_opt"))?;
+        m.alpha_opt = m.alpha_opt.load(dir.join("alpha_opt.bpk")).map_err(err("alpha_opt"))?;
+        Ok(m)
     }
 }
 
