@@ -13,7 +13,7 @@ use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
-use uav_marl::train::Greedy;
+use uav_marl::train::{Greedy, LogRow};
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -99,22 +99,43 @@ struct TrainArgs {
     /// Test episodes of the final evaluation.
     #[arg(long, default_value_t = 500)]
     eval_episodes: usize,
+    /// Continue the run in this folder (a former `--out`) from its last checkpoint, with its
+    /// config.toml, up to the same episode count; metrics.csv is appended to.
+    #[arg(long)]
+    resume: Option<PathBuf>,
 }
 
 fn train(args: TrainArgs) -> Result<()> {
     use std::io::Write as _;
-    let cfg = Config::load(args.config.as_deref())?;
+    let out = args.resume.clone().unwrap_or(args.out.clone());
+    let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
+    let cfg = Config::load(args.config.as_deref().or(run_config.as_deref()))?;
     let episodes = args.episodes.unwrap_or(cfg.train.episodes);
     anyhow::ensure!(episodes >= 1, "--episodes must be at least 1 (got {episodes})");
     let device = args.backend.device()?;
-    device.seed(args.seed);
     let engine = args.engine.unwrap_or(args.backend.default_engine());
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
-    let csv_path = args.out.join("metrics.csv");
-    let mut csv = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-    writeln!(csv, "{}", uav_marl::train::LogRow::CSV_HEADER)?;
-    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, Some(&args.out), |row| {
+    let resume = match &args.resume {
+        Some(dir) => Some(uav_marl::train::read_checkpoint(&cfg, dir, &device)?),
+        None => None,
+    };
+    let start = resume.as_ref().map_or(0, |r| r.episodes);
+    device.seed(args.seed ^ start);
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let csv_path = out.join("metrics.csv");
+    let mut csv = if resume.is_some() {
+        eprintln!("resuming {} at episode {start} of {episodes}", out.display());
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&csv_path)
+            .with_context(|| format!("cannot append to {}", csv_path.display()))?
+    } else {
+        std::fs::write(out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
+        let mut f =
+            std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
+        writeln!(f, "{}", LogRow::CSV_HEADER)?;
+        f
+    };
+    let on_row = |row: &LogRow| -> Result<()> {
         writeln!(csv, "{}", row.csv_line())?;
         csv.flush()?;
         eprintln!(
@@ -122,11 +143,12 @@ fn train(args: TrainArgs) -> Result<()> {
             row.episodes, row.mean_return, row.completion_rate, row.crash_rate, row.alpha, row.critic_loss, row.seconds
         );
         Ok(())
-    })?;
+    };
+    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, Some(&out), resume, on_row)?;
     let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(args.seed), &device, engine)?;
-    let run = evaluate(&mut env, &mut uav_marl::train::Greedy(&learner), args.eval_episodes, true)?;
+    let run = evaluate(&mut env, &mut Greedy(&learner), args.eval_episodes, true)?;
     let text = serde_json::to_string(&run.metrics)?;
-    std::fs::write(args.out.join("eval.json"), &text).context("writing eval.json")?;
+    std::fs::write(out.join("eval.json"), &text).context("writing eval.json")?;
     println!("{text}");
     Ok(())
 }

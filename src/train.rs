@@ -118,7 +118,35 @@ pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64
     Ok(())
 }
 
-/// Trains MA-SAC on `cfg` for `episodes` episodes; calls `on_row` for each log row and, when
+/// A learner restored from a checkpoint, with the counts it had reached.
+pub struct Resume {
+    /// The restored learner (networks, targets, temperature, optimizer states).
+    pub learner: Masac,
+    /// Episodes finished when the checkpoint was written.
+    pub episodes: u64,
+    /// Gradient updates done by then.
+    pub updates: u64,
+}
+
+/// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a run of `cfg`.
+pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resume> {
+    let ckpt = dir.join("checkpoint");
+    let meta_path = ckpt.join("meta.json");
+    let text = std::fs::read_to_string(&meta_path)
+        .with_context(|| format!("no checkpoint to resume from: cannot read {}", meta_path.display()))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
+    let count = |key: &str| {
+        meta[key]
+            .as_u64()
+            .with_context(|| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display()))
+    };
+    let p = crate::env::EnvParams::from_config(cfg);
+    let learner = Masac::load(cfg.masac.clone(), p.n_uavs, p.obs_dim(), device, &ckpt)?;
+    Ok(Resume { learner, episodes: count("episodes")?, updates: count("updates")? })
+}
+
+/// Trains MA-SAC on `cfg` until `episodes` episodes have finished (counting those of `resume`); calls `on_row` for each log row and, when
 /// `checkpoints` names a folder, writes a checkpoint there every
 /// `train.checkpoint_every_episodes` episodes and at the end.
 #[allow(clippy::too_many_arguments)]
@@ -130,15 +158,25 @@ pub fn train(
     episodes: usize,
     progress: bool,
     checkpoints: Option<&Path>,
+    resume: Option<Resume>,
     mut on_row: impl FnMut(&LogRow) -> Result<()>,
 ) -> Result<Masac> {
     let t = &cfg.train;
-    let mut env = BatchedEnv::new(cfg, t.envs, seed, device, engine)?;
+    let (first, start_updates) = resume.as_ref().map_or((0, 0), |r| (r.episodes, r.updates));
+    // A resumed run goes on with fresh layouts, not the ones its first part already saw.
+    let env_seed = if first == 0 { seed } else { crate::env::layout::SplitMix64::keyed(&[seed, first]).next_u64() };
+    let mut env = BatchedEnv::new(cfg, t.envs, env_seed, device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
     let m = env.params().n_tasks as f64;
-    let mut learner = Masac::new(cfg.masac.clone(), n, d, device);
+    let mut learner = match resume {
+        Some(r) => r.learner,
+        None => Masac::new(cfg.masac.clone(), n, d, device),
+    };
+    // Random actions fill the buffer first (Algorithm 1, line 11), except after a resume.
+    let warmup = if first == 0 { t.warmup_transitions } else { 0 };
     let mut buffer = ReplayBuffer::new(t.buffer_capacity, n, d, device);
     let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
+    bar.set_position(first.min(episodes as u64));
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
@@ -152,15 +190,15 @@ pub fn train(
     let mut totals = Tensor::<1>::zeros([acc::LEN], device);
     let mut last_row = vec![0.0f64; acc::LEN];
     let mut stats = None;
-    let (mut updates, mut steps) = (0u64, 0usize);
-    let mut next_row = t.log_every_episodes as u64;
-    let mut next_checkpoint = t.checkpoint_every_episodes as u64;
+    let (mut updates, mut steps) = (start_updates, 0usize);
+    let after = |every: usize| (first / every as u64 + 1) * every as u64;
+    let mut next_row = after(t.log_every_episodes);
+    let mut next_checkpoint = after(t.checkpoint_every_episodes);
+    if first >= episodes as u64 {
+        return Ok(learner);
+    }
     loop {
-        let actions = if buffer.len() < t.warmup_transitions {
-            RandomPolicy.act(&env, &obs)
-        } else {
-            learner.act(obs.clone(), true)
-        };
+        let actions = if buffer.len() < warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
         let out = env.step(actions.clone());
         buffer.push(&Batch {
             obs,
@@ -169,7 +207,7 @@ pub fn train(
             next_obs: out.next_obs.clone(),
             terminated: out.terminated.clone(),
         });
-        if buffer.len() >= t.warmup_transitions.max(t.batch_size) {
+        if buffer.len() >= warmup.max(t.batch_size) {
             for _ in 0..t.updates_per_step {
                 stats = Some(learner.update(&buffer.sample(t.batch_size)));
                 updates += 1;
@@ -199,7 +237,7 @@ pub fn train(
             continue;
         }
         let now: Vec<f64> = totals.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect();
-        let finished = now[acc::EPISODES] as u64;
+        let finished = first + now[acc::EPISODES] as u64;
         bar.set_position(finished.min(episodes as u64));
         let stop = finished >= episodes as u64;
         if finished >= next_row || stop {
@@ -211,7 +249,11 @@ pub fn train(
                 None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
             };
             if stats.is_some() && !(critic_loss.is_finite() && actor_loss.is_finite()) {
-                bail!("training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}");
+                bail!(
+                    "training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}{}",
+                    checkpoints
+                        .map_or(String::new(), |d| format!("; the last good checkpoint is kept in {}", d.display()))
+                );
             }
             let row = LogRow {
                 episodes: finished,
@@ -240,6 +282,15 @@ pub fn train(
         if let Some(dir) = checkpoints
             && (finished >= next_checkpoint || stop)
         {
+            if let Some(s) = &stats {
+                let (c, a) = (s.critic_loss.clone().into_scalar::<f32>(), s.actor_loss.clone().into_scalar::<f32>());
+                if !(c.is_finite() && a.is_finite()) {
+                    bail!(
+                        "training diverged after {updates} updates (critic loss {c}, actor loss {a}); the last good checkpoint is kept in {}",
+                        dir.display()
+                    );
+                }
+            }
             write_checkpoint(&learner, dir, finished, updates)?;
             while next_checkpoint <= finished {
                 next_checkpoint += t.checkpoint_every_episodes as u64;

@@ -87,6 +87,25 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
     let w: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
     assert_eq!(v["completion_rate"], w["completion_rate"]);
     assert_eq!(v["mean_return"], w["mean_return"]);
+    // --resume goes on from the checkpoint's episode count up to the new target.
+    let rows_before = csv.lines().count();
+    let res =
+        uav_marl(&["train", "--resume", out_s, "--episodes", "500", "--eval-episodes", "10", "--backend", "ndarray"]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("resuming"));
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert!(csv.lines().count() >= rows_before + 2, "rows appended: {csv}");
+    let last: u64 = csv.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!((500..600).contains(&last), "the episode count goes on from 300 to 500: {last}");
+    let meta = std::fs::read_to_string(out.join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains(&format!("\"episodes\":{last}")), "{meta}");
+    let res = uav_marl(&["train", "--resume", dir.path().to_str().unwrap(), "--config", cfg]);
+    assert!(!res.status.success());
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("no checkpoint to resume from"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
     let res = uav_marl(&["eval", "--checkpoint", dir.path().to_str().unwrap(), "--config", cfg, "--episodes", "5"]);
     assert!(!res.status.success());
     assert!(

@@ -25,7 +25,7 @@ fn short_masac_training_beats_random() {
     device.seed(0);
     let mut rows: Vec<LogRow> = Vec::new();
     let dir = tempfile::tempdir().unwrap();
-    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), |r| {
+    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), None, |r| {
         rows.push(r.clone());
         Ok(())
     })
