@@ -46,3 +46,26 @@ fn short_masac_training_beats_random() {
         "trained {trained:?} vs random {random:?}"
     );
 }
+
+#[test]
+fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
+    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&smoke, "smoke").unwrap();
+    cfg.train.envs = 16;
+    cfg.train.batch_size = 64;
+    // Updates start after about 130 episodes; the checkpoint at 100 is written before them.
+    cfg.train.warmup_transitions = 2000;
+    cfg.train.buffer_capacity = 10_000;
+    cfg.train.log_every_episodes = 100;
+    cfg.train.checkpoint_every_episodes = 100;
+    cfg.masac.lr = 1e30; // blows the weights up to inf within a few updates
+    let device = cpu();
+    device.seed(0);
+    let dir = tempfile::tempdir().unwrap();
+    let err = train(&cfg, 0, &device, Engine::Fused, 1000, false, Some(dir.path()), None, |_| Ok(())).err().unwrap();
+    let msg = format!("{err:#}");
+    assert!(msg.contains("training diverged") && msg.contains("last good checkpoint"), "{msg}");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("checkpoint/meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["updates"], 0, "the kept checkpoint predates the blow-up: {meta}");
+}
