@@ -192,7 +192,6 @@ fn eval(args: EvalArgs) -> Result<()> {
         (None, PolicyKind::Random) => Box::new(RandomPolicy),
     };
     let run = evaluate(&mut env, policy.as_mut(), args.episodes, !args.json)?;
-    drop(policy);
     let report = EvalReport {
         policy: match &args.checkpoint {
             Some(dir) => format!("masac ({})", dir.display()),

@@ -71,11 +71,6 @@ impl ReplayBuffer {
         self.len == 0
     }
 
-    /// Capacity in transitions.
-    pub fn capacity(&self) -> usize {
-        self.capacity
-    }
-
     /// Stores one lockstep step of E transitions (overwriting the oldest when full).
     pub fn push(&mut self, step: &Batch) {
         let [e, n, d] = step.obs.dims();

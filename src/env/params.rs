@@ -124,11 +124,6 @@ impl EnvParams {
         8 + 3 * self.n_tasks + 3 * (self.n_uavs - 1) + 4 * self.n_obstacles
     }
 
-    /// Length of the global state (all observations): `N * obs_dim`.
-    pub fn state_dim(&self) -> usize {
-        self.n_uavs * self.obs_dim()
-    }
-
     /// Length of a flat layout row: `2 N + 2 M + 3 K + 2`.
     pub fn layout_len(&self) -> usize {
         2 * self.n_uavs + 2 * self.n_tasks + 3 * self.n_obstacles + 2

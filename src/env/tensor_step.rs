@@ -385,11 +385,3 @@ pub fn step(
     let out = StepOutput { obs, next_obs, reward, terms, done, terminated, episode };
     (next, out)
 }
-
-/// A fresh state for all environments from bank slot `resets mod depth`.
-pub fn reset_all(p: &EnvParams, s: &TensorState, bank: &Tensor<3>) -> TensorState {
-    let [e, depth, f] = bank.dims();
-    let slot = s.resets.clone().remainder_scalar(depth as i64).reshape([e, 1, 1]).expand([e, 1, f]);
-    let rows = bank.clone().gather(1, slot).reshape([e, f]);
-    episode_start(p, rows, s)
-}
