@@ -165,16 +165,19 @@ impl Masac {
         let y = reward + next_v * not_term * self.cfg.gamma;
         // Critics (eq. 14): twins stacked as 2N groups, one backward.
         let x = self.critic_input(&batch.obs, batch.actions.clone());
-        let x2 = Tensor::cat(vec![x.clone(), x.clone()], 0);
+        let x2 = Tensor::cat(vec![x.clone(), x], 0);
         let own = batch.actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2); // [N, B, 1]
         let own2 = Tensor::cat(vec![own.clone(), own], 0).int();
-        let q = self.critic.forward(x2.autodiff()).gather(2, own2.autodiff());
+        let q_all = self.critic.forward(x2.autodiff()); // [2N, B, 5]
+        // The actors use these values (before this step's critic update) as constants: no
+        // second critic pass.
+        let q_now = q_all.clone().without_autodiff();
+        let q = q_all.gather(2, own2.autodiff());
         let critic_loss = (q - Tensor::cat(vec![y.clone(), y], 0)).powi_scalar(2).mean_dim(1).sum();
         let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
         let critic = std::mem::replace(&mut self.critic, self.target_critic.clone());
         self.critic = self.critic_opt.step(self.cfg.lr, critic, grads);
-        // Actors (eq. 13) against the updated critics, exact expectation over own actions.
-        let q_now = self.critic.valid().forward(Tensor::cat(vec![x.clone(), x], 0));
+        // Actors (eq. 13), exact expectation over own actions.
         let q_min = q_now.clone().narrow(0, 0, n).min_pair(q_now.narrow(0, n, n));
         let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
         let p = softmax(logits.clone(), 2);
