@@ -182,7 +182,7 @@ fn eval(args: EvalArgs) -> Result<()> {
     let learner = match &args.checkpoint {
         Some(dir) => {
             let p = env.params();
-            Some(Masac::load(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device, &dir.join("checkpoint"))?)
+            Some(Masac::load_policy(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device, &dir.join("checkpoint"))?)
         }
         None => None,
     };

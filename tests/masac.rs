@@ -155,6 +155,8 @@ fn checkpoint_round_trip_and_clear_errors() {
     let mut restored = Masac::load(MasacConfig::default(), n, d, &dev, dir.path()).unwrap();
     let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
     assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
+    let policy_only = Masac::load_policy(MasacConfig::default(), n, d, &dev, dir.path()).unwrap();
+    assert_eq!(p(&learner), p(&policy_only), "the policy alone loads for evaluation");
     // Both go on identically: the optimizer state came back too, and the restored learner trains.
     dev.seed(9);
     let a1 = learner.update(&step).critic_loss.into_scalar::<f32>();

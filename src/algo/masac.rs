@@ -241,8 +241,21 @@ impl Masac {
         Ok(())
     }
 
-    /// Restores a learner saved by [`Masac::save`]; a missing or unreadable part is an error
-    /// that names the file.
+    /// Restores the policy (actors) saved by [`Masac::save`], for evaluation; the rest stays
+    /// freshly initialized.
+    pub fn load_policy(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
+        let mut m = Self::new(cfg, n, obs_dim, device);
+        let path = dir.join("actor.bpk");
+        anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
+        m.actor = m
+            .actor
+            .try_load_file(&path)
+            .map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))?;
+        Ok(m)
+    }
+
+    /// Restores a learner saved by [`Masac::save`], optimizer states included (to resume
+    /// training); a missing or unreadable part is an error that names the file.
     pub fn load(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
         let mut m = Self::new(cfg, n, obs_dim, device);
         for name in PARTS.iter().chain(&OPTIMIZERS) {
