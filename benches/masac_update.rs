@@ -33,13 +33,7 @@ fn bench_update(c: &mut Criterion) {
                 &device,
             );
             let out = env.step(a.clone());
-            buffer.push(&Batch {
-                obs,
-                actions: a.float(),
-                reward: out.reward,
-                next_obs: out.next_obs,
-                terminated: out.terminated,
-            });
+            buffer.push(&Batch::transition(obs, a, &out));
             obs = out.obs;
         }
         for batch in [256usize, 1024] {

@@ -9,7 +9,7 @@ use crate::env::Engine;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum BackendKind {
-    /// burn-ndarray on the CPU (feature `ndarray`, the default).
+    /// burn-ndarray on the CPU (feature `ndarray`), the design card's fallback.
     Ndarray,
     /// burn-flex, burn's newer pure-Rust CPU backend (feature `flex`).
     Flex,

@@ -25,7 +25,7 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Evaluate a non-learning policy on test episodes (held-out layout seeds).
+    /// Evaluate a policy (oracle, random, or a trained checkpoint) on test episodes (held-out layouts).
     Eval(EvalArgs),
     /// Train MA-SAC (paper Algorithm 1) and evaluate the greedy policy on test episodes.
     Train(TrainArgs),
@@ -42,6 +42,24 @@ enum PolicyKind {
     Random,
 }
 
+/// Options that `eval` and `train` share.
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Config file (TOML); default: the embedded paper config (`uav-marl config` prints it).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the layouts (eval draws test layouts from a stream disjoint from training's), of
+    /// the network initialization and of all sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Backend to run on (default: flex where built in, else ndarray).
+    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
+    backend: BackendKind,
+    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    #[arg(long, value_enum)]
+    engine: Option<Engine>,
+}
+
 #[derive(Debug, clap::Args)]
 struct EvalArgs {
     /// Policy to evaluate (ignored with --checkpoint).
@@ -54,21 +72,11 @@ struct EvalArgs {
     /// Number of test episodes.
     #[arg(long, default_value_t = 500)]
     episodes: usize,
-    /// Config file (TOML); default: the embedded paper config (`uav-marl config` prints it).
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Seed of the test layouts and of the random policy.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Backend to run on (default: flex where built in, else ndarray).
-    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
-    backend: BackendKind,
+    #[command(flatten)]
+    run: RunArgs,
     /// Parallel environments (default: min(episodes, 256)).
     #[arg(long)]
     envs: Option<usize>,
-    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
-    #[arg(long, value_enum)]
-    engine: Option<Engine>,
     /// Print exactly one JSON object on stdout instead of a table.
     #[arg(long)]
     json: bool,
@@ -76,18 +84,8 @@ struct EvalArgs {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
-    /// Config file (TOML); default: the embedded paper config.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    /// Seed of the training layouts, the network initialization and the sampling.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Backend to run on (default: flex where built in, else ndarray).
-    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
-    backend: BackendKind,
-    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
-    #[arg(long, value_enum)]
-    engine: Option<Engine>,
+    #[command(flatten)]
+    run: RunArgs,
     /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
     #[arg(long)]
     episodes: Option<usize>,
@@ -109,17 +107,17 @@ fn train(args: TrainArgs) -> Result<()> {
     use std::io::Write as _;
     let out = args.resume.clone().unwrap_or(args.out.clone());
     let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
-    let cfg = Config::load(args.config.as_deref().or(run_config.as_deref()))?;
+    let cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
     let episodes = args.episodes.unwrap_or(cfg.train.episodes);
     anyhow::ensure!(episodes >= 1, "--episodes must be at least 1 (got {episodes})");
-    let device = args.backend.device()?;
-    let engine = args.engine.unwrap_or(args.backend.default_engine());
+    let device = args.run.backend.device()?;
+    let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
     let resume = match &args.resume {
         Some(dir) => Some(uav_marl::train::read_checkpoint(&cfg, dir, &device)?),
         None => None,
     };
     let start = resume.as_ref().map_or(0, |r| r.episodes);
-    device.seed(args.seed ^ start);
+    device.seed(args.run.seed ^ start);
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv_path = out.join("metrics.csv");
     let mut csv = if resume.is_some() {
@@ -144,8 +142,9 @@ fn train(args: TrainArgs) -> Result<()> {
         );
         Ok(())
     };
-    let learner = uav_marl::train::train(&cfg, args.seed, &device, engine, episodes, true, Some(&out), resume, on_row)?;
-    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(args.seed), &device, engine)?;
+    let learner =
+        uav_marl::train::train(&cfg, args.run.seed, &device, engine, episodes, true, Some(&out), resume, on_row)?;
+    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(args.run.seed), &device, engine)?;
     let run = evaluate(&mut env, &mut Greedy(&learner), args.eval_episodes, true)?;
     let text = serde_json::to_string(&run.metrics)?;
     std::fs::write(out.join("eval.json"), &text).context("writing eval.json")?;
@@ -171,14 +170,14 @@ struct EvalReport {
 
 fn eval(args: EvalArgs) -> Result<()> {
     let run_config = args.checkpoint.as_ref().map(|d| d.join("config.toml"));
-    let cfg = Config::load(args.config.as_deref().or(run_config.as_deref()))?;
+    let cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
     anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1 (got {})", args.episodes);
     let envs = args.envs.unwrap_or(args.episodes.min(256));
     anyhow::ensure!(envs >= 1, "--envs must be at least 1 (got {envs})");
-    let device = args.backend.device()?;
-    device.seed(args.seed);
-    let engine = args.engine.unwrap_or(args.backend.default_engine());
-    let mut env = BatchedEnv::new(&cfg, envs, test_seed(args.seed), &device, engine)?;
+    let device = args.run.backend.device()?;
+    device.seed(args.run.seed);
+    let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
+    let mut env = BatchedEnv::new(&cfg, envs, test_seed(args.run.seed), &device, engine)?;
     let learner = match &args.checkpoint {
         Some(dir) => {
             let p = env.params();
@@ -197,11 +196,12 @@ fn eval(args: EvalArgs) -> Result<()> {
             Some(dir) => format!("masac ({})", dir.display()),
             None => format!("{:?}", args.policy).to_lowercase(),
         },
-        backend: args.backend.name().to_string(),
+        backend: args.run.backend.name().to_string(),
         engine: format!("{engine:?}").to_lowercase(),
         envs,
-        seed: args.seed,
+        seed: args.run.seed,
         config: args
+            .run
             .config
             .or(run_config)
             .map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string()),

@@ -7,6 +7,8 @@
 
 use burn::tensor::{Device, Distribution, Int, Tensor};
 
+use crate::env::StepOutput;
+
 /// A batch of transitions, per UAV along the second axis.
 #[derive(Debug, Clone)]
 pub struct Batch {
@@ -20,6 +22,19 @@ pub struct Batch {
     pub next_obs: Tensor<3>,
     /// `[B]` 1 where the episode terminated (no bootstrap), 0 where it went on or was truncated.
     pub terminated: Tensor<1>,
+}
+
+impl Batch {
+    /// The E transitions of one lockstep step: `obs` acted on with `actions`, giving `out`.
+    pub fn transition(obs: Tensor<3>, actions: Tensor<2, Int>, out: &StepOutput) -> Self {
+        Self {
+            obs,
+            actions: actions.float(),
+            reward: out.reward.clone(),
+            next_obs: out.next_obs.clone(),
+            terminated: out.terminated.clone(),
+        }
+    }
 }
 
 /// Ring buffer of transitions on one device.

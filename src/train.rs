@@ -200,13 +200,7 @@ pub fn train(
     loop {
         let actions = if buffer.len() < warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
         let out = env.step(actions.clone());
-        buffer.push(&Batch {
-            obs,
-            actions: actions.float(),
-            reward: out.reward.clone(),
-            next_obs: out.next_obs.clone(),
-            terminated: out.terminated.clone(),
-        });
+        buffer.push(&Batch::transition(obs, actions, &out));
         if buffer.len() >= warmup.max(t.batch_size) {
             for _ in 0..t.updates_per_step {
                 stats = Some(learner.update(&buffer.sample(t.batch_size)));

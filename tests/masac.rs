@@ -107,13 +107,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     for _ in 0..2 {
         let a = random_actions(&mut rng, &dev, 256, n);
         let out = env.step(a.clone());
-        buf.push(&Batch {
-            obs,
-            actions: a.float(),
-            reward: out.reward,
-            next_obs: out.next_obs,
-            terminated: out.terminated,
-        });
+        buf.push(&Batch::transition(obs, a, &out));
         obs = out.obs;
     }
     let fixed = buf.sample(256);
@@ -139,13 +133,7 @@ fn checkpoint_round_trip_and_clear_errors() {
     let obs = env.observe();
     let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
     let out = env.step(a.clone());
-    let step = Batch {
-        obs: obs.clone(),
-        actions: a.float(),
-        reward: out.reward,
-        next_obs: out.next_obs,
-        terminated: out.terminated,
-    };
+    let step = Batch::transition(obs.clone(), a, &out);
     let mut learner = Masac::new(MasacConfig::default(), n, d, &dev);
     for _ in 0..3 {
         learner.update(&step);

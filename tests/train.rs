@@ -9,10 +9,14 @@ use uav_marl::eval::{evaluate, test_seed};
 use uav_marl::oracle::RandomPolicy;
 use uav_marl::train::{Greedy, LogRow, train};
 
+fn smoke() -> Config {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    Config::from_toml_str(&text, "smoke").unwrap()
+}
+
 #[test]
 fn short_masac_training_beats_random() {
-    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&smoke, "smoke").unwrap();
+    let mut cfg = smoke();
     cfg.train.episodes = 5000;
     cfg.train.envs = 32;
     cfg.train.batch_size = 256;
@@ -49,8 +53,7 @@ fn short_masac_training_beats_random() {
 
 #[test]
 fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
-    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&smoke, "smoke").unwrap();
+    let mut cfg = smoke();
     cfg.train.envs = 16;
     cfg.train.batch_size = 64;
     // Updates start after about 130 episodes; the checkpoint at 100 is written before them.
