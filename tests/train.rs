@@ -72,3 +72,26 @@ fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("checkpoint/meta.json")).unwrap()).unwrap();
     assert_eq!(meta["updates"], 0, "the kept checkpoint predates the blow-up: {meta}");
 }
+
+#[test]
+fn a_single_uav_trains_too() {
+    let mut cfg = smoke();
+    cfg.scenario.uavs = 1;
+    cfg.scenario.tasks = 1;
+    cfg.fixed_layout.uav_starts.truncate(1);
+    cfg.fixed_layout.tasks.truncate(1);
+    cfg.train.envs = 8;
+    cfg.train.batch_size = 32;
+    cfg.train.warmup_transitions = 100;
+    cfg.train.buffer_capacity = 2000;
+    cfg.train.log_every_episodes = 50;
+    let device = cpu();
+    let mut rows = 0;
+    train(&cfg, 0, &device, Engine::Fused, 100, false, None, None, |r| {
+        rows += 1;
+        assert!(r.updates == 0 || r.critic_loss.is_finite());
+        Ok(())
+    })
+    .unwrap();
+    assert!(rows >= 2);
+}

@@ -140,6 +140,9 @@ impl Masac {
     fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
         let [b, n, d] = obs.dims();
         let state = obs.clone().reshape([1, b, n * d]).expand([n, b, n * d]);
+        if n == 1 {
+            return state; // no other UAVs
+        }
         let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
         let others = onehot.select(1, self.others.clone()).reshape([b, n, (n - 1) * NUM_ACTIONS]).swap_dims(0, 1);
         Tensor::cat(vec![state, others], 2)
