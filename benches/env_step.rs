@@ -13,16 +13,9 @@ const ACTION_POOL: usize = 64;
 fn bench_env(c: &mut Criterion) {
     let cfg = Config::paper();
     let n = cfg.scenario.uavs;
-    let mut backends = vec![BackendKind::Ndarray];
-    if cfg!(feature = "flex") {
-        backends.push(BackendKind::Flex);
-    }
-    if cfg!(feature = "wgpu") {
-        backends.push(BackendKind::Wgpu);
-    }
     let mut group = c.benchmark_group("env_step");
     group.sample_size(20);
-    for kind in backends {
+    for kind in BackendKind::compiled() {
         let device = kind.device().expect("backend compiled in");
         let engines: &[Engine] = if kind.is_cpu() { &[Engine::Fused, Engine::Tensor] } else { &[Engine::Tensor] };
         for &engine in engines {

@@ -12,13 +12,9 @@ use uav_marl::replay::{Batch, ReplayBuffer};
 fn bench_update(c: &mut Criterion) {
     let cfg = Config::paper();
     let (n, e) = (cfg.scenario.uavs, 1024);
-    let mut backends = vec![BackendKind::Ndarray];
-    if cfg!(feature = "flex") {
-        backends.push(BackendKind::Flex);
-    }
     let mut group = c.benchmark_group("masac_update");
     group.sample_size(10);
-    for kind in backends {
+    for kind in BackendKind::compiled().into_iter().filter(|k| k.is_cpu()) {
         let device = kind.device().expect("backend compiled in");
         device.seed(0);
         let mut env = BatchedEnv::new(&cfg, e, 0, &device, Engine::Fused).unwrap();

@@ -24,6 +24,18 @@ impl BackendKind {
         if cfg!(feature = "flex") { Self::Flex } else { Self::Ndarray }
     }
 
+    /// The backends compiled into this build, CPU ones first.
+    pub fn compiled() -> Vec<Self> {
+        [
+            (Self::Ndarray, cfg!(feature = "ndarray")),
+            (Self::Flex, cfg!(feature = "flex")),
+            (Self::Wgpu, cfg!(feature = "wgpu")),
+        ]
+        .into_iter()
+        .filter_map(|(kind, built)| built.then_some(kind))
+        .collect()
+    }
+
     /// The backend's name as on the command line.
     pub fn name(self) -> &'static str {
         match self {
