@@ -234,21 +234,27 @@ pub fn train(
         let finished = first + now[acc::EPISODES] as u64;
         bar.set_position(finished.min(episodes as u64));
         let stop = finished >= episodes as u64;
-        if finished >= next_row || stop {
+        let row_due = finished >= next_row || stop;
+        let checkpoint_due = checkpoints.is_some() && (finished >= next_checkpoint || stop);
+        if !(row_due || checkpoint_due) {
+            continue;
+        }
+        // Losses are read back only here, once per row or checkpoint; a non-finite one stops
+        // the run before anything is logged or saved, so the last checkpoint stays good.
+        let read = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
+        let (alpha, critic_loss, actor_loss, entropy) = match &stats {
+            Some(s) => (read(&s.alpha), read(&s.critic_loss), read(&s.actor_loss), read(&s.entropy)),
+            None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
+        };
+        if stats.is_some() && !(critic_loss.is_finite() && actor_loss.is_finite()) {
+            bail!(
+                "training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}{}",
+                checkpoints.map_or(String::new(), |d| format!("; the last good checkpoint is kept in {}", d.display()))
+            );
+        }
+        if row_due {
             let count = now[acc::EPISODES] - last_row[acc::EPISODES];
             let mean = |k: usize| if count > 0.0 { (now[k] - last_row[k]) / count } else { f64::NAN };
-            let read = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
-            let (alpha, critic_loss, actor_loss, entropy) = match &stats {
-                Some(s) => (read(&s.alpha), read(&s.critic_loss), read(&s.actor_loss), read(&s.entropy)),
-                None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
-            };
-            if stats.is_some() && !(critic_loss.is_finite() && actor_loss.is_finite()) {
-                bail!(
-                    "training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}{}",
-                    checkpoints
-                        .map_or(String::new(), |d| format!("; the last good checkpoint is kept in {}", d.display()))
-                );
-            }
             let row = LogRow {
                 episodes: finished,
                 row_episodes: count as u64,
@@ -269,26 +275,11 @@ pub fn train(
             bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
             on_row(&row)?;
             last_row = now;
-            while next_row <= finished {
-                next_row += t.log_every_episodes as u64;
-            }
+            next_row = after_now(next_row, t.log_every_episodes, finished);
         }
-        if let Some(dir) = checkpoints
-            && (finished >= next_checkpoint || stop)
-        {
-            if let Some(s) = &stats {
-                let (c, a) = (s.critic_loss.clone().into_scalar::<f32>(), s.actor_loss.clone().into_scalar::<f32>());
-                if !(c.is_finite() && a.is_finite()) {
-                    bail!(
-                        "training diverged after {updates} updates (critic loss {c}, actor loss {a}); the last good checkpoint is kept in {}",
-                        dir.display()
-                    );
-                }
-            }
+        if let (true, Some(dir)) = (checkpoint_due, checkpoints) {
             write_checkpoint(&learner, dir, finished, updates)?;
-            while next_checkpoint <= finished {
-                next_checkpoint += t.checkpoint_every_episodes as u64;
-            }
+            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, finished);
         }
         if stop {
             break;
@@ -296,6 +287,14 @@ pub fn train(
     }
     bar.finish_and_clear();
     Ok(learner)
+}
+
+/// The first multiple of `every` (counting on from `next`) beyond `finished`.
+fn after_now(mut next: u64, every: usize, finished: u64) -> u64 {
+    while next <= finished {
+        next += every as u64;
+    }
+    next
 }
 
 /// The greedy policy of a trained learner (evaluation: the most probable action).

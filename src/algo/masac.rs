@@ -216,8 +216,7 @@ impl Masac {
     }
 }
 
-/// Files of a checkpoint folder, besides `meta.json`.
-const PARTS: [&str; 5] = ["actor", "critic", "target_actor", "target_critic", "temperature"];
+/// Optimizer files of a checkpoint folder (the modules are named in [`Masac::save`]).
 const OPTIMIZERS: [&str; 3] = ["actor_opt", "critic_opt", "alpha_opt"];
 
 impl Masac {
@@ -248,37 +247,33 @@ impl Masac {
     /// freshly initialized.
     pub fn load_policy(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
         let mut m = Self::new(cfg, n, obs_dim, device);
-        let path = dir.join("actor.bpk");
-        anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
-        m.actor = m
-            .actor
-            .try_load_file(&path)
-            .map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))?;
+        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
         Ok(m)
     }
 
     /// Restores a learner saved by [`Masac::save`], optimizer states included (to resume
     /// training); a missing or unreadable part is an error that names the file.
     pub fn load(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, device);
-        for name in PARTS.iter().chain(&OPTIMIZERS) {
-            let path = dir.join(format!("{name}.bpk"));
-            anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
-        }
-        let err = |name: &str| {
-            let path = dir.join(format!("{name}.bpk"));
-            move |e: burn::store::RecordError| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display())
-        };
-        m.actor = m.actor.try_load_file(dir.join("actor.bpk")).map_err(err("actor"))?;
-        m.critic = m.critic.try_load_file(dir.join("critic.bpk")).map_err(err("critic"))?;
-        m.target_actor = m.target_actor.try_load_file(dir.join("target_actor.bpk")).map_err(err("target_actor"))?;
-        m.target_critic = m.target_critic.try_load_file(dir.join("target_critic.bpk")).map_err(err("target_critic"))?;
-        m.temperature = m.temperature.try_load_file(dir.join("temperature.bpk")).map_err(err("temperature"))?;
-        m.actor_opt = m.actor_opt.load(dir.join("actor_opt.bpk")).map_err(err("actor_opt"))?;
-        m.critic_opt = m.critic_opt.load(dir.join("critic_opt.bpk")).map_err(err("critic_opt"))?;
-        m.alpha_opt = m.alpha_opt.load(dir.join("alpha_opt.bpk")).map_err(err("alpha_opt"))?;
-        Ok(m)
+        let m = Self::new(cfg, n, obs_dim, device);
+        Ok(Self {
+            actor: load_part(dir, "actor", |p| m.actor.try_load_file(p))?,
+            critic: load_part(dir, "critic", |p| m.critic.try_load_file(p))?,
+            target_actor: load_part(dir, "target_actor", |p| m.target_actor.try_load_file(p))?,
+            target_critic: load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?,
+            temperature: load_part(dir, "temperature", |p| m.temperature.try_load_file(p))?,
+            actor_opt: load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?,
+            critic_opt: load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?,
+            alpha_opt: load_part(dir, "alpha_opt", |p| m.alpha_opt.load(p))?,
+            ..m
+        })
     }
+}
+
+/// Loads `dir/name.bpk` with `load`; a missing or unreadable file is an error naming it.
+fn load_part<T>(dir: &Path, name: &str, load: impl FnOnce(&Path) -> Result<T, burn::store::RecordError>) -> Result<T> {
+    let path = dir.join(format!("{name}.bpk"));
+    anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
+    load(&path).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
 }
 
 /// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices
