@@ -8,6 +8,7 @@ pub mod backend;
 pub mod config;
 pub mod env;
 pub mod eval;
+pub mod log;
 pub mod oracle;
 pub mod replay;
 pub mod train;

@@ -1,6 +1,6 @@
 //! `uav-marl`: the command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -10,10 +10,13 @@ use serde::Serialize;
 use uav_marl::algo::masac::Masac;
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::{BatchedEnv, Engine};
+use uav_marl::env::{BatchedEnv, Engine, EnvParams};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
+use uav_marl::log::mcap::{self as mcap_log, RunInfo};
+use uav_marl::log::render::{self, title};
+use uav_marl::log::rollout::{self, Episode};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
-use uav_marl::train::{Greedy, LogRow};
+use uav_marl::train::{Greedy, LogRow, Resume};
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -29,6 +32,10 @@ enum Command {
     Eval(EvalArgs),
     /// Train MA-SAC (paper Algorithm 1) and evaluate the greedy policy on test episodes.
     Train(TrainArgs),
+    /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
+    Render(RenderArgs),
+    /// Print the channels, schemas, message counts, time range and `run_config` of an MCAP file.
+    Inspect(InspectArgs),
     /// Print the embedded default config (the paper's setting) as TOML.
     Config,
 }
@@ -60,15 +67,56 @@ struct RunArgs {
     engine: Option<Engine>,
 }
 
+/// Which policy to run: a policy that needs no training, or a checkpoint.
 #[derive(Debug, clap::Args)]
-struct EvalArgs {
-    /// Policy to evaluate (ignored with --checkpoint).
+struct PolicyArgs {
+    /// Policy to run (ignored with --checkpoint).
     #[arg(long, value_enum, default_value_t = PolicyKind::Oracle)]
     policy: PolicyKind,
-    /// A `train --out` folder: evaluate its checkpoint's greedy policy (with its config.toml
-    /// unless --config is given).
+    /// A `train --out` folder: run its checkpoint's greedy policy (with its config.toml unless
+    /// --config is given).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
+}
+
+impl PolicyArgs {
+    /// The config: --config, else the checkpoint's, else the embedded paper config.
+    fn config(&self, run: &RunArgs) -> Result<(Config, String)> {
+        let from_run = self.checkpoint.as_ref().map(|d| d.join("config.toml"));
+        let path = run.config.clone().or(from_run);
+        let name = path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
+        Ok((Config::load(path.as_deref())?, name))
+    }
+
+    /// The checkpoint's learner, if any.
+    fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Masac>> {
+        let Some(dir) = &self.checkpoint else { return Ok(None) };
+        let p = EnvParams::from_config(cfg);
+        Ok(Some(Masac::load_policy(cfg.masac.clone(), p.n_uavs, p.obs_dim(), device, &dir.join("checkpoint"))?))
+    }
+
+    /// The policy's name in reports.
+    fn name(&self) -> String {
+        match &self.checkpoint {
+            Some(dir) => format!("masac ({})", dir.display()),
+            None => format!("{:?}", self.policy).to_lowercase(),
+        }
+    }
+}
+
+/// The policy to run: the learner's greedy policy if there is one, else the named one.
+fn policy_of<'a>(learner: &'a Option<Masac>, kind: PolicyKind) -> Box<dyn Policy + 'a> {
+    match (learner, kind) {
+        (Some(l), _) => Box::new(Greedy(l)),
+        (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
+        (None, PolicyKind::Random) => Box::new(RandomPolicy),
+    }
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    #[command(flatten)]
+    policy: PolicyArgs,
     /// Number of test episodes.
     #[arg(long, default_value_t = 500)]
     episodes: usize,
@@ -78,6 +126,38 @@ struct EvalArgs {
     #[arg(long)]
     envs: Option<usize>,
     /// Print exactly one JSON object on stdout instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Also record test episodes into this MCAP file (for Foxglove; `inspect` lists it).
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// Episodes to record with --mcap (the first test layouts; default: min(episodes, 20)).
+    #[arg(long)]
+    record: Option<usize>,
+}
+
+#[derive(Debug, clap::Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    policy: PolicyArgs,
+    #[command(flatten)]
+    run: RunArgs,
+    /// Output picture (.png); an .svg of the same name is written beside it.
+    #[arg(long, default_value = "episode.png")]
+    out: PathBuf,
+    /// Which test layout to draw (0 = the first of the seed's test stream).
+    #[arg(long, default_value_t = 0)]
+    episode: usize,
+    /// Side of the picture, pixels.
+    #[arg(long, default_value_t = 800)]
+    size: u32,
+}
+
+#[derive(Debug, clap::Args)]
+struct InspectArgs {
+    /// The MCAP file.
+    file: PathBuf,
+    /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
 }
@@ -90,6 +170,7 @@ struct TrainArgs {
     #[arg(long)]
     episodes: Option<usize>,
     /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`),
+    /// `reward_curve.png` (paper Fig. 3, redrawn at every row),
     /// `checkpoint/` (burn records, every `train.checkpoint_every_episodes` and at the end,
     /// written atomically) and `eval.json` (greedy policy on the test episodes).
     #[arg(long, default_value = "runs/masac")]
@@ -101,6 +182,18 @@ struct TrainArgs {
     /// config.toml, up to the same episode count; metrics.csv is appended to.
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Draw the greedy policy on the first test layout (`trajectory_epNNNNNN.png` and `.svg`)
+    /// at these episode counts (each at the first log row at or after it; 0 = before training;
+    /// counts beyond the run are skipped) and at the end: the paper's Figs. 4-6.
+    #[arg(long, value_delimiter = ',', default_value = "0,20000,50000")]
+    render_at: Vec<u64>,
+    /// Record test episodes of the greedy policy into `rollouts/epNNNNNN.mcap` every K episodes
+    /// (at the first log row at or after each multiple) and at the end.
+    #[arg(long)]
+    mcap_every: Option<u64>,
+    /// Episodes per recording with --mcap-every.
+    #[arg(long, default_value_t = 5)]
+    mcap_episodes: usize,
 }
 
 fn train(args: TrainArgs) -> Result<()> {
@@ -110,17 +203,26 @@ fn train(args: TrainArgs) -> Result<()> {
     let cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
     let episodes = args.episodes.unwrap_or(cfg.train.episodes);
     anyhow::ensure!(episodes >= 1, "--episodes must be at least 1 (got {episodes})");
+    anyhow::ensure!(args.mcap_every != Some(0), "--mcap-every must be at least 1");
+    anyhow::ensure!(args.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
     let device = args.run.backend.device()?;
     let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
+    let seed = args.run.seed;
     let resume = match &args.resume {
-        Some(dir) => Some(uav_marl::train::read_checkpoint(&cfg, dir, &device)?),
-        None => None,
+        Some(dir) => uav_marl::train::read_checkpoint(&cfg, dir, &device)?,
+        None => {
+            device.seed(seed);
+            let p = EnvParams::from_config(&cfg);
+            Resume { learner: Masac::new(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device), episodes: 0, updates: 0 }
+        }
     };
-    let start = resume.as_ref().map_or(0, |r| r.episodes);
-    device.seed(args.run.seed ^ start);
+    let start = resume.episodes;
+    if args.resume.is_some() {
+        device.seed(seed ^ start);
+    }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv_path = out.join("metrics.csv");
-    let mut csv = if resume.is_some() {
+    let mut csv = if args.resume.is_some() {
         eprintln!("resuming {} at episode {start} of {episodes}", out.display());
         std::fs::OpenOptions::new()
             .append(true)
@@ -133,23 +235,86 @@ fn train(args: TrainArgs) -> Result<()> {
         writeln!(f, "{}", LogRow::CSV_HEADER)?;
         f
     };
-    let on_row = |row: &LogRow| -> Result<()> {
+    // Renderings and recordings of the greedy policy on the first test layouts.
+    let mut render_at: Vec<u64> =
+        args.render_at.iter().copied().filter(|&k| k >= start && k <= episodes as u64).collect();
+    render_at.sort_unstable();
+    let mut next_mcap = args.mcap_every.map(|k| (start / k + 1) * k);
+    let snapshot = |learner: &Masac, at: u64, render: bool, mcap: bool| -> Result<()> {
+        if render {
+            let eps = record_test_episodes(&cfg, &device, engine, seed, 1, &mut Greedy(learner))?;
+            let what = format!("MA-SAC after {at} training episodes");
+            draw(&out.join(format!("trajectory_ep{at:06}.png")), &cfg, &eps[0], &what, 800)?;
+        }
+        if mcap {
+            let dir = out.join("rollouts");
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let eps = record_test_episodes(&cfg, &device, engine, seed, args.mcap_episodes, &mut Greedy(learner))?;
+            let info = RunInfo {
+                config_toml: cfg.to_toml(),
+                seed,
+                policy: "masac".into(),
+                checkpoint: Some(format!("{} at episode {at}", out.display())),
+            };
+            mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(&cfg), &eps, &info)?;
+        }
+        Ok(())
+    };
+    if render_at.first() == Some(&start) && start == 0 {
+        snapshot(&resume.learner, 0, true, false)?;
+        render_at.remove(0);
+    }
+    let on_row = |row: &LogRow, learner: &Masac| -> Result<()> {
         writeln!(csv, "{}", row.csv_line())?;
         csv.flush()?;
+        // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
+        let rows = uav_marl::log::metrics::read_csv(&csv_path)?;
+        uav_marl::log::reward_curve(&rows, "MA-SAC", &out.join("reward_curve.png"))?;
         eprintln!(
             "episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
             row.episodes, row.mean_return, row.completion_rate, row.crash_rate, row.alpha, row.critic_loss, row.seconds
         );
-        Ok(())
+        let last = row.episodes >= episodes as u64;
+        let render = last || render_at.first().is_some_and(|&k| row.episodes >= k);
+        render_at.retain(|&k| k > row.episodes);
+        let mcap = match (args.mcap_every, next_mcap) {
+            (Some(every), Some(k)) if last || row.episodes >= k => {
+                next_mcap = Some((row.episodes / every + 1) * every);
+                true
+            }
+            _ => false,
+        };
+        snapshot(learner, row.episodes, render, mcap)
     };
     let learner =
-        uav_marl::train::train(&cfg, args.run.seed, &device, engine, episodes, true, Some(&out), resume, on_row)?;
-    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(args.run.seed), &device, engine)?;
+        uav_marl::train::train(&cfg, seed, &device, engine, episodes, true, Some(&out), Some(resume), on_row)?;
+    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(seed), &device, engine)?;
     let run = evaluate(&mut env, &mut Greedy(&learner), args.eval_episodes, true)?;
     let text = serde_json::to_string(&run.metrics)?;
     std::fs::write(out.join("eval.json"), &text).context("writing eval.json")?;
     println!("{text}");
     Ok(())
+}
+
+/// Records `n` episodes of `policy` on the first `n` test layouts of `seed`.
+fn record_test_episodes(
+    cfg: &Config,
+    device: &burn::tensor::Device,
+    engine: Engine,
+    seed: u64,
+    n: usize,
+    policy: &mut dyn Policy,
+) -> Result<Vec<Episode>> {
+    let mut env = BatchedEnv::new(cfg, n, test_seed(seed), device, engine)?;
+    rollout::record(&mut env, policy)
+}
+
+/// Draws `episode` to `png` and to the .svg beside it.
+fn draw(png: &Path, cfg: &Config, episode: &Episode, what: &str, size: u32) -> Result<()> {
+    let p = EnvParams::from_config(cfg);
+    let heading = title(what, &p, episode);
+    render::render(png, &p, episode, &heading, size)?;
+    render::render(&png.with_extension("svg"), &p, episode, &heading, size)
 }
 
 /// What `eval --json` prints.
@@ -166,49 +331,65 @@ struct EvalReport {
     env_steps: u64,
     seconds: f64,
     layout_failures: u64,
+    /// The --mcap recording, if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    recording: Option<Recording>,
+}
+
+/// What an `eval --mcap` recording wrote.
+#[derive(Debug, Serialize)]
+struct Recording {
+    file: String,
+    episodes: usize,
+    bytes: u64,
+    seconds: f64,
 }
 
 fn eval(args: EvalArgs) -> Result<()> {
-    let run_config = args.checkpoint.as_ref().map(|d| d.join("config.toml"));
-    let cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
+    let (cfg, config_name) = args.policy.config(&args.run)?;
     anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1 (got {})", args.episodes);
     let envs = args.envs.unwrap_or(args.episodes.min(256));
     anyhow::ensure!(envs >= 1, "--envs must be at least 1 (got {envs})");
+    let record = args.record.unwrap_or(args.episodes.min(20));
+    anyhow::ensure!(args.mcap.is_none() || record >= 1, "--record must be at least 1 (got {record})");
     let device = args.run.backend.device()?;
     device.seed(args.run.seed);
     let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
     let mut env = BatchedEnv::new(&cfg, envs, test_seed(args.run.seed), &device, engine)?;
-    let learner = match &args.checkpoint {
-        Some(dir) => {
-            let p = env.params();
-            Some(Masac::load_policy(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device, &dir.join("checkpoint"))?)
-        }
-        None => None,
-    };
-    let mut policy: Box<dyn Policy + '_> = match (&learner, args.policy) {
-        (Some(l), _) => Box::new(Greedy(l)),
-        (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
-        (None, PolicyKind::Random) => Box::new(RandomPolicy),
-    };
+    let learner = args.policy.learner(&cfg, &device)?;
+    let mut policy = policy_of(&learner, args.policy.policy);
     let run = evaluate(&mut env, policy.as_mut(), args.episodes, !args.json)?;
+    let mut recording = None;
+    if let Some(path) = &args.mcap {
+        let t = std::time::Instant::now();
+        let eps = record_test_episodes(&cfg, &device, engine, args.run.seed, record, policy.as_mut())?;
+        let info = RunInfo {
+            config_toml: cfg.to_toml(),
+            seed: args.run.seed,
+            policy: args.policy.name(),
+            checkpoint: args.policy.checkpoint.as_ref().map(|d| d.display().to_string()),
+        };
+        mcap_log::write(path, env.params(), &eps, &info)?;
+        let bytes = std::fs::metadata(path)?.len();
+        recording = Some(Recording {
+            file: path.display().to_string(),
+            episodes: eps.len(),
+            bytes,
+            seconds: t.elapsed().as_secs_f64(),
+        });
+    }
     let report = EvalReport {
-        policy: match &args.checkpoint {
-            Some(dir) => format!("masac ({})", dir.display()),
-            None => format!("{:?}", args.policy).to_lowercase(),
-        },
+        policy: args.policy.name(),
         backend: args.run.backend.name().to_string(),
         engine: format!("{engine:?}").to_lowercase(),
         envs,
         seed: args.run.seed,
-        config: args
-            .run
-            .config
-            .or(run_config)
-            .map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string()),
+        config: config_name,
         metrics: run.metrics,
         env_steps: run.env_steps,
         seconds: run.seconds,
         layout_failures: env.layout_failures(),
+        recording,
     };
     if args.json {
         println!("{}", serde_json::to_string(&report).context("serializing the report")?);
@@ -233,8 +414,63 @@ fn eval(args: EvalArgs) -> Result<()> {
         println!("{name:<18} {v:>12.4}");
     }
     println!("{} env steps in {:.2} s", report.env_steps, report.seconds);
+    if let Some(r) = &report.recording {
+        println!("recorded {} episodes into {} ({} bytes) in {:.2} s", r.episodes, r.file, r.bytes, r.seconds);
+    }
     if report.layout_failures > 0 {
         eprintln!("warning: {} layouts could not be sampled and were reused", report.layout_failures);
+    }
+    Ok(())
+}
+
+fn render_cmd(args: RenderArgs) -> Result<()> {
+    let (cfg, _) = args.policy.config(&args.run)?;
+    anyhow::ensure!(args.size >= 200, "--size must be at least 200 pixels (got {})", args.size);
+    anyhow::ensure!(
+        args.out.extension().is_some_and(|e| e.eq_ignore_ascii_case("png")),
+        "--out must name a .png file (the .svg is written beside it), got {}",
+        args.out.display()
+    );
+    let device = args.run.backend.device()?;
+    device.seed(args.run.seed);
+    let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
+    let learner = args.policy.learner(&cfg, &device)?;
+    let mut policy = policy_of(&learner, args.policy.policy);
+    let eps = record_test_episodes(&cfg, &device, engine, args.run.seed, args.episode + 1, policy.as_mut())?;
+    let what = format!("{}, test layout {} of seed {}", args.policy.name(), args.episode, args.run.seed);
+    draw(&args.out, &cfg, &eps[args.episode], &what, args.size)?;
+    println!("wrote {} and {}", args.out.display(), args.out.with_extension("svg").display());
+    Ok(())
+}
+
+fn inspect(args: InspectArgs) -> Result<()> {
+    let r = mcap_log::inspect(&args.file)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    println!("{}: {} messages in {} chunks", args.file.display(), r.messages, r.chunks);
+    let (t0, t1) = r.time_range_ns;
+    println!("log_time {:.3} s .. {:.3} s ({t0} .. {t1} ns)", t0 as f64 * 1e-9, t1 as f64 * 1e-9);
+    println!("{:<12} {:<26} {:<11} {:<9} {:>9}", "topic", "schema", "schema enc", "msg enc", "messages");
+    for c in &r.channels {
+        println!(
+            "{:<12} {:<26} {:<11} {:<9} {:>9}",
+            c.topic, c.schema, c.schema_encoding, c.message_encoding, c.messages
+        );
+    }
+    for (name, media, bytes) in &r.attachments {
+        println!("attachment {name} ({media}, {bytes} bytes)");
+    }
+    for (name, entries) in &r.metadata {
+        println!("metadata {name}:");
+        for (k, v) in entries {
+            if v.contains('\n') {
+                println!("  {k}: ({} lines)", v.lines().count());
+            } else {
+                println!("  {k}: {v}");
+            }
+        }
     }
     Ok(())
 }
@@ -244,6 +480,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval(args),
         Command::Train(args) => train(args),
+        Command::Render(args) => render_cmd(args),
+        Command::Inspect(args) => inspect(args),
         Command::Config => {
             print!("{}", uav_marl::config::PAPER_TOML);
             Ok(())

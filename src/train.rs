@@ -8,78 +8,16 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Serialize;
 
 use crate::algo::masac::Masac;
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_TERMS, info};
+pub use crate::log::metrics::LogRow;
 use crate::oracle::{Policy, RandomPolicy};
 use crate::replay::{Batch, ReplayBuffer};
 
 /// Lockstep steps between two read-backs of the episode counters.
 const SYNC_STEPS: usize = 8;
-
-/// One row of the training log: means over the episodes that finished since the last row.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LogRow {
-    /// Episodes finished so far (all environments).
-    pub episodes: u64,
-    /// Episodes this row averages over.
-    pub row_episodes: u64,
-    /// Mean team return.
-    pub mean_return: f64,
-    /// Mean team R_F per episode.
-    pub r_f: f64,
-    /// Mean team R_L per episode.
-    pub r_l: f64,
-    /// Mean team R_c per episode.
-    pub r_c: f64,
-    /// Mean team communication energy per episode, J.
-    pub energy_j: f64,
-    /// Mean completed tasks / tasks.
-    pub completion_rate: f64,
-    /// Fraction of episodes with a crash.
-    pub crash_rate: f64,
-    /// Mean alpha over UAVs at the row's end (NaN before the first update).
-    pub alpha: f64,
-    /// Critic loss of the last update (NaN before the first update).
-    pub critic_loss: f64,
-    /// Actor loss of the last update (NaN before the first update).
-    pub actor_loss: f64,
-    /// Policy entropy of the last update, nats (NaN before the first update).
-    pub entropy: f64,
-    /// Gradient updates so far.
-    pub updates: u64,
-    /// Wall-clock seconds since the start.
-    pub seconds: f64,
-}
-
-impl LogRow {
-    /// Column names of [`LogRow::csv_line`].
-    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds";
-
-    /// The row as one CSV line.
-    pub fn csv_line(&self) -> String {
-        format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
-            self.episodes,
-            self.row_episodes,
-            self.mean_return,
-            self.r_f,
-            self.r_l,
-            self.r_c,
-            self.energy_j,
-            self.completion_rate,
-            self.crash_rate,
-            self.alpha,
-            self.critic_loss,
-            self.actor_loss,
-            self.entropy,
-            self.updates,
-            self.seconds
-        )
-    }
-}
 
 /// Indices into the device-side accumulator `[ACC]`.
 mod acc {
@@ -118,7 +56,8 @@ pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64
     Ok(())
 }
 
-/// A learner restored from a checkpoint, with the counts it had reached.
+/// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
+/// or a fresh one at zero.
 pub struct Resume {
     /// The restored learner (networks, targets, temperature, optimizer states).
     pub learner: Masac,
@@ -146,7 +85,9 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resu
     Ok(Resume { learner, episodes: count("episodes")?, updates: count("updates")? })
 }
 
-/// Trains MA-SAC on `cfg` until `episodes` episodes have finished (counting those of `resume`); calls `on_row` for each log row and, when
+/// Trains MA-SAC on `cfg` until `episodes` episodes have finished (counting those of `resume`,
+/// which may also hold a fresh learner at episode 0); calls `on_row` with each log row and the
+/// learner at that point and, when
 /// `checkpoints` names a folder, writes a checkpoint there every
 /// `train.checkpoint_every_episodes` episodes and at the end.
 #[allow(clippy::too_many_arguments)]
@@ -159,7 +100,7 @@ pub fn train(
     progress: bool,
     checkpoints: Option<&Path>,
     resume: Option<Resume>,
-    mut on_row: impl FnMut(&LogRow) -> Result<()>,
+    mut on_row: impl FnMut(&LogRow, &Masac) -> Result<()>,
 ) -> Result<Masac> {
     let t = &cfg.train;
     let (first, start_updates) = resume.as_ref().map_or((0, 0), |r| (r.episodes, r.updates));
@@ -273,7 +214,7 @@ pub fn train(
                 seconds: start.elapsed().as_secs_f64(),
             };
             bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
-            on_row(&row)?;
+            on_row(&row, &learner)?;
             last_row = now;
             next_row = after_now(next_row, t.log_every_episodes, finished);
         }

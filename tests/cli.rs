@@ -66,15 +66,40 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
         "20",
         "--backend",
         "ndarray",
+        "--render-at",
+        "0,150",
+        "--mcap-every",
+        "200",
+        "--mcap-episodes",
+        "2",
     ]);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    // Renderings at 0, at the first row at or after 150, and at the end; recordings likewise.
+    let mut pictures: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("trajectory_ep") && n.ends_with(".png"))
+        .collect();
+    pictures.sort();
+    assert_eq!(pictures.len(), 3, "{pictures:?}");
+    let recordings = std::fs::read_dir(out.join("rollouts")).unwrap().count();
+    assert_eq!(recordings, 2, "at 200 and at the end");
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     let mut lines = csv.lines();
     assert!(
         lines.next().unwrap().starts_with("episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate")
     );
     assert!(lines.count() >= 3, "a row per 100 episodes: {csv}");
-    for f in ["config.toml", "eval.json", "checkpoint/meta.json", "checkpoint/actor.bpk", "checkpoint/critic_opt.bpk"] {
+    for f in [
+        "config.toml",
+        "eval.json",
+        "checkpoint/meta.json",
+        "checkpoint/actor.bpk",
+        "checkpoint/critic_opt.bpk",
+        "reward_curve.png",
+        "trajectory_ep000000.png",
+        "trajectory_ep000000.svg",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let res = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "20", "--json", "--backend", "ndarray"]);
@@ -113,4 +138,67 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
         "{}",
         String::from_utf8_lossy(&res.stderr)
     );
+}
+
+#[test]
+fn eval_records_an_mcap_that_inspect_lists() {
+    let smoke = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("out.mcap");
+    let f = file.to_str().unwrap();
+    let res = uav_marl(&["eval", "--policy", "oracle", "--episodes", "5", "--mcap", f, "--config", smoke, "--json"]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert_eq!(v["recording"]["episodes"], 5);
+    let res = uav_marl(&["inspect", f]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let text = String::from_utf8(res.stdout).unwrap();
+    for part in ["/scene", "foxglove.SceneUpdate", "/uav/1", "/episode", "run_config", "config.toml", "seed: 0"] {
+        assert!(text.contains(part), "{part} missing in:\n{text}");
+    }
+    let res = uav_marl(&["inspect", smoke]);
+    assert!(!res.status.success());
+    assert!(String::from_utf8_lossy(&res.stderr).contains("not an MCAP file"));
+}
+
+#[test]
+fn render_writes_png_and_svg() {
+    let smoke = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("fig.png");
+    let res =
+        uav_marl(&["render", "--policy", "random", "--config", smoke, "--out", png.to_str().unwrap(), "--size", "400"]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (400, 400));
+    assert!(dir.path().join("fig.svg").is_file());
+    let res = uav_marl(&["render", "--out", dir.path().join("fig.gif").to_str().unwrap()]);
+    assert!(!res.status.success());
+    assert!(String::from_utf8_lossy(&res.stderr).contains(".png"));
+}
+
+#[test]
+fn a_killed_recording_leaves_no_file_under_the_final_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("big.mcap");
+    let tmp = dir.path().join("big.mcap.tmp");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_uav-marl"))
+        .args(["eval", "--policy", "random", "--episodes", "1", "--record", "400", "--mcap", file.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it while it writes (the temporary file exists), or note that it finished first.
+    let mut killed = false;
+    while child.try_wait().unwrap().is_none() {
+        if tmp.exists() {
+            child.kill().unwrap();
+            killed = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    child.wait().unwrap();
+    assert!(killed, "the writer finished before it could be killed; record more episodes");
+    assert!(!file.exists(), "a killed writer must not leave {}", file.display());
 }

@@ -29,7 +29,7 @@ fn short_masac_training_beats_random() {
     device.seed(0);
     let mut rows: Vec<LogRow> = Vec::new();
     let dir = tempfile::tempdir().unwrap();
-    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), None, |r| {
+    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), None, |r, _| {
         rows.push(r.clone());
         Ok(())
     })
@@ -65,7 +65,7 @@ fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
     let device = cpu();
     device.seed(0);
     let dir = tempfile::tempdir().unwrap();
-    let err = train(&cfg, 0, &device, Engine::Fused, 1000, false, Some(dir.path()), None, |_| Ok(())).err().unwrap();
+    let err = train(&cfg, 0, &device, Engine::Fused, 1000, false, Some(dir.path()), None, |_, _| Ok(())).err().unwrap();
     let msg = format!("{err:#}");
     assert!(msg.contains("training diverged") && msg.contains("last good checkpoint"), "{msg}");
     let meta: serde_json::Value =
@@ -87,7 +87,7 @@ fn a_single_uav_trains_too() {
     cfg.train.log_every_episodes = 50;
     let device = cpu();
     let mut rows = 0;
-    train(&cfg, 0, &device, Engine::Fused, 100, false, None, None, |r| {
+    train(&cfg, 0, &device, Engine::Fused, 100, false, None, None, |r, _| {
         rows += 1;
         assert!(r.updates == 0 || r.critic_loss.is_finite());
         Ok(())
