@@ -9,7 +9,11 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
+pub use crate::algo::Algorithm;
+pub use crate::algo::coma::ComaConfig;
+pub use crate::algo::maddpg::MaddpgConfig;
 pub use crate::algo::masac::MasacConfig;
+pub use crate::algo::vdn::VdnConfig;
 
 /// The paper's setting, embedded in the binary: the default when no `--config` is given.
 pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
@@ -18,6 +22,8 @@ pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
+    /// The algorithm `train` runs: `masac` (the paper's), `maddpg`, `coma` or `vdn`.
+    pub algorithm: Algorithm,
     /// Counts of UAVs, tasks and obstacles, episode length, layout mode.
     pub scenario: Scenario,
     /// The arena and flight altitude.
@@ -42,6 +48,12 @@ pub struct Config {
     pub train: Train,
     /// MA-SAC hyper-parameters (paper section 4.3, Table 2).
     pub masac: MasacConfig,
+    /// MADDPG hyper-parameters (baseline).
+    pub maddpg: MaddpgConfig,
+    /// COMA hyper-parameters (baseline).
+    pub coma: ComaConfig,
+    /// VDN hyper-parameters (baseline).
+    pub vdn: VdnConfig,
 }
 
 /// Counts and episode length (paper Table 2).
@@ -224,6 +236,7 @@ pub struct FixedLayout {
 impl Default for Config {
     fn default() -> Self {
         Self {
+            algorithm: Algorithm::Masac,
             scenario: Scenario::default(),
             arena: Arena::default(),
             dynamics: Dynamics::default(),
@@ -236,6 +249,9 @@ impl Default for Config {
             fixed_layout: FixedLayout::default(),
             train: Train::default(),
             masac: MasacConfig::default(),
+            maddpg: MaddpgConfig::default(),
+            coma: ComaConfig::default(),
+            vdn: VdnConfig::default(),
         }
     }
 }
@@ -493,6 +509,57 @@ impl Config {
             a.target_entropy_ratio.to_string(),
             "must be in (0, 1]",
         );
+        let rate = |v: f64| v.is_finite() && v > 0.0;
+        let discount = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
+        for (key, ok, v, what) in [
+            ("maddpg.lr", rate(self.maddpg.lr), self.maddpg.lr.to_string(), "must be > 0"),
+            ("maddpg.gamma", discount(self.maddpg.gamma), self.maddpg.gamma.to_string(), "must be in [0, 1]"),
+            ("maddpg.tau", unit(self.maddpg.tau), self.maddpg.tau.to_string(), "must be in (0, 1]"),
+            ("maddpg.hidden", self.maddpg.hidden >= 1, self.maddpg.hidden.to_string(), "must be at least 1"),
+            (
+                "maddpg.gumbel_temperature",
+                self.maddpg.gumbel_temperature.is_finite() && self.maddpg.gumbel_temperature > 0.0,
+                self.maddpg.gumbel_temperature.to_string(),
+                "must be > 0",
+            ),
+            (
+                "maddpg.logit_reg",
+                self.maddpg.logit_reg.is_finite() && self.maddpg.logit_reg >= 0.0,
+                self.maddpg.logit_reg.to_string(),
+                "must be >= 0",
+            ),
+            ("coma.lr_actor", rate(self.coma.lr_actor), self.coma.lr_actor.to_string(), "must be > 0"),
+            ("coma.lr_critic", rate(self.coma.lr_critic), self.coma.lr_critic.to_string(), "must be > 0"),
+            ("coma.gamma", discount(self.coma.gamma), self.coma.gamma.to_string(), "must be in [0, 1]"),
+            ("coma.tau", unit(self.coma.tau), self.coma.tau.to_string(), "must be in (0, 1]"),
+            ("coma.hidden", self.coma.hidden >= 1, self.coma.hidden.to_string(), "must be at least 1"),
+            (
+                "coma.entropy_coef",
+                self.coma.entropy_coef.is_finite() && self.coma.entropy_coef >= 0.0,
+                self.coma.entropy_coef.to_string(),
+                "must be >= 0",
+            ),
+            ("coma.td_lambda", discount(self.coma.td_lambda), self.coma.td_lambda.to_string(), "must be in [0, 1]"),
+            (
+                "coma.rollout_steps",
+                self.coma.rollout_steps >= 1,
+                self.coma.rollout_steps.to_string(),
+                "must be at least 1",
+            ),
+            ("vdn.lr", rate(self.vdn.lr), self.vdn.lr.to_string(), "must be > 0"),
+            ("vdn.gamma", discount(self.vdn.gamma), self.vdn.gamma.to_string(), "must be in [0, 1]"),
+            ("vdn.tau", unit(self.vdn.tau), self.vdn.tau.to_string(), "must be in (0, 1]"),
+            ("vdn.hidden", self.vdn.hidden >= 1, self.vdn.hidden.to_string(), "must be at least 1"),
+            (
+                "vdn.epsilon_start",
+                discount(self.vdn.epsilon_start),
+                self.vdn.epsilon_start.to_string(),
+                "must be in [0, 1]",
+            ),
+            ("vdn.epsilon_end", discount(self.vdn.epsilon_end), self.vdn.epsilon_end.to_string(), "must be in [0, 1]"),
+        ] {
+            check(ok, key, v, what);
+        }
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
         }

@@ -11,6 +11,7 @@ pub mod eval;
 pub mod log;
 pub mod oracle;
 pub mod replay;
+pub mod run;
 pub mod train;
 
 /// Fused device kernels, each tested against the tensor-op reference in [`env`].

@@ -1,22 +1,21 @@
 //! `uav-marl`: the command line.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use uav_marl::algo::masac::Masac;
+use uav_marl::algo::{Algorithm, Learner, load_learner};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::{BatchedEnv, Engine, EnvParams};
+use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
 use uav_marl::log::mcap::{self as mcap_log, RunInfo};
-use uav_marl::log::render::{self, title};
-use uav_marl::log::rollout::{self, Episode};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
-use uav_marl::train::{Greedy, LogRow, Resume};
+use uav_marl::run::{RunOptions, draw, record_test_episodes};
+use uav_marl::train::Greedy;
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -30,7 +29,7 @@ struct Cli {
 enum Command {
     /// Evaluate a policy (oracle, random, or a trained checkpoint) on test episodes (held-out layouts).
     Eval(EvalArgs),
-    /// Train MA-SAC (paper Algorithm 1) and evaluate the greedy policy on test episodes.
+    /// Train MA-SAC (paper Algorithm 1) or a baseline, and evaluate the greedy policy on test episodes.
     Train(TrainArgs),
     /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
     Render(RenderArgs),
@@ -89,25 +88,24 @@ impl PolicyArgs {
     }
 
     /// The checkpoint's learner, if any.
-    fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Masac>> {
+    fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
         let Some(dir) = &self.checkpoint else { return Ok(None) };
-        let p = EnvParams::from_config(cfg);
-        Ok(Some(Masac::load_policy(cfg.masac.clone(), p.n_uavs, p.obs_dim(), device, &dir.join("checkpoint"))?))
+        Ok(Some(load_learner(cfg, device, &dir.join("checkpoint"), true)?))
     }
 
     /// The policy's name in reports.
-    fn name(&self) -> String {
+    fn name(&self, cfg: &Config) -> String {
         match &self.checkpoint {
-            Some(dir) => format!("masac ({})", dir.display()),
+            Some(dir) => format!("{} ({})", cfg.algorithm.name(), dir.display()),
             None => format!("{:?}", self.policy).to_lowercase(),
         }
     }
 }
 
 /// The policy to run: the learner's greedy policy if there is one, else the named one.
-fn policy_of<'a>(learner: &'a Option<Masac>, kind: PolicyKind) -> Box<dyn Policy + 'a> {
+fn policy_of<'a>(learner: &'a Option<Box<dyn Learner>>, kind: PolicyKind) -> Box<dyn Policy + 'a> {
     match (learner, kind) {
-        (Some(l), _) => Box::new(Greedy(l)),
+        (Some(l), _) => Box::new(Greedy(l.as_ref())),
         (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
         (None, PolicyKind::Random) => Box::new(RandomPolicy),
     }
@@ -169,6 +167,9 @@ struct TrainArgs {
     /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
     #[arg(long)]
     episodes: Option<usize>,
+    /// Algorithm to train (default: `algorithm` of the config, the paper's MA-SAC).
+    #[arg(long, value_enum)]
+    algo: Option<Algorithm>,
     /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`),
     /// `reward_curve.png` (paper Fig. 3, redrawn at every row),
     /// `checkpoint/` (burn records, every `train.checkpoint_every_episodes` and at the end,
@@ -197,124 +198,35 @@ struct TrainArgs {
 }
 
 fn train(args: TrainArgs) -> Result<()> {
-    use std::io::Write as _;
     let out = args.resume.clone().unwrap_or(args.out.clone());
     let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
-    let cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
-    let episodes = args.episodes.unwrap_or(cfg.train.episodes);
-    anyhow::ensure!(episodes >= 1, "--episodes must be at least 1 (got {episodes})");
-    anyhow::ensure!(args.mcap_every != Some(0), "--mcap-every must be at least 1");
-    anyhow::ensure!(args.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
-    let device = args.run.backend.device()?;
-    let engine = args.run.engine.unwrap_or(args.run.backend.default_engine());
-    let seed = args.run.seed;
-    let resume = match &args.resume {
-        Some(dir) => uav_marl::train::read_checkpoint(&cfg, dir, &device)?,
-        None => {
-            device.seed(seed);
-            let p = EnvParams::from_config(&cfg);
-            Resume { learner: Masac::new(cfg.masac.clone(), p.n_uavs, p.obs_dim(), &device), episodes: 0, updates: 0 }
-        }
-    };
-    let start = resume.episodes;
-    if args.resume.is_some() {
-        device.seed(seed ^ start);
-    }
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let csv_path = out.join("metrics.csv");
-    let mut csv = if args.resume.is_some() {
-        eprintln!("resuming {} at episode {start} of {episodes}", out.display());
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(&csv_path)
-            .with_context(|| format!("cannot append to {}", csv_path.display()))?
-    } else {
-        std::fs::write(out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
-        let mut f =
-            std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-        writeln!(f, "{}", LogRow::CSV_HEADER)?;
-        f
-    };
-    // Renderings and recordings of the greedy policy on the first test layouts.
-    let mut render_at: Vec<u64> =
-        args.render_at.iter().copied().filter(|&k| k >= start && k <= episodes as u64).collect();
-    render_at.sort_unstable();
-    let mut next_mcap = args.mcap_every.map(|k| (start / k + 1) * k);
-    let snapshot = |learner: &Masac, at: u64, render: bool, mcap: bool| -> Result<()> {
-        if render {
-            let eps = record_test_episodes(&cfg, &device, engine, seed, 1, &mut Greedy(learner))?;
-            let what = format!("MA-SAC after {at} training episodes");
-            draw(&out.join(format!("trajectory_ep{at:06}.png")), &cfg, &eps[0], &what, 800)?;
-        }
-        if mcap {
-            let dir = out.join("rollouts");
-            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-            let eps = record_test_episodes(&cfg, &device, engine, seed, args.mcap_episodes, &mut Greedy(learner))?;
-            let info = RunInfo {
-                config_toml: cfg.to_toml(),
-                seed,
-                policy: "masac".into(),
-                checkpoint: Some(format!("{} at episode {at}", out.display())),
-            };
-            mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(&cfg), &eps, &info)?;
-        }
-        Ok(())
-    };
-    if render_at.first() == Some(&start) && start == 0 {
-        snapshot(&resume.learner, 0, true, false)?;
-        render_at.remove(0);
-    }
-    let on_row = |row: &LogRow, learner: &Masac| -> Result<()> {
-        writeln!(csv, "{}", row.csv_line())?;
-        csv.flush()?;
-        // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
-        let rows = uav_marl::log::metrics::read_csv(&csv_path)?;
-        uav_marl::log::reward_curve(&rows, "MA-SAC", &out.join("reward_curve.png"))?;
-        eprintln!(
-            "episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
-            row.episodes, row.mean_return, row.completion_rate, row.crash_rate, row.alpha, row.critic_loss, row.seconds
+    let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
+    if let Some(algo) = args.algo {
+        anyhow::ensure!(
+            args.resume.is_none() || algo == cfg.algorithm,
+            "--algo {} does not match the resumed run's algorithm {}",
+            algo.name(),
+            cfg.algorithm.name()
         );
-        let last = row.episodes >= episodes as u64;
-        let render = last || render_at.first().is_some_and(|&k| row.episodes >= k);
-        render_at.retain(|&k| k > row.episodes);
-        let mcap = match (args.mcap_every, next_mcap) {
-            (Some(every), Some(k)) if last || row.episodes >= k => {
-                next_mcap = Some((row.episodes / every + 1) * every);
-                true
-            }
-            _ => false,
-        };
-        snapshot(learner, row.episodes, render, mcap)
+        cfg.algorithm = algo;
+    }
+    let device = args.run.backend.device()?;
+    let options = RunOptions {
+        episodes: args.episodes.unwrap_or(cfg.train.episodes),
+        cfg,
+        out,
+        resume: args.resume.is_some(),
+        seed: args.run.seed,
+        engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
+        eval_episodes: args.eval_episodes,
+        render_at: args.render_at,
+        mcap_every: args.mcap_every,
+        mcap_episodes: args.mcap_episodes,
+        progress: true,
     };
-    let learner =
-        uav_marl::train::train(&cfg, seed, &device, engine, episodes, true, Some(&out), Some(resume), on_row)?;
-    let mut env = BatchedEnv::new(&cfg, args.eval_episodes.min(256), test_seed(seed), &device, engine)?;
-    let run = evaluate(&mut env, &mut Greedy(&learner), args.eval_episodes, true)?;
-    let text = serde_json::to_string(&run.metrics)?;
-    std::fs::write(out.join("eval.json"), &text).context("writing eval.json")?;
-    println!("{text}");
+    let run = uav_marl::run::run(&options, &device)?;
+    println!("{}", serde_json::to_string(&run.metrics)?);
     Ok(())
-}
-
-/// Records `n` episodes of `policy` on the first `n` test layouts of `seed`.
-fn record_test_episodes(
-    cfg: &Config,
-    device: &burn::tensor::Device,
-    engine: Engine,
-    seed: u64,
-    n: usize,
-    policy: &mut dyn Policy,
-) -> Result<Vec<Episode>> {
-    let mut env = BatchedEnv::new(cfg, n, test_seed(seed), device, engine)?;
-    rollout::record(&mut env, policy)
-}
-
-/// Draws `episode` to `png` and to the .svg beside it.
-fn draw(png: &Path, cfg: &Config, episode: &Episode, what: &str, size: u32) -> Result<()> {
-    let p = EnvParams::from_config(cfg);
-    let heading = title(what, &p, episode);
-    render::render(png, &p, episode, &heading, size)?;
-    render::render(&png.with_extension("svg"), &p, episode, &heading, size)
 }
 
 /// What `eval --json` prints.
@@ -366,7 +278,7 @@ fn eval(args: EvalArgs) -> Result<()> {
         let info = RunInfo {
             config_toml: cfg.to_toml(),
             seed: args.run.seed,
-            policy: args.policy.name(),
+            policy: args.policy.name(&cfg),
             checkpoint: args.policy.checkpoint.as_ref().map(|d| d.display().to_string()),
         };
         mcap_log::write(path, env.params(), &eps, &info)?;
@@ -379,7 +291,7 @@ fn eval(args: EvalArgs) -> Result<()> {
         });
     }
     let report = EvalReport {
-        policy: args.policy.name(),
+        policy: args.policy.name(&cfg),
         backend: args.run.backend.name().to_string(),
         engine: format!("{engine:?}").to_lowercase(),
         envs,
@@ -437,7 +349,7 @@ fn render_cmd(args: RenderArgs) -> Result<()> {
     let learner = args.policy.learner(&cfg, &device)?;
     let mut policy = policy_of(&learner, args.policy.policy);
     let eps = record_test_episodes(&cfg, &device, engine, args.run.seed, args.episode + 1, policy.as_mut())?;
-    let what = format!("{}, test layout {} of seed {}", args.policy.name(), args.episode, args.run.seed);
+    let what = format!("{}, test layout {} of seed {}", args.policy.name(&cfg), args.episode, args.run.seed);
     draw(&args.out, &cfg, &eps[args.episode], &what, args.size)?;
     println!("wrote {} and {}", args.out.display(), args.out.with_extension("svg").display());
     Ok(())

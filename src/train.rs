@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::algo::masac::Masac;
+use crate::algo::{Learner, load_learner, new_learner};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_TERMS, info};
 pub use crate::log::metrics::LogRow;
@@ -33,7 +33,7 @@ mod acc {
 
 /// Writes a checkpoint of `learner` to `dir/checkpoint` atomically: into `checkpoint.tmp`, then
 /// swapped in, so that a killed run always leaves the last complete checkpoint.
-pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64) -> Result<()> {
+pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Result<()> {
     let tmp = dir.join("checkpoint.tmp");
     let old = dir.join("checkpoint.old");
     let target = dir.join("checkpoint");
@@ -44,7 +44,12 @@ pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     learner.save(&tmp)?;
-    let meta = serde_json::json!({ "episodes": episodes, "updates": updates });
+    let meta = serde_json::json!({
+        "algorithm": learner.algorithm().name(),
+        "episodes": counts.episodes,
+        "updates": counts.updates,
+        "transitions": counts.transitions,
+    });
     std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
     if target.exists() {
         std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
@@ -56,15 +61,31 @@ pub fn write_checkpoint(learner: &Masac, dir: &Path, episodes: u64, updates: u64
     Ok(())
 }
 
+/// How far a training has come.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counts {
+    /// Episodes finished (all environments).
+    pub episodes: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Transitions collected (all environments).
+    pub transitions: u64,
+}
+
 /// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
 /// or a fresh one at zero.
 pub struct Resume {
-    /// The restored learner (networks, targets, temperature, optimizer states).
-    pub learner: Masac,
-    /// Episodes finished when the checkpoint was written.
-    pub episodes: u64,
-    /// Gradient updates done by then.
-    pub updates: u64,
+    /// The learner (networks, targets, temperature, optimizer states).
+    pub learner: Box<dyn Learner>,
+    /// Its counts.
+    pub counts: Counts,
+}
+
+impl Resume {
+    /// A fresh learner of `cfg.algorithm` at zero.
+    pub fn fresh(cfg: &Config, device: &Device) -> Self {
+        Self { learner: new_learner(cfg, device), counts: Counts::default() }
+    }
 }
 
 /// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a run of `cfg`.
@@ -80,12 +101,24 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resu
             .as_u64()
             .with_context(|| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display()))
     };
-    let p = crate::env::EnvParams::from_config(cfg);
-    let learner = Masac::load(cfg.masac.clone(), p.n_uavs, p.obs_dim(), device, &ckpt)?;
-    Ok(Resume { learner, episodes: count("episodes")?, updates: count("updates")? })
+    let algorithm = meta["algorithm"].as_str().unwrap_or("masac");
+    if algorithm != cfg.algorithm.name() {
+        bail!(
+            "the checkpoint in {} was trained with {algorithm}, but the config names {}",
+            ckpt.display(),
+            cfg.algorithm.name()
+        );
+    }
+    let learner = load_learner(cfg, device, &ckpt, false)?;
+    let counts = Counts {
+        episodes: count("episodes")?,
+        updates: count("updates")?,
+        transitions: meta["transitions"].as_u64().unwrap_or(0),
+    };
+    Ok(Resume { learner, counts })
 }
 
-/// Trains MA-SAC on `cfg` until `episodes` episodes have finished (counting those of `resume`,
+/// Trains `cfg.algorithm` on `cfg` until `episodes` episodes have finished (counting those of `resume`,
 /// which may also hold a fresh learner at episode 0); calls `on_row` with each log row and the
 /// learner at that point and, when
 /// `checkpoints` names a folder, writes a checkpoint there every
@@ -100,10 +133,11 @@ pub fn train(
     progress: bool,
     checkpoints: Option<&Path>,
     resume: Option<Resume>,
-    mut on_row: impl FnMut(&LogRow, &Masac) -> Result<()>,
-) -> Result<Masac> {
+    mut on_row: impl FnMut(&LogRow, &dyn Learner) -> Result<()>,
+) -> Result<Box<dyn Learner>> {
     let t = &cfg.train;
-    let (first, start_updates) = resume.as_ref().map_or((0, 0), |r| (r.episodes, r.updates));
+    let counts = resume.as_ref().map_or(Counts::default(), |r| r.counts);
+    let first = counts.episodes;
     // A resumed run goes on with fresh layouts, not the ones its first part already saw.
     let env_seed = if first == 0 { seed } else { crate::env::layout::SplitMix64::keyed(&[seed, first]).next_u64() };
     let mut env = BatchedEnv::new(cfg, t.envs, env_seed, device, engine)?;
@@ -111,11 +145,13 @@ pub fn train(
     let m = env.params().n_tasks as f64;
     let mut learner = match resume {
         Some(r) => r.learner,
-        None => Masac::new(cfg.masac.clone(), n, d, device),
+        None => new_learner(cfg, device),
     };
-    // Random actions fill the buffer first (Algorithm 1, line 11), except after a resume.
-    let warmup = if first == 0 { t.warmup_transitions } else { 0 };
-    let mut buffer = ReplayBuffer::new(t.buffer_capacity, n, d, device);
+    let on_policy = learner.on_policy();
+    // Random actions fill the buffer first (Algorithm 1, line 11), except after a resume and
+    // for on-policy learners (which keep no buffer).
+    let warmup = if first == 0 && !on_policy { t.warmup_transitions } else { 0 };
+    let mut buffer = (!on_policy).then(|| ReplayBuffer::new(t.buffer_capacity, n, d, device));
     let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
     bar.set_position(first.min(episodes as u64));
     bar.set_style(
@@ -131,7 +167,7 @@ pub fn train(
     let mut totals = Tensor::<1>::zeros([acc::LEN], device);
     let mut last_row = vec![0.0f64; acc::LEN];
     let mut stats = None;
-    let (mut updates, mut steps) = (start_updates, 0usize);
+    let (mut updates, mut steps, mut transitions) = (counts.updates, 0usize, counts.transitions);
     let after = |every: usize| (first / every as u64 + 1) * every as u64;
     let mut next_row = after(t.log_every_episodes);
     let mut next_checkpoint = after(t.checkpoint_every_episodes);
@@ -139,13 +175,28 @@ pub fn train(
         return Ok(learner);
     }
     loop {
-        let actions = if buffer.len() < warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
+        let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
+        learner.set_progress(transitions);
+        let actions = if stored < warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
         let out = env.step(actions.clone());
-        buffer.push(&Batch::transition(obs, actions, &out));
-        if buffer.len() >= warmup.max(t.batch_size) {
-            for _ in 0..t.updates_per_step {
-                stats = Some(learner.update(&buffer.sample(t.batch_size)));
-                updates += 1;
+        transitions += e as u64;
+        let step = Batch::transition(obs, actions, &out);
+        match &mut buffer {
+            // On-policy: the learner collects its rollout and updates when it is complete.
+            None => {
+                if let Some(s) = learner.update_on_policy(&step, &out.done) {
+                    stats = Some(s);
+                    updates += 1;
+                }
+            }
+            Some(buffer) => {
+                buffer.push(&step);
+                if buffer.len() >= warmup.max(t.batch_size) {
+                    for _ in 0..t.updates_per_step {
+                        stats = Some(learner.update(&buffer.sample(t.batch_size)));
+                        updates += 1;
+                    }
+                }
             }
         }
         // Episode statistics, on the device.
@@ -183,11 +234,13 @@ pub fn train(
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
         // the run before anything is logged or saved, so the last checkpoint stays good.
         let read = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
+        let opt = |t: &Option<Tensor<1>>| t.as_ref().map_or(f64::NAN, read);
         let (alpha, critic_loss, actor_loss, entropy) = match &stats {
-            Some(s) => (read(&s.alpha), read(&s.critic_loss), read(&s.actor_loss), read(&s.entropy)),
+            Some(s) => (opt(&s.alpha), read(&s.critic_loss), opt(&s.actor_loss), opt(&s.entropy)),
             None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
         };
-        if stats.is_some() && !(critic_loss.is_finite() && actor_loss.is_finite()) {
+        let has_actor = stats.as_ref().is_some_and(|s| s.actor_loss.is_some());
+        if stats.is_some() && !(critic_loss.is_finite() && (actor_loss.is_finite() || !has_actor)) {
             bail!(
                 "training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}{}",
                 checkpoints.map_or(String::new(), |d| format!("; the last good checkpoint is kept in {}", d.display()))
@@ -214,12 +267,12 @@ pub fn train(
                 seconds: start.elapsed().as_secs_f64(),
             };
             bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
-            on_row(&row, &learner)?;
+            on_row(&row, learner.as_ref())?;
             last_row = now;
             next_row = after_now(next_row, t.log_every_episodes, finished);
         }
         if let (true, Some(dir)) = (checkpoint_due, checkpoints) {
-            write_checkpoint(&learner, dir, finished, updates)?;
+            write_checkpoint(learner.as_ref(), dir, Counts { episodes: finished, updates, transitions })?;
             next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, finished);
         }
         if stop {
@@ -239,7 +292,7 @@ fn after_now(mut next: u64, every: usize, finished: u64) -> u64 {
 }
 
 /// The greedy policy of a trained learner (evaluation: the most probable action).
-pub struct Greedy<'a>(pub &'a Masac);
+pub struct Greedy<'a>(pub &'a dyn Learner);
 
 impl Policy for Greedy<'_> {
     fn act(&mut self, _env: &BatchedEnv, obs: &Tensor<3>) -> Tensor<2, burn::tensor::Int> {

@@ -5,7 +5,8 @@ mod common;
 
 use burn::tensor::{Tensor, TensorData};
 use common::*;
-use uav_marl::algo::masac::{Masac, MasacConfig, sample};
+use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::nets::sample;
 use uav_marl::algo::nets::{StackedLinear, one_hot};
 use uav_marl::replay::{Batch, ReplayBuffer, bytes_per_transition};
 
@@ -117,7 +118,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     for _ in 0..60 {
         let s = learner.update(&fixed);
         last = s.critic_loss.into_scalar::<f32>();
-        assert!(last.is_finite() && s.actor_loss.into_scalar::<f32>().is_finite());
+        assert!(last.is_finite() && s.actor_loss.unwrap().into_scalar::<f32>().is_finite());
     }
     assert!(last < 0.5 * first, "critic loss went from {first} to {last}");
     let greedy = learner.act(fixed.obs, false).try_into_vec_as::<i64>().unwrap();

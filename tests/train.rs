@@ -3,6 +3,7 @@
 mod common;
 
 use common::*;
+use uav_marl::algo::Algorithm;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::eval::{evaluate, test_seed};
@@ -14,41 +15,72 @@ fn smoke() -> Config {
     Config::from_toml_str(&text, "smoke").unwrap()
 }
 
-#[test]
-fn short_masac_training_beats_random() {
+/// Trains `algo` for `episodes` on the small scenario (ndarray) and returns its evaluated
+/// completion rate and return beside the random policy's, on 500 test episodes.
+fn train_and_compare(cfg: &Config, episodes: usize) -> (f64, f64, f64, f64) {
+    let device = cpu();
+    device.seed(0);
+    let mut rows: Vec<LogRow> = Vec::new();
+    let dir = tempfile::tempdir().unwrap();
+    let learner = train(cfg, 0, &device, Engine::Fused, episodes, false, Some(dir.path()), None, |r, l| {
+        assert_eq!(l.algorithm(), cfg.algorithm);
+        rows.push(r.clone());
+        Ok(())
+    })
+    .unwrap();
+    assert!(rows.len() >= episodes / cfg.train.log_every_episodes, "a row per log interval: {}", rows.len());
+    assert!(rows.last().unwrap().episodes >= episodes as u64);
+    assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite()));
+    let meta = std::fs::read_to_string(dir.path().join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains(&format!("\"episodes\":{}", rows.last().unwrap().episodes)), "{meta}");
+    assert!(meta.contains(&format!("\"algorithm\":\"{}\"", cfg.algorithm.name())), "{meta}");
+    assert!(!dir.path().join("checkpoint.tmp").exists());
+    let mut env = batch(cfg, 100, test_seed(0), Engine::Fused);
+    let trained = evaluate(&mut env, &mut Greedy(learner.as_ref()), 500, false).unwrap().metrics;
+    let mut env = batch(cfg, 100, test_seed(0), Engine::Fused);
+    let random = evaluate(&mut env, &mut RandomPolicy, 500, false).unwrap().metrics;
+    eprintln!("{}: trained {trained:?}\nrandom: {random:?}", cfg.algorithm.name());
+    (trained.completion_rate, trained.mean_return, random.completion_rate, random.mean_return)
+}
+
+/// The small scenario with a short off-policy schedule.
+fn short(algo: Algorithm) -> Config {
     let mut cfg = smoke();
-    cfg.train.episodes = 5000;
+    cfg.algorithm = algo;
     cfg.train.envs = 32;
     cfg.train.batch_size = 256;
     cfg.train.warmup_transitions = 2000;
     cfg.train.updates_per_step = 2;
     cfg.train.buffer_capacity = 100_000;
     cfg.train.log_every_episodes = 1000;
-    cfg.masac.tau = 0.01;
-    let device = cpu();
-    device.seed(0);
-    let mut rows: Vec<LogRow> = Vec::new();
-    let dir = tempfile::tempdir().unwrap();
-    let learner = train(&cfg, 0, &device, Engine::Fused, cfg.train.episodes, false, Some(dir.path()), None, |r, _| {
-        rows.push(r.clone());
-        Ok(())
-    })
-    .unwrap();
-    assert!(rows.len() >= 5, "one log row per 1,000 episodes: {}", rows.len());
-    assert!(rows.last().unwrap().episodes >= 5000);
-    assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite() && r.alpha > 0.0));
-    let meta = std::fs::read_to_string(dir.path().join("checkpoint/meta.json")).unwrap();
-    assert!(meta.contains(&format!("\"episodes\":{}", rows.last().unwrap().episodes)), "{meta}");
-    assert!(!dir.path().join("checkpoint.tmp").exists());
-    let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);
-    let trained = evaluate(&mut env, &mut Greedy(&learner), 500, false).unwrap().metrics;
-    let mut env = batch(&cfg, 100, test_seed(0), Engine::Fused);
-    let random = evaluate(&mut env, &mut RandomPolicy, 500, false).unwrap().metrics;
-    eprintln!("trained: {trained:?}\nrandom: {random:?}");
-    assert!(
-        trained.completion_rate >= random.completion_rate + 0.1 && trained.mean_return > random.mean_return,
-        "trained {trained:?} vs random {random:?}"
-    );
+    cfg
+}
+
+/// Each algorithm's short training beats the random policy by a clear margin. One test runs
+/// them one after another: the backend's random stream is shared by a process's threads, so
+/// parallel trainings would not be reproducible.
+#[test]
+fn short_trainings_beat_random() {
+    let mut masac = short(Algorithm::Masac);
+    masac.masac.tau = 0.01;
+    let maddpg = short(Algorithm::Maddpg);
+    let mut vdn = short(Algorithm::Vdn);
+    vdn.vdn.lr = 1e-3;
+    vdn.vdn.epsilon_decay_transitions = 60_000;
+    // On-policy: many cheap updates on small rollouts (16 envs x 8 steps), no replay.
+    let mut coma = short(Algorithm::Coma);
+    coma.train.envs = 16;
+    let mut failures = Vec::new();
+    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
+        let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
+        if !(completion >= random_completion + 0.1 && ret > random_ret) {
+            failures.push(format!(
+                "{}: completion {completion} return {ret} vs random {random_completion} / {random_ret}",
+                cfg.algorithm.name()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
 }
 
 #[test]

@@ -14,14 +14,17 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::module::{Module, Param};
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
-use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::nets::{StackedMlp, one_hot};
+use super::nets::{
+    StackedMlp, descend, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
+};
+use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
 
@@ -66,19 +69,6 @@ pub struct Temperature {
     pub log_alpha: Param<Tensor<1>>,
 }
 
-/// Scalars of one update, left on the device (read them back once per logging interval).
-#[derive(Debug, Clone)]
-pub struct UpdateStats {
-    /// Sum over UAVs and twins of the mean critic loss.
-    pub critic_loss: Tensor<1>,
-    /// Sum over UAVs of the mean actor loss.
-    pub actor_loss: Tensor<1>,
-    /// Mean alpha over UAVs.
-    pub alpha: Tensor<1>,
-    /// Mean policy entropy over UAVs.
-    pub entropy: Tensor<1>,
-}
-
 /// The MA-SAC learner: networks, targets, optimizers.
 pub struct Masac {
     cfg: MasacConfig,
@@ -93,7 +83,6 @@ pub struct Masac {
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
     alpha_opt: ModuleOptimizer,
-    device: Device,
 }
 
 impl Masac {
@@ -105,10 +94,9 @@ impl Masac {
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let critic = StackedMlp::new(2 * n, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
-        let others: Vec<i64> = (0..n * n).filter(|x| x / n != x % n).map(|x| (x % n) as i64).collect();
         Self {
             n,
-            others: Tensor::from_data(TensorData::new(others.clone(), [others.len()]), device),
+            others: others_index(n, device),
             target_actor: actor.valid(),
             target_critic: critic.valid(),
             actor,
@@ -117,7 +105,6 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
-            device: device.clone(),
             cfg,
         }
     }
@@ -138,14 +125,7 @@ impl Masac {
     /// Critic input per UAV `[N, B, N D + (N - 1) 5]`: the global state and the others' one-hot
     /// actions (`actions` `[B, N]`).
     fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
-        let [b, n, d] = obs.dims();
-        let state = obs.clone().reshape([1, b, n * d]).expand([n, b, n * d]);
-        if n == 1 {
-            return state; // no other UAVs
-        }
-        let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
-        let others = onehot.select(1, self.others.clone()).reshape([b, n, (n - 1) * NUM_ACTIONS]).swap_dims(0, 1);
-        Tensor::cat(vec![state, others], 2)
+        state_and_others(obs, actions, &self.others)
     }
 
     /// One gradient update of critics, actors and temperature on `batch`, then soft target
@@ -177,41 +157,29 @@ impl Masac {
         let q_now = q_all.clone().without_autodiff();
         let q = q_all.gather(2, own2.autodiff());
         let critic_loss = (q - Tensor::cat(vec![y.clone(), y], 0)).powi_scalar(2).mean_dim(1).sum();
-        let grads = GradientsParams::from_grads(critic_loss.backward(), &self.critic);
-        let critic = std::mem::replace(&mut self.critic, self.target_critic.clone());
-        self.critic = self.critic_opt.step(self.cfg.lr, critic, grads);
+        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone());
         // Actors (eq. 13), exact expectation over own actions.
         let q_min = q_now.clone().narrow(0, 0, n).min_pair(q_now.narrow(0, n, n));
         let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
         let p = softmax(logits.clone(), 2);
         let logp = log_softmax(logits, 2);
         let actor_loss = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1).sum();
-        let grads = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        let actor = std::mem::replace(&mut self.actor, self.target_actor.clone());
-        self.actor = self.actor_opt.step(self.cfg.lr, actor, grads);
+        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_loss.clone());
         // Temperature toward the target entropy.
         let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([n]).without_autodiff(); // [N]
         if self.cfg.auto_alpha {
             let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
             let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
-            let grads = GradientsParams::from_grads(alpha_loss.backward(), &self.temperature);
-            let t = std::mem::replace(
-                &mut self.temperature,
-                Temperature { log_alpha: Param::from_tensor(Tensor::zeros([n], &self.device.clone().autodiff())) },
-            );
-            self.temperature = self.alpha_opt.step(self.cfg.lr, t, grads);
+            descend(&mut self.alpha_opt, self.cfg.lr, &mut self.temperature, alpha_loss);
         }
         // Soft target updates (eqs. 16-17).
-        let tau = self.cfg.tau;
-        let ta = std::mem::replace(&mut self.target_actor, self.actor.valid());
-        self.target_actor = ta.soft_update(&self.actor.valid(), tau);
-        let tc = std::mem::replace(&mut self.target_critic, self.critic.valid());
-        self.target_critic = tc.soft_update(&self.critic.valid(), tau);
+        soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
+        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
         UpdateStats {
             critic_loss: critic_loss.without_autodiff(),
-            actor_loss: actor_loss.without_autodiff(),
-            alpha: alpha.reshape([n]).mean(),
-            entropy: entropy.mean(),
+            actor_loss: Some(actor_loss.without_autodiff()),
+            alpha: Some(alpha.reshape([n]).mean()),
+            entropy: Some(entropy.mean()),
         }
     }
 }
@@ -223,22 +191,13 @@ impl Masac {
     /// Writes every network, target, temperature and optimizer state into `dir` (burnpack
     /// files `*.bpk`), which must exist.
     pub fn save(&self, dir: &Path) -> Result<()> {
-        let modules: [(&str, Box<dyn Fn(&Path) -> Result<(), burn::store::RecordError>>); 5] = [
-            ("actor", Box::new(|p| self.actor.valid().save_file(p))),
-            ("critic", Box::new(|p| self.critic.valid().save_file(p))),
-            ("target_actor", Box::new(|p| self.target_actor.clone().save_file(p))),
-            ("target_critic", Box::new(|p| self.target_critic.clone().save_file(p))),
-            ("temperature", Box::new(|p| self.temperature.valid().save_file(p))),
-        ];
-        for (name, save) in modules {
-            let path = dir.join(format!("{name}.bpk"));
-            save(&path).map_err(|e| anyhow::anyhow!("{e:?}")).with_context(|| format!("writing {}", path.display()))?;
-        }
+        save_part(dir, "actor", |p| self.actor.valid().save_file(p))?;
+        save_part(dir, "critic", |p| self.critic.valid().save_file(p))?;
+        save_part(dir, "target_actor", |p| self.target_actor.clone().save_file(p))?;
+        save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
+        save_part(dir, "temperature", |p| self.temperature.valid().save_file(p))?;
         for (name, opt) in OPTIMIZERS.iter().zip([&self.actor_opt, &self.critic_opt, &self.alpha_opt]) {
-            let path = dir.join(format!("{name}.bpk"));
-            opt.save(&path)
-                .map_err(|e| anyhow::anyhow!("{e:?}"))
-                .with_context(|| format!("writing {}", path.display()))?;
+            save_part(dir, name, |p| opt.save(p))?;
         }
         Ok(())
     }
@@ -269,17 +228,20 @@ impl Masac {
     }
 }
 
-/// Loads `dir/name.bpk` with `load`; a missing or unreadable file is an error naming it.
-fn load_part<T>(dir: &Path, name: &str, load: impl FnOnce(&Path) -> Result<T, burn::store::RecordError>) -> Result<T> {
-    let path = dir.join(format!("{name}.bpk"));
-    anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
-    load(&path).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
-}
+impl Learner for Masac {
+    fn algorithm(&self) -> Algorithm {
+        Algorithm::Masac
+    }
 
-/// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices
-/// (as floats), by comparing a uniform draw with the cumulative distribution.
-pub fn sample(p: Tensor<3>) -> Tensor<3> {
-    let [g, b, _] = p.dims();
-    let u = Tensor::<3>::random([g, b, 1], Distribution::Default, &p.device());
-    p.cumsum(2).lower(u).float().sum_dim(2).clamp_max((NUM_ACTIONS - 1) as f32)
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        Masac::act(self, obs, explore)
+    }
+
+    fn update(&mut self, batch: &Batch) -> UpdateStats {
+        Masac::update(self, batch)
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        Masac::save(self, dir)
+    }
 }

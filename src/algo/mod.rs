@@ -1,4 +1,129 @@
-//! Learning algorithms, one file each, on shared network pieces.
+//! Learning algorithms, one file each, on shared network pieces, behind one [`Learner`]
+//! interface that the training loop, checkpoints and evaluation use.
 
+pub mod coma;
+pub mod maddpg;
 pub mod masac;
 pub mod nets;
+pub mod vdn;
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::tensor::{Device, Int, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::env::EnvParams;
+use crate::replay::Batch;
+
+/// Which algorithm trains (`algorithm` in the config, `--algo` on the command line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Algorithm {
+    /// MA-SAC (paper section 4.3): discrete soft actor-critic, centralized twin critics.
+    Masac,
+    /// MADDPG: deterministic actors through straight-through Gumbel-softmax, centralized critics.
+    Maddpg,
+    /// COMA: on-policy actor-critic with a counterfactual baseline.
+    Coma,
+    /// VDN: per-UAV Q networks summed into Q_tot, epsilon-greedy.
+    Vdn,
+}
+
+impl Algorithm {
+    /// Every algorithm, in the paper's Table 3 order.
+    pub const ALL: [Algorithm; 4] = [Algorithm::Masac, Algorithm::Maddpg, Algorithm::Coma, Algorithm::Vdn];
+
+    /// Lower-case name (config value, folder names, logs).
+    pub fn name(self) -> &'static str {
+        match self {
+            Algorithm::Masac => "masac",
+            Algorithm::Maddpg => "maddpg",
+            Algorithm::Coma => "coma",
+            Algorithm::Vdn => "vdn",
+        }
+    }
+
+    /// Display name, as in the paper.
+    pub fn label(self) -> &'static str {
+        match self {
+            Algorithm::Masac => "MA-SAC",
+            Algorithm::Maddpg => "MADDPG",
+            Algorithm::Coma => "COMA",
+            Algorithm::Vdn => "VDN",
+        }
+    }
+}
+
+/// Scalars of one update, left on the device (read back once per logging interval); `None`
+/// where an algorithm has no such quantity.
+#[derive(Debug, Clone)]
+pub struct UpdateStats {
+    /// Critic (or Q) loss, summed over the networks that have one.
+    pub critic_loss: Tensor<1>,
+    /// Actor loss, summed over UAVs.
+    pub actor_loss: Option<Tensor<1>>,
+    /// Mean entropy temperature (MA-SAC) or exploration rate epsilon (VDN).
+    pub alpha: Option<Tensor<1>>,
+    /// Mean policy entropy, nats.
+    pub entropy: Option<Tensor<1>>,
+}
+
+/// What the training loop, checkpoints and evaluation need from an algorithm.
+pub trait Learner {
+    /// Which algorithm this is.
+    fn algorithm(&self) -> Algorithm;
+
+    /// Actions `[E, N]` for observations `[E, N, D]`: exploring when `explore`, else greedy
+    /// (evaluation).
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int>;
+
+    /// Whether the learner trains on its own fresh rollouts ([`Learner::update_on_policy`])
+    /// instead of replay samples ([`Learner::update`]).
+    fn on_policy(&self) -> bool {
+        false
+    }
+
+    /// On-policy learners: takes the freshest lockstep step of every environment (`done` `[E]`
+    /// marks the environments whose episode ended in it and that reset) and updates once its
+    /// rollout is complete; `None` while it collects.
+    fn update_on_policy(&mut self, _step: &Batch, _done: &Tensor<1>) -> Option<UpdateStats> {
+        None
+    }
+
+    /// Tells the learner how many transitions have been collected (exploration schedules).
+    fn set_progress(&mut self, _transitions: u64) {}
+
+    /// One gradient update on `batch` (replay samples); nothing is read back to the host.
+    fn update(&mut self, batch: &Batch) -> UpdateStats;
+
+    /// Writes every network, target and optimizer state into `dir` (which must exist).
+    fn save(&self, dir: &Path) -> Result<()>;
+}
+
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`.
+pub fn new_learner(cfg: &Config, device: &Device) -> Box<dyn Learner> {
+    let p = EnvParams::from_config(cfg);
+    let (n, d) = (p.n_uavs, p.obs_dim());
+    match cfg.algorithm {
+        Algorithm::Masac => Box::new(masac::Masac::new(cfg.masac.clone(), n, d, device)),
+        Algorithm::Maddpg => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, device)),
+        Algorithm::Coma => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, device)),
+        Algorithm::Vdn => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, device)),
+    }
+}
+
+/// Restores a learner of `cfg.algorithm` from `dir` with its optimizer states (to resume
+/// training), or only what acting needs when `policy_only` (evaluation).
+pub fn load_learner(cfg: &Config, device: &Device, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+    let p = EnvParams::from_config(cfg);
+    let (n, d) = (p.n_uavs, p.obs_dim());
+    Ok(match (cfg.algorithm, policy_only) {
+        (Algorithm::Masac, false) => Box::new(masac::Masac::load(cfg.masac.clone(), n, d, device, dir)?),
+        (Algorithm::Masac, true) => Box::new(masac::Masac::load_policy(cfg.masac.clone(), n, d, device, dir)?),
+        (Algorithm::Maddpg, po) => Box::new(maddpg::Maddpg::load(cfg.maddpg.clone(), n, d, device, dir, po)?),
+        (Algorithm::Coma, po) => Box::new(coma::Coma::load(cfg.coma.clone(), n, d, device, dir, po)?),
+        (Algorithm::Vdn, po) => Box::new(vdn::Vdn::load(cfg.vdn.clone(), n, d, device, dir, po)?),
+    })
+}

@@ -1,10 +1,17 @@
 //! Network pieces shared by the algorithms: per-agent layers stacked along a leading group axis
 //! so that one batched matmul serves every agent (and every twin critic), and the soft update.
 
+use std::path::Path;
+
+use anyhow::{Context, Result};
 use burn::module::{Module, Param};
 use burn::nn::Initializer;
-use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::store::RecordError;
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+
+use crate::env::NUM_ACTIONS;
 
 /// G independent linear layers applied as one batched matmul.
 ///
@@ -81,4 +88,71 @@ pub fn one_hot<const D: usize>(index: Tensor<D>, classes: usize) -> Tensor<D> {
     let mut full = dims;
     full[D - 1] = classes;
     index.expand(full).equal(ids.expand(full)).float()
+}
+
+/// `[N (N - 1)]` indices of the other UAVs of each UAV: `j` for each `i`, `j != i`.
+pub fn others_index(n: usize, device: &Device) -> Tensor<1, Int> {
+    let others: Vec<i64> = (0..n * n).filter(|x| x / n != x % n).map(|x| (x % n) as i64).collect();
+    Tensor::from_data(TensorData::new(others.clone(), [others.len()]), device)
+}
+
+/// Per-UAV input of a centralized critic `[N, B, N D + (N - 1) 5]`: the global state (all
+/// observations `obs` `[B, N, D]`) and the other UAVs' one-hot actions (`actions` `[B, N]`,
+/// `others` from [`others_index`]).
+pub fn state_and_others(obs: &Tensor<3>, actions: Tensor<2>, others: &Tensor<1, Int>) -> Tensor<3> {
+    let [b, n, d] = obs.dims();
+    let state = obs.clone().reshape([1, b, n * d]).expand([n, b, n * d]);
+    if n == 1 {
+        return state; // no other UAVs
+    }
+    let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
+    let others = onehot.select(1, others.clone()).reshape([b, n, (n - 1) * NUM_ACTIONS]).swap_dims(0, 1);
+    Tensor::cat(vec![state, others], 2)
+}
+
+/// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices
+/// (as floats), by comparing a uniform draw with the cumulative distribution.
+pub fn sample(p: Tensor<3>) -> Tensor<3> {
+    let [g, b, _] = p.dims();
+    let u = Tensor::<3>::random([g, b, 1], Distribution::Default, &p.device());
+    p.cumsum(2).lower(u).float().sum_dim(2).clamp_max((NUM_ACTIONS - 1) as f32)
+}
+
+/// Straight-through Gumbel-softmax of `logits` `[G, B, K]` at temperature `t`: the forward
+/// value is the one-hot of `argmax(logits + g)` (g standard Gumbel noise), the gradient that of
+/// `softmax((logits + g) / t)`.
+pub fn gumbel_softmax_st(logits: Tensor<3>, t: f32) -> Tensor<3> {
+    let u = Tensor::<3>::random(logits.dims(), Distribution::Uniform(1e-6, 1.0 - 1e-6), &logits.device());
+    let g = u.log().neg().log().neg();
+    let soft = softmax((logits + g) / t, 2);
+    let classes = soft.dims()[2];
+    let hard = one_hot(soft.clone().detach().argmax(2).float(), classes);
+    hard - soft.clone().detach() + soft
+}
+
+/// Saves one part of a checkpoint as `dir/name.bpk` with `save`; an error names the file.
+pub fn save_part(dir: &Path, name: &str, save: impl FnOnce(&Path) -> Result<(), RecordError>) -> Result<()> {
+    let path = dir.join(format!("{name}.bpk"));
+    save(&path).map_err(|e| anyhow::anyhow!("{e:?}")).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Loads `dir/name.bpk` with `load`; a missing or unreadable file is an error naming it.
+pub fn load_part<T>(dir: &Path, name: &str, load: impl FnOnce(&Path) -> Result<T, RecordError>) -> Result<T> {
+    let path = dir.join(format!("{name}.bpk"));
+    anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
+    load(&path).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
+}
+
+/// One optimizer step of `module` down the gradient of `loss` (in place).
+pub fn descend<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, loss: Tensor<1>) {
+    let grads = GradientsParams::from_grads(loss.backward(), module);
+    let placeholder = module.clone();
+    let current = std::mem::replace(module, placeholder);
+    *module = opt.step(lr, current, grads);
+}
+
+/// Moves `target` toward `online` by `tau` (paper eqs. 16-17), in place.
+pub fn soft_update_toward(target: &mut StackedMlp, online: &StackedMlp, tau: f32) {
+    let current = std::mem::replace(target, online.valid());
+    *target = current.soft_update(&online.valid(), tau);
 }

@@ -1,0 +1,251 @@
+//! COMA (Foerster et al. 2018), the paper's Table 3 baseline: on-policy actor-critic with one
+//! centralized critic shared by the UAVs (told apart by a one-hot UAV id) that sees the global
+//! state and the other UAVs' actions and outputs a value per own action, and the counterfactual
+//! baseline.
+//!
+//! Each update uses the last `rollout_steps` lockstep steps of all E environments, collected by
+//! the current policies (no replay):
+//! - critic target: the TD(lambda) return `G_t = r_t + gamma (1 - term_t) [(1 - lambda c_t) V_{t+1}
+//!   + lambda c_t G_{t+1}]` with `V_{t+1} = sum_a pi_i(a|o'_i) Q'(X', a'_-i, a, i)` (`a'_-i` drawn
+//!   from the current policies, `Q'` a soft-updated target critic), `c_t = 0` where an episode
+//!   ended (the environment reset) and at the rollout's end;
+//! - advantage: `A_i = Q(X, a_-i, a_i, i) - sum_a pi_i(a|o_i) Q(X, a_-i, a, i)`, scaled per UAV by
+//!   its root mean square over the rollout;
+//! - actor loss: `-log pi_i(a_i|o_i) A_i - c H(pi_i)`, with an entropy bonus c.
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::nets::{
+    StackedMlp, descend, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
+};
+use super::{Algorithm, Learner, UpdateStats};
+use crate::env::NUM_ACTIONS;
+use crate::replay::Batch;
+
+/// COMA hyper-parameters. The paper gives none for its baselines; the defaults follow EPyMARL's
+/// COMA (lr 5e-4, entropy bonus 0.01, target updates) with Table 2's width and discount.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ComaConfig {
+    /// Adam learning rate of the actors.
+    pub lr_actor: f64,
+    /// Adam learning rate of the critic.
+    pub lr_critic: f64,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Soft update ratio of the target critic.
+    pub tau: f32,
+    /// Hidden units per layer (two hidden layers).
+    pub hidden: usize,
+    /// Weight of the entropy bonus.
+    pub entropy_coef: f32,
+    /// Lambda of the critic's TD(lambda) targets.
+    pub td_lambda: f32,
+    /// Lockstep steps per rollout (one update per rollout of E x this many transitions).
+    pub rollout_steps: usize,
+}
+
+impl Default for ComaConfig {
+    fn default() -> Self {
+        Self {
+            lr_actor: 5e-4,
+            lr_critic: 5e-4,
+            gamma: 0.99,
+            tau: 0.01,
+            hidden: 128,
+            entropy_coef: 0.01,
+            td_lambda: 0.8,
+            rollout_steps: 8,
+        }
+    }
+}
+
+/// The COMA learner.
+pub struct Coma {
+    cfg: ComaConfig,
+    n: usize,
+    others: Tensor<1, Int>,
+    /// `[N, 1, N]` one-hot UAV ids, appended to the critic input.
+    ids: Tensor<3>,
+    actor: StackedMlp,
+    critic: StackedMlp,
+    target_critic: StackedMlp,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    /// The rollout so far: each lockstep step and its `done` flags `[E]`.
+    rollout: Vec<(Batch, Tensor<1>)>,
+}
+
+/// The counterfactual advantage `Q(a_i) - sum_a pi(a) Q(a)` from per-action values `q`
+/// `[N, B, 5]`, the policies `probs` `[N, B, 5]` and the taken actions `[N, B, 1]`: `[N, B, 1]`.
+pub fn counterfactual_advantage(q: Tensor<3>, probs: Tensor<3>, taken: Tensor<3, Int>) -> Tensor<3> {
+    let baseline = (probs * q.clone()).sum_dim(2);
+    q.gather(2, taken) - baseline
+}
+
+impl Coma {
+    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
+    pub fn new(cfg: ComaConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+        let ad = device.clone().autodiff();
+        let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS + n;
+        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::new(1, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
+        let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
+        Self {
+            n,
+            others: others_index(n, device),
+            ids: Tensor::from_data(TensorData::new(eye, [n, 1, n]), device),
+            target_critic: critic.valid(),
+            actor,
+            critic,
+            actor_opt: AdamConfig::new().init(),
+            critic_opt: AdamConfig::new().init(),
+            rollout: Vec::new(),
+            cfg,
+        }
+    }
+
+    /// Restores a learner saved by [`Learner::save`] (actors only when `policy_only`).
+    pub fn load(
+        cfg: ComaConfig,
+        n: usize,
+        obs_dim: usize,
+        device: &Device,
+        dir: &Path,
+        policy_only: bool,
+    ) -> Result<Self> {
+        let mut m = Self::new(cfg, n, obs_dim, device);
+        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        if !policy_only {
+            m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
+            m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
+            m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
+            m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+        }
+        Ok(m)
+    }
+
+    /// Critic input `[N, B, N D + (N - 1) 5 + N]`: state, the others' actions, the UAV id.
+    fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
+        let [b, n, _] = obs.dims();
+        let x = state_and_others(obs, actions, &self.others);
+        Tensor::cat(vec![x, self.ids.clone().expand([n, b, n])], 2)
+    }
+
+    /// The shared critic over the UAV axis: `[N, B, in]` -> `[N, B, 5]`.
+    fn values(critic: &StackedMlp, x: Tensor<3>) -> Tensor<3> {
+        let [n, b, d] = x.dims();
+        critic.forward(x.reshape([1, n * b, d])).reshape([n, b, NUM_ACTIONS])
+    }
+}
+
+impl Coma {
+    /// One update of critic and actors on a rollout of T lockstep steps (each `[E]` wide).
+    fn update_rollout(&mut self, rollout: &[(Batch, Tensor<1>)]) -> UpdateStats {
+        let n = self.n;
+        let steps = rollout.len();
+        let [e, _, _] = rollout[0].0.obs.dims();
+        let cat3 = |f: fn(&Batch) -> Tensor<3>| Tensor::cat(rollout.iter().map(|(b, _)| f(b)).collect(), 0);
+        let cat2 = |f: fn(&Batch) -> Tensor<2>| Tensor::cat(rollout.iter().map(|(b, _)| f(b)).collect(), 0);
+        let (obs, next_obs) = (cat3(|b| b.obs.clone()), cat3(|b| b.next_obs.clone())); // [T E, N, D]
+        let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
+        // Values of the next states under the current policies, all steps at once.
+        let next_p = softmax(self.actor.valid().forward(next_obs.clone().swap_dims(0, 1)), 2);
+        let next_a = sample(next_p.clone()).squeeze_dim::<2>(2).swap_dims(0, 1); // [T E, N]
+        let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, next_a));
+        let next_v = (next_p * next_q).sum_dim(2).reshape([n, steps, e]);
+        let reward = reward.swap_dims(0, 1).reshape([n, steps, e]);
+        // TD(lambda) returns, backwards through the rollout.
+        let (gamma, lambda) = (self.cfg.gamma, self.cfg.td_lambda);
+        let mut g: Option<Tensor<2>> = None;
+        let mut returns = Vec::with_capacity(steps);
+        for t in (0..steps).rev() {
+            let (batch, done) = &rollout[t];
+            let at = |x: &Tensor<3>| x.clone().narrow(1, t, 1).reshape([n, e]);
+            let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, e]);
+            let v = at(&next_v);
+            let follow = match g {
+                Some(next_g) => {
+                    let cont = (done.clone().neg() + 1.0).reshape([1, e]) * lambda;
+                    v.clone() * (cont.clone().neg() + 1.0) + next_g * cont
+                }
+                None => v,
+            };
+            let ret = at(&reward) + follow * not_term * gamma;
+            returns.push(ret.clone());
+            g = Some(ret);
+        }
+        returns.reverse();
+        let y = Tensor::stack::<3>(returns, 1).reshape([n, steps * e, 1]);
+        let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
+        let x = self.critic_input(&obs, actions);
+        let q_all = Self::values(&self.critic, x.autodiff());
+        let q_now = q_all.clone().without_autodiff();
+        let critic_loss = (q_all.gather(2, own.clone().autodiff()) - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
+        descend(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, critic_loss.clone());
+        // Actors: counterfactual advantages (constants) weight the log-probabilities.
+        let logits = self.actor.forward(obs.swap_dims(0, 1).autodiff());
+        let p = softmax(logits.clone(), 2);
+        let logp = log_softmax(logits, 2);
+        let adv = counterfactual_advantage(q_now, p.clone().without_autodiff(), own.clone()); // [N, T E, 1]
+        // Scaled per UAV by the rollout's spread, so that the step size does not follow the
+        // reward scale.
+        let adv = adv.clone() / (adv.powi_scalar(2).mean_dim(1).sqrt() + 1e-6);
+        let entropy = (p * logp.clone()).sum_dim(2).neg().mean_dim(1).reshape([n]); // [N]
+        let pg = (logp.gather(2, own.autodiff()) * adv.autodiff()).mean_dim(1).sum().neg();
+        let actor_loss = pg - entropy.clone().sum() * self.cfg.entropy_coef;
+        descend(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_loss.clone());
+        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        UpdateStats {
+            critic_loss: critic_loss.without_autodiff(),
+            actor_loss: Some(actor_loss.without_autodiff()),
+            alpha: None,
+            entropy: Some(entropy.without_autodiff().mean()),
+        }
+    }
+}
+
+impl Learner for Coma {
+    fn algorithm(&self) -> Algorithm {
+        Algorithm::Coma
+    }
+
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        let p = softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2);
+        let a = if explore { sample(p) } else { p.argmax(2).float() };
+        a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+    }
+
+    fn on_policy(&self) -> bool {
+        true
+    }
+
+    /// One step as a rollout of length one.
+    fn update(&mut self, batch: &Batch) -> UpdateStats {
+        self.update_rollout(&[(batch.clone(), batch.terminated.clone())])
+    }
+
+    fn update_on_policy(&mut self, step: &Batch, done: &Tensor<1>) -> Option<UpdateStats> {
+        self.rollout.push((step.clone(), done.clone()));
+        if self.rollout.len() < self.cfg.rollout_steps.max(1) {
+            return None;
+        }
+        let rollout = std::mem::take(&mut self.rollout);
+        Some(self.update_rollout(&rollout))
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_part(dir, "actor", |p| self.actor.valid().save_file(p))?;
+        save_part(dir, "critic", |p| self.critic.valid().save_file(p))?;
+        save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
+        save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
+        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))
+    }
+}

@@ -1,0 +1,181 @@
+//! MADDPG (Lowe et al. 2017) for discrete actions, the paper's main baseline: per-UAV actors
+//! whose one-hot actions come from a straight-through Gumbel-softmax, per-UAV centralized critics
+//! `Q_i(X, a_1..a_N)` on the global state and the joint action, target networks with soft
+//! updates, the shared replay buffer.
+//!
+//! - target: `y_i = r_i + gamma (1 - term) Q'_i(X', a'_1..a'_N)`, `a'_j` a Gumbel-softmax sample
+//!   of target actor j;
+//! - critic loss: `(Q_i(X, a) - y_i)^2`;
+//! - actor loss: `-Q_i(X, a_1..g_i..a_N) + c mean(logits_i^2)`, with `g_i` UAV i's
+//!   straight-through Gumbel-softmax action and the others' actions from the batch (as in the
+//!   original MADDPG), c the logit regularizer of the reference implementation.
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::nets::{StackedMlp, descend, gumbel_softmax_st, load_part, one_hot, sample, save_part, soft_update_toward};
+use super::{Algorithm, Learner, UpdateStats};
+use crate::env::NUM_ACTIONS;
+use crate::replay::Batch;
+
+/// MADDPG hyper-parameters. The paper gives none for its baselines; the defaults take Table 2's
+/// learning rate, discount and width (as the paper compares at equal settings) and the
+/// reference implementation's tau 0.01, Gumbel temperature 1 and logit regularizer 1e-3.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MaddpgConfig {
+    /// Adam learning rate of actors and critics.
+    pub lr: f64,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Soft target update ratio.
+    pub tau: f32,
+    /// Hidden units per layer (two hidden layers).
+    pub hidden: usize,
+    /// Temperature of the Gumbel-softmax relaxation.
+    pub gumbel_temperature: f32,
+    /// Weight of the squared-logit regularizer of the actor loss.
+    pub logit_reg: f32,
+}
+
+impl Default for MaddpgConfig {
+    fn default() -> Self {
+        Self { lr: 1e-3, gamma: 0.99, tau: 0.01, hidden: 128, gumbel_temperature: 1.0, logit_reg: 1e-3 }
+    }
+}
+
+/// The MADDPG learner.
+pub struct Maddpg {
+    cfg: MaddpgConfig,
+    n: usize,
+    /// `[N, 1, N, 1]` 1 where the joint-action slot is the critic's own UAV.
+    own_slot: Tensor<4>,
+    actor: StackedMlp,
+    critic: StackedMlp,
+    target_actor: StackedMlp,
+    target_critic: StackedMlp,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+}
+
+impl Maddpg {
+    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
+    pub fn new(cfg: MaddpgConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+        let ad = device.clone().autodiff();
+        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::new(n, n * obs_dim + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
+        let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
+        Self {
+            n,
+            own_slot: Tensor::from_data(TensorData::new(eye, [n, 1, n, 1]), device),
+            target_actor: actor.valid(),
+            target_critic: critic.valid(),
+            actor,
+            critic,
+            actor_opt: AdamConfig::new().init(),
+            critic_opt: AdamConfig::new().init(),
+            cfg,
+        }
+    }
+
+    /// Restores a learner saved by [`Learner::save`] (actors only when `policy_only`).
+    pub fn load(
+        cfg: MaddpgConfig,
+        n: usize,
+        obs_dim: usize,
+        device: &Device,
+        dir: &Path,
+        policy_only: bool,
+    ) -> Result<Self> {
+        let mut m = Self::new(cfg, n, obs_dim, device);
+        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        if !policy_only {
+            m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
+            m.target_actor = load_part(dir, "target_actor", |p| m.target_actor.try_load_file(p))?;
+            m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
+            m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
+            m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+        }
+        Ok(m)
+    }
+
+    /// Critic input `[N, B, N D + N 5]`: the global state (observations `[B, N, D]`) and each
+    /// critic's joint one-hot action `[N, B, N 5]`.
+    fn critic_input(obs: Tensor<3>, joint: Tensor<3>) -> Tensor<3> {
+        let [b, n, d] = obs.dims();
+        Tensor::cat(vec![obs.reshape([1, b, n * d]).expand([n, b, n * d]), joint], 2)
+    }
+
+    /// The same joint action `[B, N, 5]` for every critic: `[N, B, N 5]`.
+    fn shared(joint: Tensor<3>) -> Tensor<3> {
+        let [b, n, _] = joint.dims();
+        joint.reshape([1, b, n * NUM_ACTIONS]).expand([n, b, n * NUM_ACTIONS])
+    }
+}
+
+impl Learner for Maddpg {
+    fn algorithm(&self) -> Algorithm {
+        Algorithm::Maddpg
+    }
+
+    /// Exploration samples the actor's softmax (the Gumbel-max trick's forward value); greedy
+    /// takes its argmax.
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        let logits = self.actor.valid().forward(obs.swap_dims(0, 1)); // [N, E, 5]
+        let a = if explore { sample(softmax(logits, 2)) } else { logits.argmax(2).float() };
+        a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+    }
+
+    fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let (n, t) = (self.n, self.cfg.gumbel_temperature);
+        let [b, _, _] = batch.obs.dims();
+        // Target: joint action of the target actors.
+        let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
+        let next_joint = gumbel_softmax_st(next_logits, t).swap_dims(0, 1); // [B, N, 5]
+        let next_x = Self::critic_input(batch.next_obs.clone(), Self::shared(next_joint));
+        let next_q = self.target_critic.forward(next_x); // [N, B, 1]
+        let reward = batch.reward.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2);
+        let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
+        let y = reward + next_q * not_term * self.cfg.gamma;
+        // Critics on the stored joint action.
+        let joint = one_hot(batch.actions.clone().unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
+        let q = self.critic.forward(Self::critic_input(batch.obs.clone(), Self::shared(joint.clone())).autodiff());
+        let critic_loss = (q - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
+        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone());
+        // Actors: UAV i's slot of the joint action replaced by its differentiable action.
+        let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff()); // [N, B, 5]
+        let own = gumbel_softmax_st(logits.clone(), t).reshape([n, b, 1, NUM_ACTIONS]);
+        let mask = self.own_slot.clone().autodiff();
+        let stored = joint.autodiff().reshape([1, b, n, NUM_ACTIONS]);
+        let mixed = stored * (mask.clone().neg() + 1.0) + own * mask; // [N(critic), B, N(slot), 5]
+        let x = Self::critic_input(batch.obs.clone().autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
+        let q_pi = self.critic.forward(x); // [N, B, 1]
+        let reg = logits.powi_scalar(2).mean_dim(2).mean_dim(1).sum() * self.cfg.logit_reg;
+        let actor_loss = q_pi.mean_dim(1).sum().neg() + reg;
+        // Only the actors step: the critic's gradients from this loss are dropped.
+        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_loss.clone());
+        soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
+        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        UpdateStats {
+            critic_loss: critic_loss.without_autodiff(),
+            actor_loss: Some(actor_loss.without_autodiff()),
+            alpha: None,
+            entropy: None,
+        }
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_part(dir, "actor", |p| self.actor.valid().save_file(p))?;
+        save_part(dir, "critic", |p| self.critic.valid().save_file(p))?;
+        save_part(dir, "target_actor", |p| self.target_actor.clone().save_file(p))?;
+        save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
+        save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
+        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))
+    }
+}

@@ -1,0 +1,157 @@
+//! VDN (Sunehag et al. 2018), the paper's Table 3 baseline: per-UAV Q networks `Q_i(o_i, .)`,
+//! the team value `Q_tot = sum_i Q_i(o_i, a_i)`, trained on the team reward (the sum of the UAVs'
+//! rewards) with double-Q targets from target networks, epsilon-greedy exploration on a linear
+//! schedule, the shared replay buffer.
+//!
+//! - target: `y = sum_i r_i + gamma (1 - term) sum_i Q'_i(o'_i, argmax_a Q_i(o'_i, a))`;
+//! - loss: `(Q_tot - y)^2`, averaged over the batch;
+//! - soft target updates with tau.
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::module::Module;
+use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::tensor::{Device, Distribution, Int, Tensor};
+use serde::{Deserialize, Serialize};
+
+use super::nets::{StackedMlp, descend, load_part, save_part, soft_update_toward};
+use super::{Algorithm, Learner, UpdateStats};
+use crate::env::NUM_ACTIONS;
+use crate::replay::Batch;
+
+/// VDN hyper-parameters. The paper gives none for its baselines; the defaults follow
+/// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05), with Table 2's width and discount and a soft
+/// target update instead of EPyMARL's hard one every 200 episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VdnConfig {
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Soft target update ratio.
+    pub tau: f32,
+    /// Hidden units per layer (two hidden layers).
+    pub hidden: usize,
+    /// Exploration rate at the start.
+    pub epsilon_start: f32,
+    /// Exploration rate after the schedule.
+    pub epsilon_end: f32,
+    /// Transitions over which epsilon falls linearly from start to end.
+    pub epsilon_decay_transitions: u64,
+}
+
+impl Default for VdnConfig {
+    fn default() -> Self {
+        Self {
+            lr: 5e-4,
+            gamma: 0.99,
+            tau: 0.005,
+            hidden: 128,
+            epsilon_start: 1.0,
+            epsilon_end: 0.05,
+            epsilon_decay_transitions: 500_000,
+        }
+    }
+}
+
+/// The VDN learner.
+pub struct Vdn {
+    cfg: VdnConfig,
+    q: StackedMlp,
+    target_q: StackedMlp,
+    opt: ModuleOptimizer,
+    epsilon: f32,
+}
+
+impl Vdn {
+    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
+    pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+        let q = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &device.clone().autodiff());
+        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: AdamConfig::new().init(), cfg }
+    }
+
+    /// Restores a learner saved by [`Learner::save`] (Q networks only when `policy_only`).
+    pub fn load(
+        cfg: VdnConfig,
+        n: usize,
+        obs_dim: usize,
+        device: &Device,
+        dir: &Path,
+        policy_only: bool,
+    ) -> Result<Self> {
+        let mut m = Self::new(cfg, n, obs_dim, device);
+        m.q = load_part(dir, "q", |p| m.q.try_load_file(p))?;
+        if !policy_only {
+            m.target_q = load_part(dir, "target_q", |p| m.target_q.try_load_file(p))?;
+            m.opt = load_part(dir, "q_opt", |p| m.opt.load(p))?;
+        }
+        Ok(m)
+    }
+
+    /// The exploration rate after `transitions` collected transitions.
+    pub fn epsilon_at(cfg: &VdnConfig, transitions: u64) -> f32 {
+        let f = (transitions as f64 / cfg.epsilon_decay_transitions.max(1) as f64).min(1.0) as f32;
+        cfg.epsilon_start + (cfg.epsilon_end - cfg.epsilon_start) * f
+    }
+}
+
+/// `Q_tot = sum_i Q_i(o_i, a_i)` from per-UAV values `q` `[N, B, 5]` and actions `[N, B, 1]`:
+/// `[B]`.
+pub fn q_total(q: Tensor<3>, actions: Tensor<3, Int>) -> Tensor<1> {
+    let [_, b, _] = q.dims();
+    q.gather(2, actions).sum_dim(0).reshape([b])
+}
+
+impl Learner for Vdn {
+    fn algorithm(&self) -> Algorithm {
+        Algorithm::Vdn
+    }
+
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        let [e, n, _] = obs.dims();
+        let greedy = self.q.valid().forward(obs.swap_dims(0, 1)).argmax(2).reshape([n, e]).swap_dims(0, 1).float();
+        if !explore {
+            return greedy.int();
+        }
+        let device = greedy.device();
+        let random = Tensor::<2>::random([e, n], Distribution::Uniform(0.0, NUM_ACTIONS as f64), &device)
+            .floor()
+            .clamp_max((NUM_ACTIONS - 1) as f32);
+        let explore_mask = Tensor::<2>::random([e, n], Distribution::Default, &device).lower_elem(self.epsilon);
+        greedy.mask_where(explore_mask, random).int()
+    }
+
+    fn set_progress(&mut self, transitions: u64) {
+        self.epsilon = Self::epsilon_at(&self.cfg, transitions);
+    }
+
+    fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let [b, n, _] = batch.obs.dims();
+        let next = batch.next_obs.clone().swap_dims(0, 1); // [N, B, D]
+        let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
+        let next_tot = q_total(self.target_q.forward(next), best);
+        let team_reward = batch.reward.clone().sum_dim(1).reshape([b]);
+        let not_term = batch.terminated.clone().neg() + 1.0;
+        let y = team_reward + next_tot * not_term * self.cfg.gamma;
+        let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
+        let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
+        let loss = (q_total(q, own.autodiff()) - y.autodiff()).powi_scalar(2).mean();
+        descend(&mut self.opt, self.cfg.lr, &mut self.q, loss.clone());
+        soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
+        let device = loss.device();
+        UpdateStats {
+            critic_loss: loss.without_autodiff(),
+            actor_loss: None,
+            alpha: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
+            entropy: None,
+        }
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_part(dir, "q", |p| self.q.valid().save_file(p))?;
+        save_part(dir, "target_q", |p| self.target_q.clone().save_file(p))?;
+        save_part(dir, "q_opt", |p| self.opt.save(p))
+    }
+}

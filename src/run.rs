@@ -1,0 +1,188 @@
+//! One training run folder: train (or resume), log, draw and record along the way, evaluate;
+//! what `train` does, and what `compare` does per algorithm and seed.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use burn::tensor::Device;
+
+use crate::algo::Learner;
+use crate::config::Config;
+use crate::env::{BatchedEnv, Engine, EnvParams};
+use crate::eval::{EvalRun, evaluate, test_seed};
+use crate::log::mcap::{self as mcap_log, RunInfo};
+use crate::log::metrics::LogRow;
+use crate::log::render::{self, title};
+use crate::log::rollout::{self, Episode};
+use crate::oracle::Policy;
+use crate::train::{Greedy, Resume, read_checkpoint, train};
+
+/// What one run does (see `uav-marl train --help` for each option).
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The run's config (for a resumed run: the folder's `config.toml`).
+    pub cfg: Config,
+    /// The run folder.
+    pub out: PathBuf,
+    /// Continue from the folder's last checkpoint instead of starting fresh.
+    pub resume: bool,
+    /// Episodes to reach.
+    pub episodes: usize,
+    /// Seed of the layouts, the initialization and all sampling.
+    pub seed: u64,
+    /// Environment engine.
+    pub engine: Engine,
+    /// Test episodes of the final evaluation.
+    pub eval_episodes: usize,
+    /// Episode counts at which to draw the greedy policy on the first test layout.
+    pub render_at: Vec<u64>,
+    /// Record test episodes into `rollouts/` every this many episodes.
+    pub mcap_every: Option<u64>,
+    /// Episodes per recording.
+    pub mcap_episodes: usize,
+    /// Progress bars and a line per log row on stderr.
+    pub progress: bool,
+}
+
+/// Trains (or resumes) the run of `o` on `device`, writing its folder (`config.toml`,
+/// `metrics.csv`, `reward_curve.png`, `checkpoint/`, renderings, recordings, `eval.json` and
+/// `eval_episodes.csv`), and returns the final evaluation.
+pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
+    anyhow::ensure!(o.episodes >= 1, "--episodes must be at least 1 (got {})", o.episodes);
+    anyhow::ensure!(o.mcap_every != Some(0), "--mcap-every must be at least 1");
+    anyhow::ensure!(o.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
+    anyhow::ensure!(o.eval_episodes >= 1, "--eval-episodes must be at least 1");
+    let (cfg, out, seed, engine, episodes) = (&o.cfg, o.out.as_path(), o.seed, o.engine, o.episodes);
+    let resume = match o.resume {
+        true => read_checkpoint(cfg, out, device)?,
+        false => {
+            device.seed(seed);
+            Resume::fresh(cfg, device)
+        }
+    };
+    let start = resume.counts.episodes;
+    if o.resume {
+        device.seed(seed ^ start);
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let csv_path = out.join("metrics.csv");
+    let mut csv = if o.resume {
+        eprintln!("resuming {} at episode {start} of {episodes}", out.display());
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&csv_path)
+            .with_context(|| format!("cannot append to {}", csv_path.display()))?
+    } else {
+        std::fs::write(out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
+        let mut f =
+            std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
+        writeln!(f, "{}", LogRow::CSV_HEADER)?;
+        f
+    };
+    // Renderings and recordings of the greedy policy on the first test layouts.
+    let mut render_at: Vec<u64> = o.render_at.iter().copied().filter(|&k| k >= start && k <= episodes as u64).collect();
+    render_at.sort_unstable();
+    let mut next_mcap = o.mcap_every.map(|k| (start / k + 1) * k);
+    let label = cfg.algorithm.label();
+    let snapshot = |learner: &dyn Learner, at: u64, render: bool, mcap: bool| -> Result<()> {
+        if render {
+            let eps = record_test_episodes(cfg, device, engine, seed, 1, &mut Greedy(learner))?;
+            let what = format!("{label} after {at} training episodes");
+            draw(&out.join(format!("trajectory_ep{at:06}.png")), cfg, &eps[0], &what, 800)?;
+        }
+        if mcap {
+            let dir = out.join("rollouts");
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            let eps = record_test_episodes(cfg, device, engine, seed, o.mcap_episodes, &mut Greedy(learner))?;
+            let info = RunInfo {
+                config_toml: cfg.to_toml(),
+                seed,
+                policy: cfg.algorithm.name().into(),
+                checkpoint: Some(format!("{} at episode {at}", out.display())),
+            };
+            mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(cfg), &eps, &info)?;
+        }
+        Ok(())
+    };
+    if render_at.first() == Some(&start) && start == 0 {
+        snapshot(resume.learner.as_ref(), 0, true, false)?;
+        render_at.remove(0);
+    }
+    let on_row = |row: &LogRow, learner: &dyn Learner| -> Result<()> {
+        writeln!(csv, "{}", row.csv_line())?;
+        csv.flush()?;
+        // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
+        let rows = crate::log::metrics::read_csv(&csv_path)?;
+        crate::log::reward_curve(&rows, label, &out.join("reward_curve.png"))?;
+        if o.progress {
+            eprintln!(
+                "episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
+                row.episodes,
+                row.mean_return,
+                row.completion_rate,
+                row.crash_rate,
+                row.alpha,
+                row.critic_loss,
+                row.seconds
+            );
+        }
+        let last = row.episodes >= episodes as u64;
+        let render = last || render_at.first().is_some_and(|&k| row.episodes >= k);
+        render_at.retain(|&k| k > row.episodes);
+        let mcap = match (o.mcap_every, next_mcap) {
+            (Some(every), Some(k)) if last || row.episodes >= k => {
+                next_mcap = Some((row.episodes / every + 1) * every);
+                true
+            }
+            _ => false,
+        };
+        snapshot(learner, row.episodes, render, mcap)
+    };
+    let learner = train(cfg, seed, device, engine, episodes, o.progress, Some(out), Some(resume), on_row)?;
+    let mut env = BatchedEnv::new(cfg, o.eval_episodes.min(256), test_seed(seed), device, engine)?;
+    let run = evaluate(&mut env, &mut Greedy(learner.as_ref()), o.eval_episodes, o.progress)?;
+    std::fs::write(out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
+    write_episodes(&out.join("eval_episodes.csv"), &run, EnvParams::from_config(cfg).n_tasks)?;
+    Ok(run)
+}
+
+/// Per-episode results of an evaluation as CSV: one row per test episode.
+pub fn write_episodes(path: &Path, run: &EvalRun, n_tasks: usize) -> Result<()> {
+    use crate::env::info;
+    let mut text = String::from("completion_rate,all_done,crashes,return,energy_j,steps\n");
+    for e in &run.episodes {
+        let done = e[info::COMPLETED];
+        text += &format!(
+            "{},{},{},{},{},{}\n",
+            f64::from(done) / n_tasks as f64,
+            u8::from(done as usize >= n_tasks),
+            e[info::CRASHES],
+            e[info::RETURN],
+            e[info::ENERGY],
+            e[info::STEPS]
+        );
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Records `n` episodes of `policy` on the first `n` test layouts of `seed`.
+pub fn record_test_episodes(
+    cfg: &Config,
+    device: &burn::tensor::Device,
+    engine: Engine,
+    seed: u64,
+    n: usize,
+    policy: &mut dyn Policy,
+) -> Result<Vec<Episode>> {
+    let mut env = BatchedEnv::new(cfg, n, test_seed(seed), device, engine)?;
+    rollout::record(&mut env, policy)
+}
+
+/// Draws `episode` to `png` and to the .svg beside it.
+pub fn draw(png: &Path, cfg: &Config, episode: &Episode, what: &str, size: u32) -> Result<()> {
+    let p = EnvParams::from_config(cfg);
+    let heading = title(what, &p, episode);
+    render::render(png, &p, episode, &heading, size)?;
+    render::render(&png.with_extension("svg"), &p, episode, &heading, size)
+}
