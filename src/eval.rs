@@ -1,8 +1,9 @@
 //! Test episodes and their metrics (DESIGN section 4).
 
+use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Result, ensure};
+use anyhow::{Context, Result, bail, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
@@ -118,4 +119,66 @@ pub fn evaluate(env: &mut BatchedEnv, policy: &mut dyn Policy, episodes: usize, 
         env_steps,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Column names of the per-episode CSV: the [`info`] values in their order.
+pub const EPISODES_HEADER: &str = "completed,crashes,energy_j,steps,return";
+
+/// Writes per-episode info rows (one test episode per line) as CSV.
+pub fn write_episodes(path: &Path, rows: &[[f32; NUM_INFO]]) -> Result<()> {
+    let mut text = format!("{EPISODES_HEADER}\n");
+    for r in rows {
+        let fields: Vec<String> = r.iter().map(f32::to_string).collect();
+        text += &fields.join(",");
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Reads a CSV written by [`write_episodes`].
+pub fn read_episodes(path: &Path) -> Result<Vec<[f32; NUM_INFO]>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some(EPISODES_HEADER) {
+        bail!("{} is not a per-episode evaluation file (header `{EPISODES_HEADER}`)", path.display());
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let v: Vec<f32> = l
+                .split(',')
+                .map(|x| x.trim().parse::<f32>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("{} line {}: not {NUM_INFO} numbers", path.display(), i + 2))?;
+            let row: [f32; NUM_INFO] = v
+                .try_into()
+                .map_err(|_| anyhow::anyhow!("{} line {}: not {NUM_INFO} values", path.display(), i + 2))?;
+            Ok(row)
+        })
+        .collect()
+}
+
+/// Two-sided 95% Student-t quantiles for 1..=30 degrees of freedom.
+const T95: [f64; 30] = [
+    12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131, 2.120,
+    2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042,
+];
+
+/// Mean and half-width of the 95% confidence interval of the mean (Student t over the values,
+/// e.g. one per seed); the half-width is NaN for fewer than two values.
+pub fn mean_ci95(values: &[f64]) -> (f64, f64) {
+    let n = values.len();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (mean, f64::NAN);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    let df = n - 1;
+    // Beyond the table: the large-df expansion 1.96 + 2.4 / df (within 0.002 of the exact value).
+    let t = if df <= T95.len() { T95[df - 1] } else { 1.96 + 2.4 / df as f64 };
+    (mean, t * (var / n as f64).sqrt())
 }

@@ -5,6 +5,7 @@
 
 pub mod algo;
 pub mod backend;
+pub mod compare;
 pub mod config;
 pub mod env;
 pub mod eval;

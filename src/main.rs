@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use uav_marl::algo::{Algorithm, Learner, load_learner};
 use uav_marl::backend::BackendKind;
+use uav_marl::compare::CompareOptions;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
@@ -31,6 +32,8 @@ enum Command {
     Eval(EvalArgs),
     /// Train MA-SAC (paper Algorithm 1) or a baseline, and evaluate the greedy policy on test episodes.
     Train(TrainArgs),
+    /// Train every algorithm over several seeds and write the paper's Table 3 and Fig. 3.
+    Compare(CompareArgs),
     /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
     Render(RenderArgs),
     /// Print the channels, schemas, message counts, time range and `run_config` of an MCAP file.
@@ -149,6 +152,39 @@ struct RenderArgs {
     /// Side of the picture, pixels.
     #[arg(long, default_value_t = 800)]
     size: u32,
+}
+
+#[derive(Debug, clap::Args)]
+struct CompareArgs {
+    /// Algorithms to compare.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = Algorithm::ALL)]
+    algos: Vec<Algorithm>,
+    /// Number of training seeds: seeds first-seed .. first-seed + seeds.
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// First training seed.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// Episodes per training run (default: `train.episodes` of the config, the paper's 50,000).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Output folder: `table3.md`, `table3.csv`, `fig3.png`, `results.json` (marl-eval layout)
+    /// and one run folder per algorithm and seed (`<algo>/seed_<s>`); a rerun skips finished runs
+    /// and resumes interrupted ones.
+    #[arg(long, default_value = "runs/compare")]
+    out: PathBuf,
+    /// Test episodes per algorithm and seed (and for the oracle and random rows).
+    #[arg(long, default_value_t = 500)]
+    eval_episodes: usize,
+    /// Config file (TOML); default: the embedded paper config.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Backend to run on (default: flex where built in, else ndarray).
+    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
+    backend: BackendKind,
+    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    #[arg(long, value_enum)]
+    engine: Option<Engine>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -335,6 +371,26 @@ fn eval(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+fn compare(args: CompareArgs) -> Result<()> {
+    let cfg = Config::load(args.config.as_deref())?;
+    anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1 (got {})", args.seeds);
+    anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes must be at least 1");
+    let device = args.backend.device()?;
+    let options = CompareOptions {
+        episodes: args.episodes.unwrap_or(cfg.train.episodes),
+        cfg,
+        algorithms: args.algos,
+        seeds: (args.first_seed..args.first_seed + args.seeds).collect(),
+        out: args.out.clone(),
+        eval_episodes: args.eval_episodes,
+        engine: args.engine.unwrap_or(args.backend.default_engine()),
+        progress: true,
+    };
+    uav_marl::compare::compare(&options, &device)?;
+    print!("{}", std::fs::read_to_string(args.out.join("table3.md"))?);
+    Ok(())
+}
+
 fn render_cmd(args: RenderArgs) -> Result<()> {
     let (cfg, _) = args.policy.config(&args.run)?;
     anyhow::ensure!(args.size >= 200, "--size must be at least 200 pixels (got {})", args.size);
@@ -392,6 +448,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval(args),
         Command::Train(args) => train(args),
+        Command::Compare(args) => compare(args),
         Command::Render(args) => render_cmd(args),
         Command::Inspect(args) => inspect(args),
         Command::Config => {

@@ -10,7 +10,7 @@ use burn::tensor::Device;
 use crate::algo::Learner;
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, EnvParams};
-use crate::eval::{EvalRun, evaluate, test_seed};
+use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
 use crate::log::mcap::{self as mcap_log, RunInfo};
 use crate::log::metrics::LogRow;
 use crate::log::render::{self, title};
@@ -143,27 +143,8 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
     let mut env = BatchedEnv::new(cfg, o.eval_episodes.min(256), test_seed(seed), device, engine)?;
     let run = evaluate(&mut env, &mut Greedy(learner.as_ref()), o.eval_episodes, o.progress)?;
     std::fs::write(out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
-    write_episodes(&out.join("eval_episodes.csv"), &run, EnvParams::from_config(cfg).n_tasks)?;
+    write_episodes(&out.join("eval_episodes.csv"), &run.episodes)?;
     Ok(run)
-}
-
-/// Per-episode results of an evaluation as CSV: one row per test episode.
-pub fn write_episodes(path: &Path, run: &EvalRun, n_tasks: usize) -> Result<()> {
-    use crate::env::info;
-    let mut text = String::from("completion_rate,all_done,crashes,return,energy_j,steps\n");
-    for e in &run.episodes {
-        let done = e[info::COMPLETED];
-        text += &format!(
-            "{},{},{},{},{},{}\n",
-            f64::from(done) / n_tasks as f64,
-            u8::from(done as usize >= n_tasks),
-            e[info::CRASHES],
-            e[info::RETURN],
-            e[info::ENERGY],
-            e[info::STEPS]
-        );
-    }
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// Records `n` episodes of `policy` on the first `n` test layouts of `seed`.

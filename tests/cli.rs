@@ -1,7 +1,11 @@
 //! The command line: `eval --json` prints one JSON object with the documented keys; bad input
 //! is a clear error and a failing exit status.
 
+mod common;
+
 use std::process::Command;
+
+use common::tiny_config;
 
 fn uav_marl(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_uav-marl")).args(args).output().expect("binary runs")
@@ -45,13 +49,7 @@ fn eval_table_and_errors() {
 #[test]
 fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
-    let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
-    let cfg = dir.path().join("tiny.toml");
-    std::fs::write(
-        &cfg,
-        format!("{smoke}\n[train]\nenvs = 16\nbatch_size = 64\nwarmup_transitions = 300\nbuffer_capacity = 5000\nlog_every_episodes = 100\ncheckpoint_every_episodes = 100\n"),
-    )
-    .unwrap();
+    let cfg = tiny_config(dir.path());
     let out = dir.path().join("run");
     let (cfg, out_s) = (cfg.to_str().unwrap(), out.to_str().unwrap());
     let res = uav_marl(&[
@@ -201,4 +199,38 @@ fn a_killed_recording_leaves_no_file_under_the_final_name() {
     child.wait().unwrap();
     assert!(killed, "the writer finished before it could be killed; record more episodes");
     assert!(!file.exists(), "a killed writer must not leave {}", file.display());
+}
+
+#[test]
+fn a_baseline_trains_evaluates_and_refuses_a_mismatched_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(dir.path());
+    let out = dir.path().join("vdn");
+    let (cfg, out_s) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    let res = uav_marl(&[
+        "train",
+        "--algo",
+        "vdn",
+        "--config",
+        cfg,
+        "--episodes",
+        "200",
+        "--out",
+        out_s,
+        "--eval-episodes",
+        "10",
+    ]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert!(std::fs::read_to_string(out.join("config.toml")).unwrap().contains("algorithm = \"vdn\""));
+    let res = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "10", "--json"]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert!(v["policy"].as_str().unwrap().starts_with("vdn"), "{v}");
+    let res = uav_marl(&["train", "--resume", out_s, "--algo", "masac", "--episodes", "300"]);
+    assert!(!res.status.success());
+    assert!(
+        String::from_utf8_lossy(&res.stderr).contains("does not match"),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
 }

@@ -38,6 +38,11 @@ fn bad_values_name_their_key() {
         ("[scenario]\nuavs = 40\ntasks = 40\n[task]\nmin_separation_m = 200.0", "too many tasks"),
         ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\ntasks = [[1.0, 2.0]]", "fixed_layout.tasks has 1 entries"),
         ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\nbase = [5000.0, 0.0]", "fixed_layout.base[0]"),
+        ("[maddpg]\ngumbel_temperature = 0.0", "maddpg.gumbel_temperature"),
+        ("[coma]\nrollout_steps = 0", "coma.rollout_steps"),
+        ("[coma]\ntd_lambda = 1.5", "coma.td_lambda"),
+        ("[vdn]\nepsilon_end = 2.0", "vdn.epsilon_end"),
+        ("[vdn]\nlr = -1.0", "vdn.lr"),
     ] {
         let e = err_of(toml);
         assert!(e.contains(key), "error for {toml:?} should name {key:?}, got: {e}");
@@ -55,6 +60,8 @@ fn unknown_keys_and_bad_types_are_errors() {
     assert!(e.contains("uavs"), "{e}");
     let e = err_of("[scenario]\nlayout = \"grid\"");
     assert!(e.contains("random") && e.contains("fixed"), "{e}");
+    let e = err_of("algorithm = \"ppo\"");
+    assert!(e.contains("masac") && e.contains("maddpg") && e.contains("coma") && e.contains("vdn"), "{e}");
 }
 
 #[test]

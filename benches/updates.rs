@@ -1,8 +1,9 @@
-//! MA-SAC gradient updates per second (3 UAVs, 128 units, batches of 256 and 1024 drawn from a
-//! device replay buffer), per CPU backend. `cargo bench --bench masac_update`.
+//! Gradient updates per second of every algorithm (3 UAVs, 128 units, batches drawn from a
+//! device replay buffer: MA-SAC at 256 and 1024, the baselines at 1024; COMA's update on 1024
+//! transitions), per CPU backend. `cargo bench --bench updates`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::{Algorithm, new_learner};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
 use uav_marl::env::layout::SplitMix64;
@@ -12,7 +13,7 @@ use uav_marl::replay::{Batch, ReplayBuffer};
 fn bench_update(c: &mut Criterion) {
     let cfg = Config::paper();
     let (n, e) = (cfg.scenario.uavs, 1024);
-    let mut group = c.benchmark_group("masac_update");
+    let mut group = c.benchmark_group("updates");
     group.sample_size(10);
     for kind in BackendKind::compiled().into_iter().filter(|k| k.is_cpu()) {
         let device = kind.device().expect("backend compiled in");
@@ -32,12 +33,17 @@ fn bench_update(c: &mut Criterion) {
             buffer.push(&Batch::transition(obs, a, &out));
             obs = out.obs;
         }
-        for batch in [256usize, 1024] {
-            let mut learner = Masac::new(MasacConfig::default(), n, d, &device);
-            group.throughput(Throughput::Elements(1));
-            group.bench_function(BenchmarkId::new(kind.name(), batch), |b| {
-                b.iter(|| learner.update(&buffer.sample(batch)).critic_loss.into_scalar::<f32>())
-            });
+        for algo in Algorithm::ALL {
+            let batches: &[usize] = if algo == Algorithm::Masac { &[256, 1024] } else { &[1024] };
+            for &batch in batches {
+                let mut cfg = cfg.clone();
+                cfg.algorithm = algo;
+                let mut learner = new_learner(&cfg, &device);
+                group.throughput(Throughput::Elements(1));
+                group.bench_function(BenchmarkId::new(format!("{}/{}", algo.name(), kind.name()), batch), |b| {
+                    b.iter(|| learner.update(&buffer.sample(batch)).critic_loss.into_scalar::<f32>())
+                });
+            }
         }
     }
     group.finish();

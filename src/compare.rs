@@ -1,0 +1,299 @@
+//! The paper's comparison (Table 3 and Fig. 3): every algorithm trained over several seeds with
+//! the same budget, each evaluated on held-out test episodes, with the oracle and the random
+//! policy as upper and lower references.
+//!
+//! Runs go one after another, each in its own run folder `OUT/<algorithm>/seed_<s>`; a rerun
+//! skips finished runs and resumes interrupted ones from their last checkpoint, so a long
+//! comparison can be stopped and continued. (Seeds batched into one training are the sweeps
+//! feature's.)
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
+use serde_json::{Value, json};
+
+use crate::algo::Algorithm;
+use crate::config::Config;
+use crate::env::{BatchedEnv, Engine, EnvParams, NUM_INFO, info};
+use crate::eval::{EvalMetrics, evaluate, mean_ci95, read_episodes, test_seed};
+use crate::log::metrics::{LogRow, read_csv};
+use crate::log::plot::{Panel, Series, save_panels};
+use crate::oracle::{OraclePolicy, Policy, RandomPolicy};
+use crate::run::{RunOptions, run};
+
+/// What `compare` runs.
+#[derive(Debug, Clone)]
+pub struct CompareOptions {
+    /// The base config (its `algorithm` is replaced by each of `algorithms`).
+    pub cfg: Config,
+    /// Algorithms to train.
+    pub algorithms: Vec<Algorithm>,
+    /// Training seeds (each also names its test layouts).
+    pub seeds: Vec<u64>,
+    /// Episodes per training run.
+    pub episodes: usize,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Test episodes per evaluation.
+    pub eval_episodes: usize,
+    /// Environment engine.
+    pub engine: Engine,
+    /// Progress bars and log lines.
+    pub progress: bool,
+}
+
+/// One evaluated policy for one seed.
+#[derive(Debug, Clone)]
+pub struct SeedResult {
+    /// The seed.
+    pub seed: u64,
+    /// Metrics on the test episodes.
+    pub metrics: EvalMetrics,
+    /// Per-episode info rows.
+    pub episodes: Vec<[f32; NUM_INFO]>,
+    /// Training log (empty for the references).
+    pub rows: Vec<LogRow>,
+    /// Training wall time, s (summed over resumed parts; 0 for the references).
+    pub train_seconds: f64,
+}
+
+/// A row of Table 3: one algorithm (or reference) over the seeds.
+#[derive(Debug, Clone)]
+pub struct TableRow {
+    /// Display name.
+    pub name: String,
+    /// Per-seed results.
+    pub seeds: Vec<SeedResult>,
+}
+
+impl TableRow {
+    fn stat(&self, f: impl Fn(&SeedResult) -> f64) -> (f64, f64) {
+        mean_ci95(&self.seeds.iter().map(f).collect::<Vec<_>>())
+    }
+}
+
+/// Column names of `table3.csv`.
+pub const TABLE_HEADER: &str = "algorithm,seeds,completion_rate,completion_ci95,all_done_rate,crash_rate,mean_energy_j,mean_return,return_ci95,train_seconds";
+
+/// Trains and evaluates everything `o` names and writes `table3.md`, `table3.csv`, `fig3.png`
+/// and `results.json` into `o.out`; returns the table's rows (algorithms, then oracle and random).
+pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
+    if o.algorithms.is_empty() || o.seeds.is_empty() {
+        bail!("compare needs at least one algorithm and one seed");
+    }
+    std::fs::create_dir_all(&o.out).with_context(|| format!("cannot create {}", o.out.display()))?;
+    // The base config is kept beside the runs; a rerun must use the same one.
+    let base = o.out.join("config.toml");
+    let text = o.cfg.to_toml();
+    match std::fs::read_to_string(&base) {
+        Ok(old) if old != text => bail!(
+            "{} holds a comparison with another config ({}); use another --out or the same config",
+            o.out.display(),
+            base.display()
+        ),
+        Ok(_) => {}
+        Err(_) => std::fs::write(&base, &text).with_context(|| format!("writing {}", base.display()))?,
+    }
+    let total = o.algorithms.len() * o.seeds.len();
+    let mut table = Vec::new();
+    for (a, &algo) in o.algorithms.iter().enumerate() {
+        let mut seeds = Vec::new();
+        for (s, &seed) in o.seeds.iter().enumerate() {
+            let k = a * o.seeds.len() + s + 1;
+            seeds.push(train_one(o, algo, seed, device, k, total)?);
+        }
+        table.push(TableRow { name: algo.label().to_string(), seeds });
+    }
+    for (name, policy) in [("Oracle", &mut OraclePolicy as &mut dyn Policy), ("Random", &mut RandomPolicy)] {
+        let mut seeds = Vec::new();
+        for &seed in &o.seeds {
+            device.seed(seed);
+            let mut env = BatchedEnv::new(&o.cfg, o.eval_episodes.min(256), test_seed(seed), device, o.engine)?;
+            let r = evaluate(&mut env, policy, o.eval_episodes, false)?;
+            seeds.push(SeedResult {
+                seed,
+                metrics: r.metrics,
+                episodes: r.episodes,
+                rows: Vec::new(),
+                train_seconds: 0.0,
+            });
+        }
+        table.push(TableRow { name: name.to_string(), seeds });
+    }
+    write_table(&o.out, &table, o)?;
+    write_fig3(&o.out.join("fig3.png"), &table[..o.algorithms.len()])?;
+    write_marl_eval(&o.out.join("results.json"), &table, &o.cfg)?;
+    Ok(table)
+}
+
+/// Trains (or resumes, or just reads) one algorithm and seed.
+fn train_one(
+    o: &CompareOptions,
+    algo: Algorithm,
+    seed: u64,
+    device: &Device,
+    k: usize,
+    total: usize,
+) -> Result<SeedResult> {
+    let dir = o.out.join(algo.name()).join(format!("seed_{seed}"));
+    let done_episodes = checkpoint_episodes(&dir);
+    let finished = dir.join("eval.json").is_file() && done_episodes.is_some_and(|e| e >= o.episodes as u64);
+    if o.progress {
+        let what = if finished {
+            "done, read back"
+        } else if done_episodes.is_some() {
+            "resuming"
+        } else {
+            "training"
+        };
+        eprintln!("[{k}/{total}] {} seed {seed}: {what} ({})", algo.label(), dir.display());
+    }
+    if !finished {
+        let mut cfg = o.cfg.clone();
+        cfg.algorithm = algo;
+        let resume = done_episodes.is_some();
+        let options = RunOptions {
+            cfg,
+            out: dir.clone(),
+            resume,
+            episodes: o.episodes,
+            seed,
+            engine: o.engine,
+            eval_episodes: o.eval_episodes,
+            render_at: vec![0],
+            mcap_every: None,
+            mcap_episodes: 1,
+            progress: o.progress,
+        };
+        let start = Instant::now();
+        run(&options, device)?;
+        if o.progress {
+            eprintln!("[{k}/{total}] {} seed {seed}: {:.0} s", algo.label(), start.elapsed().as_secs_f64());
+        }
+    }
+    let episodes = read_episodes(&dir.join("eval_episodes.csv"))?;
+    let rows = read_csv(&dir.join("metrics.csv"))?;
+    let n_tasks = EnvParams::from_config(&o.cfg).n_tasks;
+    Ok(SeedResult {
+        seed,
+        metrics: EvalMetrics::from_episodes(&episodes, n_tasks),
+        train_seconds: train_seconds(&rows),
+        episodes,
+        rows,
+    })
+}
+
+/// Episodes of the run folder's last checkpoint, if it has one.
+fn checkpoint_episodes(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json")).ok()?;
+    serde_json::from_str::<Value>(&text).ok()?["episodes"].as_u64()
+}
+
+/// Training wall time from a log: `seconds` restarts at each resume, so parts add up.
+pub fn train_seconds(rows: &[LogRow]) -> f64 {
+    let mut total = 0.0;
+    let mut last = 0.0;
+    for r in rows {
+        if r.seconds < last {
+            total += last;
+        }
+        last = r.seconds;
+    }
+    total + last
+}
+
+fn fmt_ci(mean: f64, half: f64, digits: usize) -> String {
+    if half.is_finite() { format!("{mean:.digits$} ± {half:.digits$}") } else { format!("{mean:.digits$}") }
+}
+
+fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()> {
+    let mut md = format!(
+        "# Table 3: {} episodes per run, seeds {:?}, {} test episodes per seed\n\n\
+         Mean over seeds; ± is the half-width of the 95% confidence interval (Student t over seeds).\n\n\
+         | algorithm | task completion rate | all tasks done | crash rate | energy (J) | return | training time (s) | seeds |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|\n",
+        o.episodes, o.seeds, o.eval_episodes
+    );
+    let mut csv = format!("{TABLE_HEADER}\n");
+    for row in table {
+        let (c, c_ci) = row.stat(|s| s.metrics.completion_rate);
+        let (d, _) = row.stat(|s| s.metrics.all_done_rate);
+        let (x, _) = row.stat(|s| s.metrics.crash_rate);
+        let (e, _) = row.stat(|s| s.metrics.mean_energy_j);
+        let (r, r_ci) = row.stat(|s| s.metrics.mean_return);
+        let (t, _) = row.stat(|s| s.train_seconds);
+        md += &format!(
+            "| {} | {} | {d:.3} | {x:.3} | {e:.4} | {} | {t:.0} | {} |\n",
+            row.name,
+            fmt_ci(c, c_ci, 4),
+            fmt_ci(r, r_ci, 1),
+            row.seeds.len()
+        );
+        csv += &format!("{},{},{c},{c_ci},{d},{x},{e},{r},{r_ci},{t}\n", row.name, row.seeds.len());
+    }
+    std::fs::write(out.join("table3.md"), md).context("writing table3.md")?;
+    std::fs::write(out.join("table3.csv"), csv).context("writing table3.csv")
+}
+
+/// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds.
+fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
+    let mut series = Vec::new();
+    for row in algos {
+        let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
+        let mut points = Vec::new();
+        let mut band = Vec::new();
+        for k in 0..len {
+            let x = row.seeds.iter().map(|s| s.rows[k].episodes as f64).sum::<f64>() / row.seeds.len() as f64;
+            let (m, h) = mean_ci95(&row.seeds.iter().map(|s| s.rows[k].mean_return).collect::<Vec<_>>());
+            points.push((x, m));
+            band.push(if h.is_finite() { (m - h, m + h) } else { (m, m) });
+        }
+        series.push(Series { label: row.name.clone(), points, band: Some(band) });
+    }
+    let panel = Panel {
+        title: "Mean episode reward (paper Fig. 3), band: 95% interval over seeds".into(),
+        x_label: "training episodes".into(),
+        y_label: "mean team reward".into(),
+        series,
+    };
+    save_panels(path, &[panel], 900, 520)
+}
+
+/// The marl-eval raw-data layout (DESIGN section 4): training rows as evaluation steps, the
+/// test episodes as `absolute_metrics`.
+fn write_marl_eval(path: &Path, table: &[TableRow], cfg: &Config) -> Result<()> {
+    let p = EnvParams::from_config(cfg);
+    let task = format!("uavs{}_tasks{}_obstacles{}", p.n_uavs, p.n_tasks, p.n_obstacles);
+    let mut algos = BTreeMap::new();
+    for row in table {
+        let mut runs = serde_json::Map::new();
+        for s in &row.seeds {
+            let mut run = serde_json::Map::new();
+            for (k, r) in s.rows.iter().enumerate() {
+                run.insert(
+                    format!("step_{k}"),
+                    json!({ "step_count": r.episodes, "return": [r.mean_return], "completion_rate": [r.completion_rate] }),
+                );
+            }
+            let col = |f: &dyn Fn(&[f32; NUM_INFO]) -> f64| s.episodes.iter().map(f).collect::<Vec<f64>>();
+            let m = p.n_tasks as f64;
+            run.insert(
+                "absolute_metrics".into(),
+                json!({
+                    "return": col(&|e| f64::from(e[info::RETURN])),
+                    "completion_rate": col(&|e| f64::from(e[info::COMPLETED]) / m),
+                    "all_done": col(&|e| f64::from(e[info::COMPLETED] as usize >= p.n_tasks)),
+                    "crash": col(&|e| f64::from(e[info::CRASHES] > 0.0)),
+                    "energy_j": col(&|e| f64::from(e[info::ENERGY])),
+                }),
+            );
+            runs.insert(format!("run_{}", s.seed), Value::Object(run));
+        }
+        algos.insert(row.name.clone(), Value::Object(runs));
+    }
+    let doc = json!({ "uav_marl": { task: algos } });
+    std::fs::write(path, serde_json::to_string(&doc)?).with_context(|| format!("writing {}", path.display()))
+}
