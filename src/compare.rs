@@ -70,7 +70,8 @@ pub struct TableRow {
 }
 
 impl TableRow {
-    fn stat(&self, f: impl Fn(&SeedResult) -> f64) -> (f64, f64) {
+    /// Mean and 95% half-width over the seeds of `f`.
+    pub fn stat(&self, f: impl Fn(&SeedResult) -> f64) -> (f64, f64) {
         mean_ci95(&self.seeds.iter().map(f).collect::<Vec<_>>())
     }
 }
@@ -174,9 +175,13 @@ fn train_one(
             eprintln!("[{k}/{total}] {} seed {seed}: {:.0} s", algo.label(), start.elapsed().as_secs_f64());
         }
     }
+    read_run(&dir, seed, EnvParams::from_config(&o.cfg).n_tasks)
+}
+
+/// Reads a finished run folder's evaluation and training log.
+pub fn read_run(dir: &Path, seed: u64, n_tasks: usize) -> Result<SeedResult> {
     let episodes = read_episodes(&dir.join("eval_episodes.csv"))?;
     let rows = read_csv(&dir.join("metrics.csv"))?;
-    let n_tasks = EnvParams::from_config(&o.cfg).n_tasks;
     Ok(SeedResult {
         seed,
         metrics: EvalMetrics::from_episodes(&episodes, n_tasks),
@@ -187,7 +192,7 @@ fn train_one(
 }
 
 /// Episodes of the run folder's last checkpoint, if it has one.
-fn checkpoint_episodes(dir: &Path) -> Option<u64> {
+pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
     let text = std::fs::read_to_string(dir.join("checkpoint/meta.json")).ok()?;
     serde_json::from_str::<Value>(&text).ok()?["episodes"].as_u64()
 }
@@ -205,7 +210,8 @@ pub fn train_seconds(rows: &[LogRow]) -> f64 {
     total + last
 }
 
-fn fmt_ci(mean: f64, half: f64, digits: usize) -> String {
+/// `mean ± half` (just the mean without a finite half-width).
+pub fn fmt_ci(mean: f64, half: f64, digits: usize) -> String {
     if half.is_finite() { format!("{mean:.digits$} ± {half:.digits$}") } else { format!("{mean:.digits$}") }
 }
 
@@ -239,7 +245,7 @@ fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()>
 }
 
 /// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds.
-fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
+pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
     let mut series = Vec::new();
     for row in algos {
         let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
@@ -264,7 +270,7 @@ fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
 
 /// The marl-eval raw-data layout (DESIGN section 4): training rows as evaluation steps, the
 /// test episodes as `absolute_metrics`.
-fn write_marl_eval(path: &Path, table: &[TableRow], cfg: &Config) -> Result<()> {
+pub fn write_marl_eval(path: &Path, table: &[TableRow], cfg: &Config) -> Result<()> {
     let p = EnvParams::from_config(cfg);
     let task = format!("uavs{}_tasks{}_obstacles{}", p.n_uavs, p.n_tasks, p.n_obstacles);
     let mut algos = BTreeMap::new();

@@ -357,6 +357,28 @@ impl Config {
         }
     }
 
+    /// This config with `key` (dotted, e.g. `masac.tau` or `algorithm`) set to `value`,
+    /// validated; an unknown key or a bad value is an error that names it.
+    pub fn with_override(&self, key: &str, value: &toml::Value) -> Result<Self> {
+        let mut doc = toml::Value::try_from(self).context("a config always serializes")?;
+        let mut parts: Vec<&str> = key.split('.').collect();
+        let last = parts.pop().filter(|l| !l.is_empty()).with_context(|| format!("empty config key '{key}'"))?;
+        let mut table = doc.as_table_mut().expect("a config is a table");
+        for part in parts {
+            table = table
+                .get_mut(part)
+                .and_then(toml::Value::as_table_mut)
+                .with_context(|| format!("unknown config section '{part}' in key '{key}'"))?;
+        }
+        if !table.contains_key(last) {
+            bail!("unknown config key '{key}'");
+        }
+        table.insert(last.to_string(), value.clone());
+        let cfg: Config = doc.try_into().with_context(|| format!("bad value {value} for config key '{key}'"))?;
+        cfg.validate().with_context(|| format!("invalid config with {key} = {value}"))?;
+        Ok(cfg)
+    }
+
     /// The config as TOML text (saved next to run artifacts).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a config always serializes")

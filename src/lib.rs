@@ -13,6 +13,7 @@ pub mod log;
 pub mod oracle;
 pub mod replay;
 pub mod run;
+pub mod sweep;
 pub mod train;
 
 /// Fused device kernels, each tested against the tensor-op reference in [`env`].

@@ -12,7 +12,7 @@ use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, EnvParams};
 use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
 use crate::log::mcap::{self as mcap_log, RunInfo};
-use crate::log::metrics::LogRow;
+use crate::log::metrics::{LogRow, read_csv};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
@@ -68,7 +68,15 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv_path = out.join("metrics.csv");
     let mut csv = if o.resume {
-        eprintln!("resuming {} at episode {start} of {episodes}", out.display());
+        if o.progress {
+            eprintln!("resuming {} at episode {start} of {episodes}", out.display());
+        }
+        // Rows logged after the checkpoint are trained again: drop them so none counts twice.
+        let kept: Vec<LogRow> = read_csv(&csv_path)?.into_iter().filter(|r| r.episodes <= start).collect();
+        let mut text = format!("{}\n", LogRow::CSV_HEADER);
+        kept.iter().for_each(|r| text += &format!("{}\n", r.csv_line()));
+        let tmp = out.join("metrics.csv.tmp");
+        std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &csv_path)).context("rewriting metrics.csv")?;
         std::fs::OpenOptions::new()
             .append(true)
             .open(&csv_path)
@@ -113,7 +121,7 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
         writeln!(csv, "{}", row.csv_line())?;
         csv.flush()?;
         // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
-        let rows = crate::log::metrics::read_csv(&csv_path)?;
+        let rows = read_csv(&csv_path)?;
         crate::log::reward_curve(&rows, label, &out.join("reward_curve.png"))?;
         if o.progress {
             eprintln!(
