@@ -64,6 +64,15 @@ fn grid_expands_into_named_points_with_their_values() {
 }
 
 #[test]
+fn the_example_sweep_expands() {
+    let m = Manifest::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sweep-example.toml").as_ref()).unwrap();
+    assert_eq!(m.points.len(), 4);
+    assert_eq!(m.seeds, [0, 1, 2]);
+    assert_eq!(m.episodes, 5000);
+    assert_eq!(m.config(&m.points[0]).unwrap().scenario.uavs, 2, "based on smoke.toml");
+}
+
+#[test]
 fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice() {
     let dir = tempfile::tempdir().unwrap();
     let file = write_sweep(
