@@ -56,8 +56,10 @@ pub struct SeedResult {
     pub episodes: Vec<[f32; NUM_INFO]>,
     /// Training log (empty for the references).
     pub rows: Vec<LogRow>,
-    /// Training wall time, s (summed over resumed parts; 0 for the references).
+    /// Training wall time, s (0 for the references).
     pub train_seconds: f64,
+    /// Tasks per episode of its scenario.
+    pub n_tasks: usize,
 }
 
 /// A row of Table 3: one algorithm (or reference) over the seeds.
@@ -120,6 +122,7 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
                 episodes: r.episodes,
                 rows: Vec::new(),
                 train_seconds: 0.0,
+                n_tasks: env.params().n_tasks,
             });
         }
         table.push(TableRow { name: name.to_string(), seeds });
@@ -141,7 +144,8 @@ fn train_one(
 ) -> Result<SeedResult> {
     let dir = o.out.join(algo.name()).join(format!("seed_{seed}"));
     let done_episodes = checkpoint_episodes(&dir);
-    let finished = dir.join("eval.json").is_file() && done_episodes.is_some_and(|e| e >= o.episodes as u64);
+    // eval_episodes.csv is the last file a run writes.
+    let finished = dir.join("eval_episodes.csv").is_file() && done_episodes.is_some_and(|e| e >= o.episodes as u64);
     if o.progress {
         let what = if finished {
             "done, read back"
@@ -188,16 +192,21 @@ pub fn read_run(dir: &Path, seed: u64, n_tasks: usize) -> Result<SeedResult> {
         train_seconds: train_seconds(&rows),
         episodes,
         rows,
+        n_tasks,
     })
 }
 
-/// Episodes of the run folder's last checkpoint, if it has one.
+/// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
+/// `checkpoint.old`, see [`crate::train::recover_checkpoint`]).
 pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json")).ok()?;
+    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
+        .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
+        .ok()?;
     serde_json::from_str::<Value>(&text).ok()?["episodes"].as_u64()
 }
 
-/// Training wall time from a log: `seconds` restarts at each resume, so parts add up.
+/// Training wall time from a log: the last row's cumulative `seconds` (logs from before resumed
+/// runs kept counting restarted at each resume: those parts are added up).
 pub fn train_seconds(rows: &[LogRow]) -> f64 {
     let mut total = 0.0;
     let mut last = 0.0;
@@ -285,13 +294,13 @@ pub fn write_marl_eval(path: &Path, table: &[TableRow], cfg: &Config) -> Result<
                 );
             }
             let col = |f: &dyn Fn(&[f32; NUM_INFO]) -> f64| s.episodes.iter().map(f).collect::<Vec<f64>>();
-            let m = p.n_tasks as f64;
+            let m = s.n_tasks as f64;
             run.insert(
                 "absolute_metrics".into(),
                 json!({
                     "return": col(&|e| f64::from(e[info::RETURN])),
                     "completion_rate": col(&|e| f64::from(e[info::COMPLETED]) / m),
-                    "all_done": col(&|e| f64::from(e[info::COMPLETED] as usize >= p.n_tasks)),
+                    "all_done": col(&|e| f64::from(e[info::COMPLETED] as usize >= s.n_tasks)),
                     "crash": col(&|e| f64::from(e[info::CRASHES] > 0.0)),
                     "energy_j": col(&|e| f64::from(e[info::ENERGY])),
                 }),

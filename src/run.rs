@@ -12,7 +12,7 @@ use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, EnvParams};
 use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
 use crate::log::mcap::{self as mcap_log, RunInfo};
-use crate::log::metrics::{LogRow, read_csv};
+use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
@@ -72,7 +72,7 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
             eprintln!("resuming {} at episode {start} of {episodes}", out.display());
         }
         // Rows logged after the checkpoint are trained again: drop them so none counts twice.
-        let kept: Vec<LogRow> = read_csv(&csv_path)?.into_iter().filter(|r| r.episodes <= start).collect();
+        let kept: Vec<LogRow> = read_csv_for_resume(&csv_path)?.into_iter().filter(|r| r.episodes <= start).collect();
         let mut text = format!("{}\n", LogRow::CSV_HEADER);
         kept.iter().for_each(|r| text += &format!("{}\n", r.csv_line()));
         let tmp = out.join("metrics.csv.tmp");
@@ -118,7 +118,8 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
         render_at.remove(0);
     }
     let on_row = |row: &LogRow, learner: &dyn Learner| -> Result<()> {
-        writeln!(csv, "{}", row.csv_line())?;
+        // One write per row, so that a kill leaves at most one torn last line.
+        csv.write_all(format!("{}\n", row.csv_line()).as_bytes())?;
         csv.flush()?;
         // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
         let rows = read_csv(&csv_path)?;

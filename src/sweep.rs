@@ -161,11 +161,19 @@ impl Manifest {
                 })
                 .collect();
         }
+        if file.grid.contains_key("train.episodes") {
+            bail!("{}: set the episodes of every run with `episodes`, not as a grid key", path.display());
+        }
         for p in &mut points {
             if p.name.is_empty() {
                 p.name = "base".into();
             }
             p.name = p.name.replace(['/', ' '], "_");
+        }
+        let mut names: Vec<&str> = points.iter().map(|p| p.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            bail!("{}: two grid points would share the folder name '{}'", path.display(), w[0]);
         }
         let m = Self {
             episodes: file.episodes.unwrap_or(base.train.episodes),
@@ -229,7 +237,9 @@ impl Manifest {
             }
             return Ok(());
         }
-        let tmp = out.join("sweep.json.tmp");
+        // Shards may start together: each writes its own temporary file and renames it (atomic),
+        // so readers see no file or a whole one, and every writer writes the same content.
+        let tmp = out.join(format!("sweep.json.{}.tmp", std::process::id()));
         std::fs::write(&tmp, serde_json::to_string_pretty(self)?)?;
         std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
     }
@@ -292,14 +302,13 @@ pub const MERGE_HEADER: &str =
 pub fn merge(out: &Path) -> Result<(Vec<TableRow>, Vec<String>)> {
     let m = Manifest::read(out)?;
     let runs = m.runs(out)?;
-    let n_tasks = EnvParams::from_config(&Config::from_toml_str(&m.base_toml, "the sweep's base config")?).n_tasks;
     let mut by_point: BTreeMap<usize, (String, Vec<SeedResult>)> = BTreeMap::new();
     let mut incomplete = Vec::new();
     for r in &runs {
         let k = m.points.iter().position(|p| p.name == r.point.name).expect("runs come from the points");
         let entry = by_point.entry(k).or_insert_with(|| (r.point.name.clone(), Vec::new()));
         match m.status(r) {
-            Status::Finished => entry.1.push(read_run(&r.dir, r.seed, n_tasks)?),
+            Status::Finished => entry.1.push(read_run(&r.dir, r.seed, EnvParams::from_config(&r.cfg).n_tasks)?),
             Status::Partial(e) => incomplete
                 .push(format!("{} seed {}: checkpoint at {e} of {} episodes", r.point.name, r.seed, m.episodes)),
             Status::New => incomplete.push(format!("{} seed {}: not started", r.point.name, r.seed)),
@@ -366,8 +375,9 @@ pub struct SlurmResources {
     pub gpus: usize,
 }
 
-/// An `sbatch` job-array script running one shard per array task, then nothing else: merge
-/// afterwards with `uav-marl sweep merge OUT`.
+/// An `sbatch` job-array script running one shard per array task (shard `SLURM_ARRAY_TASK_ID`
+/// of the fixed count `r.shards`, so that resubmitting some tasks with `--array=2,5` runs the
+/// same shares); merge afterwards with `uav-marl sweep merge OUT`.
 pub fn slurm_script(exe: &Path, sweep_file: &Path, out: &Path, backend: &str, r: &SlurmResources) -> String {
     let mut s = String::from("#!/bin/bash\n#SBATCH --job-name=uav-marl-sweep\n");
     s += &format!("#SBATCH --array=0-{}\n", r.shards.saturating_sub(1));
@@ -381,10 +391,11 @@ pub fn slurm_script(exe: &Path, sweep_file: &Path, out: &Path, backend: &str, r:
     }
     s += "set -euo pipefail\n";
     s += &format!(
-        "exec '{}' sweep '{}' --out '{}' --backend {backend} --shard \"${{SLURM_ARRAY_TASK_ID}}/${{SLURM_ARRAY_TASK_COUNT}}\"\n",
+        "exec '{}' sweep '{}' --out '{}' --backend {backend} --shard \"${{SLURM_ARRAY_TASK_ID}}/{}\"\n",
         exe.display(),
         sweep_file.display(),
-        out.display()
+        out.display(),
+        r.shards
     );
     s
 }

@@ -31,9 +31,21 @@ mod acc {
     pub const LEN: usize = 8;
 }
 
+/// Puts `dir/checkpoint.old` back as `dir/checkpoint` when a run was killed between the two
+/// renames of [`write_checkpoint`] (the old one moved aside, the new one not yet in place).
+pub fn recover_checkpoint(dir: &Path) -> Result<()> {
+    let (old, target) = (dir.join("checkpoint.old"), dir.join("checkpoint"));
+    if !target.exists() && old.join("meta.json").is_file() {
+        std::fs::rename(&old, &target).context("restoring the previous checkpoint")?;
+    }
+    Ok(())
+}
+
 /// Writes a checkpoint of `learner` to `dir/checkpoint` atomically: into `checkpoint.tmp`, then
-/// swapped in, so that a killed run always leaves the last complete checkpoint.
+/// swapped in, so that a killed run always leaves the last complete checkpoint (as
+/// `checkpoint`, or as `checkpoint.old` for [`recover_checkpoint`]).
 pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Result<()> {
+    recover_checkpoint(dir)?;
     let tmp = dir.join("checkpoint.tmp");
     let old = dir.join("checkpoint.old");
     let target = dir.join("checkpoint");
@@ -49,6 +61,7 @@ pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Re
         "episodes": counts.episodes,
         "updates": counts.updates,
         "transitions": counts.transitions,
+        "seconds": counts.seconds,
     });
     std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
     if target.exists() {
@@ -62,7 +75,7 @@ pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Re
 }
 
 /// How far a training has come.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Counts {
     /// Episodes finished (all environments).
     pub episodes: u64,
@@ -70,6 +83,8 @@ pub struct Counts {
     pub updates: u64,
     /// Transitions collected (all environments).
     pub transitions: u64,
+    /// Training wall time so far, s (over every resumed part).
+    pub seconds: f64,
 }
 
 /// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
@@ -90,6 +105,7 @@ impl Resume {
 
 /// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a run of `cfg`.
 pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resume> {
+    recover_checkpoint(dir)?;
     let ckpt = dir.join("checkpoint");
     let meta_path = ckpt.join("meta.json");
     let text = std::fs::read_to_string(&meta_path)
@@ -114,6 +130,7 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resu
         episodes: count("episodes")?,
         updates: count("updates")?,
         transitions: meta["transitions"].as_u64().unwrap_or(0),
+        seconds: meta["seconds"].as_f64().unwrap_or(0.0),
     };
     Ok(Resume { learner, counts })
 }
@@ -148,9 +165,11 @@ pub fn train(
         None => new_learner(cfg, device),
     };
     let on_policy = learner.on_policy();
-    // Random actions fill the buffer first (Algorithm 1, line 11), except after a resume and
-    // for on-policy learners (which keep no buffer).
-    let warmup = if first == 0 && !on_policy { t.warmup_transitions } else { 0 };
+    // Updates start once the buffer holds the warm-up transitions (Algorithm 1, line 11), which
+    // random actions collect; after a resume the restored policy collects them (the buffer is
+    // not saved). On-policy learners keep no buffer.
+    let warmup = if on_policy { 0 } else { t.warmup_transitions };
+    let random_warmup = if first == 0 { warmup } else { 0 };
     let mut buffer = (!on_policy).then(|| ReplayBuffer::new(t.buffer_capacity, n, d, device));
     let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
     bar.set_position(first.min(episodes as u64));
@@ -164,7 +183,9 @@ pub fn train(
     let mut obs = env.observe();
     // Per-env running sums of the team reward terms in the current episode [E, 3].
     let mut ep_terms = Tensor::<2>::zeros([e, 3], device);
+    // Episode sums on the device since the last read-back, added into f64 host sums there.
     let mut totals = Tensor::<1>::zeros([acc::LEN], device);
+    let mut now = vec![0.0f64; acc::LEN];
     let mut last_row = vec![0.0f64; acc::LEN];
     let mut stats = None;
     let (mut updates, mut steps, mut transitions) = (counts.updates, 0usize, counts.transitions);
@@ -177,7 +198,8 @@ pub fn train(
     loop {
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
-        let actions = if stored < warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
+        let actions =
+            if stored < random_warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
         let out = env.step(actions.clone());
         transitions += e as u64;
         let step = Batch::transition(obs, actions, &out);
@@ -222,7 +244,9 @@ pub fn train(
         if steps % SYNC_STEPS != 0 {
             continue;
         }
-        let now: Vec<f64> = totals.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect();
+        let delta = totals.try_into_vec_as::<f32>()?;
+        totals = Tensor::<1>::zeros([acc::LEN], device);
+        now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(d));
         let finished = first + now[acc::EPISODES] as u64;
         bar.set_position(finished.min(episodes as u64));
         let stop = finished >= episodes as u64;
@@ -264,15 +288,16 @@ pub fn train(
                 actor_loss,
                 entropy,
                 updates,
-                seconds: start.elapsed().as_secs_f64(),
+                seconds: counts.seconds + start.elapsed().as_secs_f64(),
             };
             bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
             on_row(&row, learner.as_ref())?;
-            last_row = now;
+            last_row.clone_from(&now);
             next_row = after_now(next_row, t.log_every_episodes, finished);
         }
         if let (true, Some(dir)) = (checkpoint_due, checkpoints) {
-            write_checkpoint(learner.as_ref(), dir, Counts { episodes: finished, updates, transitions })?;
+            let seconds = counts.seconds + start.elapsed().as_secs_f64();
+            write_checkpoint(learner.as_ref(), dir, Counts { episodes: finished, updates, transitions, seconds })?;
             next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, finished);
         }
         if stop {

@@ -99,7 +99,7 @@ fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
         assert_eq!(schema.encoding, "jsonschema");
         assert_eq!(m.channel.message_encoding, "json");
         let expect = match topic.as_str() {
-            "/scene" => "foxglove.SceneUpdate",
+            "/scene" | "/scene/static" => "foxglove.SceneUpdate",
             "/episode" => "uav_marl.EpisodeSummary",
             t if t.starts_with("/uav/") => "uav_marl.UavStep",
             t => panic!("unexpected topic {t}"),
@@ -119,7 +119,8 @@ fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
     }
     let uav_messages: usize = (0..p.n_uavs).map(|i| counts[&format!("/uav/{i}")]).sum();
     assert_eq!(uav_messages, frames * p.n_uavs, "one message per step and UAV");
-    assert_eq!(counts["/scene"], frames + eps.len(), "a frame per step plus the static objects per episode");
+    assert_eq!(counts["/scene"], frames, "a scene per step");
+    assert_eq!(counts["/scene/static"], eps.len(), "the static objects once per episode");
     assert_eq!(counts["/episode"], eps.len());
     let flat: Vec<_> = eps.iter().flat_map(|e| e.frames.iter()).collect();
     for (v, f) in uav0.iter().zip(&flat) {

@@ -56,6 +56,8 @@ fn grid_expands_into_named_points_with_their_values() {
         ("seeds = [0]\n[grid]\n\"masac.tau\" = [2.0]\n", "masac.tau"),
         ("seeds = []\n", "at least one seed"),
         ("seeds = [0]\n[grid]\nalgorithm = [\"ppo\"]\n", "algorithm"),
+        ("seeds = [0]\n[grid]\n\"train.episodes\" = [100]\n", "not as a grid key"),
+        ("seeds = [0]\n[grid]\n\"masac.hidden\" = [64, 64]\n", "share the folder name"),
     ] {
         let file = write_sweep(dir.path(), body);
         let e = format!("{:#}", Manifest::from_file(&file).unwrap_err());
@@ -143,7 +145,7 @@ fn slurm_script_runs_one_shard_per_array_task() {
         "#SBATCH --cpus-per-task=2",
         "#SBATCH --partition=short",
         "#SBATCH --gres=gpu:1",
-        "--shard \"${SLURM_ARRAY_TASK_ID}/${SLURM_ARRAY_TASK_COUNT}\"",
+        "--shard \"${SLURM_ARRAY_TASK_ID}/4\"",
         "'/opt/uav-marl' sweep '/w/sweep.toml' --out '/w/out' --backend wgpu",
     ] {
         assert!(s.contains(part), "{part} missing in:\n{s}");

@@ -127,3 +127,20 @@ fn a_single_uav_trains_too() {
     .unwrap();
     assert!(rows >= 2);
 }
+
+#[test]
+fn a_kill_mid_write_leaves_a_resumable_log_and_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    // A torn last row (no newline, too few values) is dropped on resume, an error otherwise.
+    let csv = dir.path().join("metrics.csv");
+    let row = |k: u64| format!("{},100,1,1,0,0,0,0.5,0,0.2,1,1,0.5,{},{}", k * 100, k, k);
+    std::fs::write(&csv, format!("{}\n{}\n{}\n300,100,1,", LogRow::CSV_HEADER, row(1), row(2))).unwrap();
+    assert!(uav_marl::log::metrics::read_csv(&csv).is_err());
+    let rows = uav_marl::log::metrics::read_csv_for_resume(&csv).unwrap();
+    assert_eq!(rows.iter().map(|r| r.episodes).collect::<Vec<_>>(), [100, 200]);
+    // A kill between the two renames of a checkpoint swap leaves only checkpoint.old.
+    std::fs::create_dir_all(dir.path().join("checkpoint.old")).unwrap();
+    std::fs::write(dir.path().join("checkpoint.old/meta.json"), "{\"episodes\":100}").unwrap();
+    uav_marl::train::recover_checkpoint(dir.path()).unwrap();
+    assert!(dir.path().join("checkpoint/meta.json").is_file() && !dir.path().join("checkpoint.old").exists());
+}

@@ -1,12 +1,14 @@
 //! Recorded rollouts as MCAP files for Foxglove (DESIGN section 5), and their inspection.
 //!
 //! Topics (all `json` messages with `jsonschema` schemas):
-//! - `/scene` (`foxglove.SceneUpdate`, shown by the 3D panel): at each episode's start, a
-//!   deletion of the previous episode's entities and the static ones (obstacles as cylinders with
-//!   their safety buffers, the base station as a cube); then per step each UAV as a sphere
-//!   coloured by state (working blue, done green, crashed red) with its trajectory so far, its
-//!   link to the base station while it transmits and a label, and each task point as a sphere
-//!   (open orange, done green) with a label.
+//! - `/scene/static` (`foxglove.SceneUpdate`, shown by the 3D panel): once per episode, at its
+//!   start, a deletion of the previous episode's static entities and the new ones (obstacles as
+//!   cylinders with their safety buffers, the base station as a cube). On their own topic, so that
+//!   after a seek Foxglove (which refills the latest message per topic) still shows them.
+//! - `/scene` (`foxglove.SceneUpdate`): per step each UAV as a sphere coloured by state (working
+//!   blue, done green, crashed red) with its trajectory so far, its link to the base station while
+//!   it transmits and a label, and each task point as a sphere (open orange, done green) with a
+//!   label; the same entity ids every step, so each message replaces the last.
 //! - `/uav/<i>` (`uav_marl.UavStep`, for the Plot panel): per step and UAV the action, position,
 //!   velocity, each reward term, the transmit power `P_T[n]` and the energy so far.
 //! - `/episode` (`uav_marl.EpisodeSummary`): per episode the completed tasks, crashes, return,
@@ -68,6 +70,7 @@ pub fn write(path: &Path, p: &EnvParams, episodes: &[Episode], run: &RunInfo) ->
     let uav_schema = w.add_schema(UAV_SCHEMA, "jsonschema", UAV_JSONSCHEMA.as_bytes())?;
     let episode_schema = w.add_schema(EPISODE_SCHEMA, "jsonschema", EPISODE_JSONSCHEMA.as_bytes())?;
     let scene = w.add_channel(scene_schema, "/scene", "json", &no_meta)?;
+    let statics = w.add_channel(scene_schema, "/scene/static", "json", &no_meta)?;
     let uavs: Vec<u16> = (0..p.n_uavs)
         .map(|i| w.add_channel(uav_schema, &format!("/uav/{i}"), "json", &no_meta))
         .collect::<Result<_, _>>()?;
@@ -82,7 +85,7 @@ pub fn write(path: &Path, p: &EnvParams, episodes: &[Episode], run: &RunInfo) ->
     let step_ns = (f64::from(p.dt) * 1e9).round() as u64;
     let mut t0 = 0u64;
     for (k, ep) in episodes.iter().enumerate() {
-        put(&mut w, scene, t0, &static_scene(p, ep, t0))?;
+        put(&mut w, statics, t0, &static_scene(p, ep, t0))?;
         for f in &ep.frames {
             let t = t0 + f.step as u64 * step_ns + 1;
             put(&mut w, scene, t, &frame_scene(p, ep, f.step, t))?;

@@ -101,13 +101,26 @@ impl LogRow {
 
 /// Reads a `metrics.csv` written by `train` (header checked, every row parsed).
 pub fn read_csv(path: &Path) -> Result<Vec<LogRow>> {
+    parse_csv(path, false)
+}
+
+/// As [`read_csv`], but drops an unparsable last line: the row a killed run was writing.
+pub fn read_csv_for_resume(path: &Path) -> Result<Vec<LogRow>> {
+    parse_csv(path, true)
+}
+
+fn parse_csv(path: &Path, drop_torn_last: bool) -> Result<Vec<LogRow>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let mut lines = text.lines();
-    match lines.next() {
-        Some(h) if h.trim() == LogRow::CSV_HEADER => {}
-        _ => bail!("{} is not a training log: its first line is not `{}`", path.display(), LogRow::CSV_HEADER),
+    let mut lines: Vec<&str> = text.lines().collect();
+    if lines.first().map(|h| h.trim()) != Some(LogRow::CSV_HEADER) {
+        bail!("{} is not a training log: its first line is not `{}`", path.display(), LogRow::CSV_HEADER);
     }
-    lines
+    let torn = |l: &str| !text.ends_with('\n') || LogRow::parse_csv_line(l).is_err();
+    if drop_torn_last && lines.len() > 1 && torn(lines[lines.len() - 1]) {
+        lines.pop();
+    }
+    lines[1..]
+        .iter()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| LogRow::parse_csv_line(l).with_context(|| format!("{} line {}", path.display(), i + 2)))
