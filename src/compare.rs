@@ -79,7 +79,7 @@ impl TableRow {
 }
 
 /// Column names of `table3.csv`.
-pub const TABLE_HEADER: &str = "algorithm,seeds,completion_rate,completion_ci95,all_done_rate,crash_rate,mean_energy_j,mean_return,return_ci95,train_seconds";
+pub const TABLE_HEADER: &str = "algorithm,seeds,completion_rate,completion_ci95,all_done_rate,crash_rate,mean_energy_j,mean_return,return_ci95,train_completion_rate,train_seconds";
 
 /// Trains and evaluates everything `o` names and writes `table3.md`, `table3.csv`, `fig3.png`
 /// and `results.json` into `o.out`; returns the table's rows (algorithms, then oracle and random).
@@ -227,9 +227,11 @@ pub fn fmt_ci(mean: f64, half: f64, digits: usize) -> String {
 fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()> {
     let mut md = format!(
         "# Table 3: {} episodes per run, seeds {:?}, {} test episodes per seed\n\n\
-         Mean over seeds; ± is the half-width of the 95% confidence interval (Student t over seeds).\n\n\
-         | algorithm | task completion rate | all tasks done | crash rate | energy (J) | return | training time (s) | seeds |\n\
-         |---|---:|---:|---:|---:|---:|---:|---:|\n",
+         Greedy policies on the test episodes; mean over seeds, ± the half-width of the 95% confidence\n\
+         interval (Student t over seeds). \"training completion\": the exploring policy's completion rate\n\
+         in the last logged row of training.\n\n\
+         | algorithm | task completion rate | all tasks done | crash rate | energy (J) | return | training completion | training time (s) | seeds |\n\
+         |---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
         o.episodes, o.seeds, o.eval_episodes
     );
     let mut csv = format!("{TABLE_HEADER}\n");
@@ -240,14 +242,16 @@ fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()>
         let (e, _) = row.stat(|s| s.metrics.mean_energy_j);
         let (r, r_ci) = row.stat(|s| s.metrics.mean_return);
         let (t, _) = row.stat(|s| s.train_seconds);
+        let (tc, _) = row.stat(|s| s.rows.last().map_or(f64::NAN, |r| r.completion_rate));
+        let tc_text = if tc.is_finite() { format!("{tc:.3}") } else { "-".into() };
         md += &format!(
-            "| {} | {} | {d:.3} | {x:.3} | {e:.4} | {} | {t:.0} | {} |\n",
+            "| {} | {} | {d:.3} | {x:.3} | {e:.4} | {} | {tc_text} | {t:.0} | {} |\n",
             row.name,
             fmt_ci(c, c_ci, 4),
             fmt_ci(r, r_ci, 1),
             row.seeds.len()
         );
-        csv += &format!("{},{},{c},{c_ci},{d},{x},{e},{r},{r_ci},{t}\n", row.name, row.seeds.len());
+        csv += &format!("{},{},{c},{c_ci},{d},{x},{e},{r},{r_ci},{tc},{t}\n", row.name, row.seeds.len());
     }
     std::fs::write(out.join("table3.md"), md).context("writing table3.md")?;
     std::fs::write(out.join("table3.csv"), csv).context("writing table3.csv")
