@@ -209,9 +209,9 @@ impl Default for Train {
         Self {
             episodes: 50_000,
             envs: 64,
-            batch_size: 256,
+            batch_size: 128,
             warmup_transitions: 10_000,
-            updates_per_step: 4,
+            updates_per_step: 6,
             buffer_capacity: 1_000_000,
             log_every_episodes: 1000,
             checkpoint_every_episodes: 10_000,
