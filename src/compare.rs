@@ -22,7 +22,7 @@ use crate::eval::{EvalMetrics, evaluate, mean_ci95, read_episodes, test_seed};
 use crate::log::metrics::{LogRow, read_csv};
 use crate::log::plot::{Panel, Series, save_panels};
 use crate::oracle::{OraclePolicy, Policy, RandomPolicy};
-use crate::run::{RunOptions, run};
+use crate::run::{RunOptions, Status, run, status};
 
 /// What `compare` runs.
 #[derive(Debug, Clone)]
@@ -143,36 +143,20 @@ fn train_one(
     total: usize,
 ) -> Result<SeedResult> {
     let dir = o.out.join(algo.name()).join(format!("seed_{seed}"));
-    let done_episodes = checkpoint_episodes(&dir);
-    // eval_episodes.csv is the last file a run writes.
-    let finished = dir.join("eval_episodes.csv").is_file() && done_episodes.is_some_and(|e| e >= o.episodes as u64);
+    let status = status(&dir, o.episodes);
     if o.progress {
-        let what = if finished {
-            "done, read back"
-        } else if done_episodes.is_some() {
-            "resuming"
-        } else {
-            "training"
+        let what = match status {
+            Status::Finished => "done, read back",
+            Status::Partial(_) => "resuming",
+            Status::New => "training",
         };
         eprintln!("[{k}/{total}] {} seed {seed}: {what} ({})", algo.label(), dir.display());
     }
-    if !finished {
+    if status != Status::Finished {
         let mut cfg = o.cfg.clone();
         cfg.algorithm = algo;
-        let resume = done_episodes.is_some();
-        let options = RunOptions {
-            cfg,
-            out: dir.clone(),
-            resume,
-            episodes: o.episodes,
-            seed,
-            engine: o.engine,
-            eval_episodes: o.eval_episodes,
-            render_at: vec![0],
-            mcap_every: None,
-            mcap_episodes: 1,
-            progress: o.progress,
-        };
+        let options =
+            RunOptions::unattended(cfg, dir.clone(), status, o.episodes, seed, o.engine, o.eval_episodes, o.progress);
         let start = Instant::now();
         run(&options, device)?;
         if o.progress {
@@ -194,15 +178,6 @@ pub fn read_run(dir: &Path, seed: u64, n_tasks: usize) -> Result<SeedResult> {
         rows,
         n_tasks,
     })
-}
-
-/// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
-/// `checkpoint.old`, see [`crate::train::recover_checkpoint`]).
-pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
-        .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
-        .ok()?;
-    serde_json::from_str::<Value>(&text).ok()?["episodes"].as_u64()
 }
 
 /// Training wall time from a log: the last row's cumulative `seconds` (logs from before resumed

@@ -45,6 +45,66 @@ pub struct RunOptions {
     pub progress: bool,
 }
 
+impl RunOptions {
+    /// A run of a batch (`compare`, `sweep`): no progress lines beyond `progress`, the first test
+    /// layout drawn before training and at the end, no recordings.
+    #[allow(clippy::too_many_arguments)]
+    pub fn unattended(
+        cfg: Config,
+        out: PathBuf,
+        status: Status,
+        episodes: usize,
+        seed: u64,
+        engine: Engine,
+        eval_episodes: usize,
+        progress: bool,
+    ) -> Self {
+        Self {
+            cfg,
+            out,
+            resume: matches!(status, Status::Partial(_)),
+            episodes,
+            seed,
+            engine,
+            eval_episodes,
+            render_at: vec![0],
+            mcap_every: None,
+            mcap_episodes: 1,
+            progress,
+        }
+    }
+}
+
+/// Where a run folder stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Evaluated at the full episode count.
+    Finished,
+    /// Has a checkpoint at this many episodes.
+    Partial(u64),
+    /// Not started.
+    New,
+}
+
+/// Where the run folder `dir` stands against a target of `episodes` (`eval_episodes.csv` is the
+/// last file [`run`] writes).
+pub fn status(dir: &Path, episodes: usize) -> Status {
+    match checkpoint_episodes(dir) {
+        Some(e) if e >= episodes as u64 && dir.join("eval_episodes.csv").is_file() => Status::Finished,
+        Some(e) => Status::Partial(e),
+        None => Status::New,
+    }
+}
+
+/// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
+/// `checkpoint.old`, see [`crate::train::recover_checkpoint`]).
+pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
+        .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
+        .ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes"].as_u64()
+}
+
 /// Trains (or resumes) the run of `o` on `device`, writing its folder (`config.toml`,
 /// `metrics.csv`, `reward_curve.png`, `checkpoint/`, renderings, recordings, `eval.json` and
 /// `eval_episodes.csv`), and returns the final evaluation.

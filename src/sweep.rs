@@ -22,10 +22,11 @@ use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use crate::compare::{SeedResult, TableRow, checkpoint_episodes, fmt_ci, read_run, write_fig3, write_marl_eval};
+use crate::compare::{SeedResult, TableRow, fmt_ci, read_run, write_fig3, write_marl_eval};
 use crate::config::Config;
 use crate::env::{Engine, EnvParams};
-use crate::run::{RunOptions, run};
+pub use crate::run::Status;
+use crate::run::{RunOptions, run, status};
 
 /// A sweep file.
 #[derive(Debug, Clone, Deserialize)]
@@ -86,17 +87,6 @@ pub struct RunSpec {
     pub seed: u64,
     /// Its folder.
     pub dir: PathBuf,
-}
-
-/// Where a run stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Status {
-    /// Evaluated at the full episode count.
-    Finished,
-    /// Has a checkpoint at this many episodes.
-    Partial(u64),
-    /// Not started.
-    New,
 }
 
 /// `I/N`: the I-th (from 0) of N disjoint shares of the runs.
@@ -219,11 +209,7 @@ impl Manifest {
 
     /// Where a run stands.
     pub fn status(&self, run: &RunSpec) -> Status {
-        match checkpoint_episodes(&run.dir) {
-            Some(e) if e >= self.episodes as u64 && run.dir.join("eval_episodes.csv").is_file() => Status::Finished,
-            Some(e) => Status::Partial(e),
-            None => Status::New,
-        }
+        status(&run.dir, self.episodes)
     }
 
     /// Writes `out/sweep.json`, or checks that the one there is the same sweep.
@@ -274,19 +260,16 @@ pub fn run_sweep(
         if status == Status::Finished {
             continue;
         }
-        let options = RunOptions {
-            cfg: r.cfg.clone(),
-            out: r.dir.clone(),
-            resume: matches!(status, Status::Partial(_)),
-            episodes: m.episodes,
-            seed: r.seed,
+        let options = RunOptions::unattended(
+            r.cfg.clone(),
+            r.dir.clone(),
+            status,
+            m.episodes,
+            r.seed,
             engine,
-            eval_episodes: m.eval_episodes,
-            render_at: vec![0],
-            mcap_every: None,
-            mcap_episodes: 1,
+            m.eval_episodes,
             progress,
-        };
+        );
         run(&options, device).with_context(|| format!("run {} seed {}", r.point.name, r.seed))?;
     }
     Ok(())
