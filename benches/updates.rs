@@ -9,6 +9,7 @@ use uav_marl::config::Config;
 use uav_marl::env::layout::SplitMix64;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
+use uav_marl::rng::{Purpose, SeedStreams};
 
 fn bench_update(c: &mut Criterion) {
     let cfg = Config::paper();
@@ -20,7 +21,7 @@ fn bench_update(c: &mut Criterion) {
         device.seed(0);
         let mut env = BatchedEnv::new(&cfg, e, 0, &device, Engine::Fused).unwrap();
         let d = env.params().obs_dim();
-        let mut buffer = ReplayBuffer::new(16 * e, n, d, &device);
+        let mut buffer = ReplayBuffer::new(16 * e, n, d, SeedStreams::new(&[0], Purpose::Replay), &device);
         let mut rng = SplitMix64::new(1);
         let mut obs = env.observe();
         for _ in 0..16 {
@@ -38,7 +39,7 @@ fn bench_update(c: &mut Criterion) {
             for &batch in batches {
                 let mut cfg = cfg.clone();
                 cfg.algorithm = algo;
-                let mut learner = new_learner(&cfg, &device);
+                let mut learner = new_learner(&cfg, &[0], &device).expect("one seed");
                 group.throughput(Throughput::Elements(1));
                 group.bench_function(BenchmarkId::new(format!("{}/{}", algo.name(), kind.name()), batch), |b| {
                     b.iter(|| learner.update(&buffer.sample(batch)).critic_loss.into_scalar::<f32>())

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod log;
 pub mod oracle;
 pub mod replay;
+pub mod rng;
 pub mod run;
 pub mod sweep;
 pub mod train;

@@ -17,6 +17,7 @@ use uav_marl::log::mcap::{self as mcap_log, RunInfo};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
 use uav_marl::run::{RunOptions, draw, record_test_episodes};
 use uav_marl::train::Greedy;
+use uav_marl::train::checkpoint_seeds;
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -95,7 +96,15 @@ impl PolicyArgs {
     /// The checkpoint's learner, if any.
     fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
         let Some(dir) = &self.checkpoint else { return Ok(None) };
-        Ok(Some(load_learner(cfg, device, &dir.join("checkpoint"), true)?))
+        // The seed only steers exploration, which evaluation does not use; without readable
+        // metadata the learner files themselves tell what is missing.
+        let seeds = checkpoint_seeds(dir).unwrap_or_else(|_| vec![0]);
+        anyhow::ensure!(
+            seeds.len() == 1,
+            "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
+            dir.display()
+        );
+        Ok(Some(load_learner(cfg, &seeds, device, &dir.join("checkpoint"), true)?))
     }
 
     /// The policy's name in reports.
@@ -276,6 +285,12 @@ struct TrainArgs {
     /// config.toml, up to the same episode count; metrics.csv is appended to.
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Train several seeds as one batch (MA-SAC): a range `A..B` (B excluded), `A..=B`, or a
+    /// list `0,3,7`. Each seed gets the folder `<out>/seed_<s>` with everything a one-seed run
+    /// writes (and the same numbers as that seed trained alone); `<out>/batch/checkpoint` holds
+    /// the batch's own checkpoint, from which `--resume <out>` continues.
+    #[arg(long, value_parser = parse_seeds, conflicts_with = "seed")]
+    seeds: Option<SeedList>,
     /// Draw the greedy policy on the first test layout (`trajectory_epNNNNNN.png` and `.svg`)
     /// at these episode counts (each at the first log row at or after it; 0 = before training;
     /// counts beyond the run are skipped) and at the end: the paper's Figs. 4-6.
@@ -290,8 +305,50 @@ struct TrainArgs {
     mcap_episodes: usize,
 }
 
+/// The seeds of `train --seeds`.
+#[derive(Debug, Clone, PartialEq)]
+struct SeedList(Vec<u64>);
+
+/// Parses `--seeds`: `A..B`, `A..=B` or `A,B,C` (no repeats).
+fn parse_seeds(text: &str) -> Result<SeedList, String> {
+    let num = |t: &str| t.trim().parse::<u64>().map_err(|_| format!("`{t}` is not a seed (a whole number)"));
+    let seeds: Vec<u64> = if let Some((a, b)) = text.split_once("..=") {
+        (num(a)?..=num(b)?).collect()
+    } else if let Some((a, b)) = text.split_once("..") {
+        (num(a)?..num(b)?).collect()
+    } else {
+        text.split(',').map(num).collect::<Result<_, _>>()?
+    };
+    if seeds.is_empty() {
+        return Err(format!("`{text}` names no seeds"));
+    }
+    let mut sorted = seeds.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    if sorted.len() != seeds.len() {
+        return Err(format!("`{text}` names a seed twice"));
+    }
+    Ok(SeedList(seeds))
+}
+
+/// The folder of one seed of a batched `train --seeds` run in `out`.
+fn seed_dir(out: &std::path::Path, seed: u64) -> PathBuf {
+    out.join(format!("seed_{seed}"))
+}
+
 fn train(args: TrainArgs) -> Result<()> {
     let out = args.resume.clone().unwrap_or(args.out.clone());
+    let batch_dir = out.join("batch");
+    // A resumed batch names its seeds in its checkpoint.
+    let seeds = match (&args.resume, &args.seeds) {
+        (Some(_), None) if batch_dir.exists() => Some(checkpoint_seeds(&batch_dir)?),
+        (Some(_), Some(SeedList(seeds))) if batch_dir.exists() => {
+            let saved = checkpoint_seeds(&batch_dir)?;
+            anyhow::ensure!(&saved == seeds, "{} trains seeds {saved:?}, not {seeds:?}", out.display());
+            Some(saved)
+        }
+        (_, seeds) => seeds.clone().map(|s| s.0),
+    };
     let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
     let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
     if let Some(algo) = args.algo {
@@ -307,7 +364,7 @@ fn train(args: TrainArgs) -> Result<()> {
     let options = RunOptions {
         episodes: args.episodes.unwrap_or(cfg.train.episodes),
         cfg,
-        out,
+        out: out.clone(),
         resume: args.resume.is_some(),
         seed: args.run.seed,
         engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
@@ -317,8 +374,26 @@ fn train(args: TrainArgs) -> Result<()> {
         mcap_episodes: args.mcap_episodes,
         progress: true,
     };
-    let run = uav_marl::run::run(&options, &device)?;
-    println!("{}", serde_json::to_string(&run.metrics)?);
+    let Some(seeds) = seeds else {
+        let run = uav_marl::run::run(&options, &device)?;
+        println!("{}", serde_json::to_string(&run.metrics)?);
+        return Ok(());
+    };
+    anyhow::ensure!(
+        seeds.len() == 1 || options.cfg.algorithm.batches_seeds(),
+        "{} trains one seed at a time: run `train --seed S` per seed, or a sweep",
+        options.cfg.algorithm.label()
+    );
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    if !options.resume {
+        std::fs::write(out.join("config.toml"), options.cfg.to_toml()).context("writing config.toml")?;
+    }
+    let runs: Vec<RunOptions> =
+        seeds.iter().map(|&seed| RunOptions { seed, out: seed_dir(&out, seed), ..options.clone() }).collect();
+    let results = uav_marl::run::run_seeds(&runs, Some(&batch_dir), &device)?;
+    for (seed, run) in seeds.iter().zip(results) {
+        println!("{}", serde_json::json!({ "seed": seed, "metrics": run.metrics }));
+    }
     Ok(())
 }
 
@@ -487,7 +562,7 @@ fn sweep(args: SweepArgs) -> Result<()> {
     }
     if args.dry_run {
         for r in manifest.runs(&out)? {
-            let mine = args.shard.is_none_or(|s| r.index % s.count == s.index);
+            let mine = Manifest::in_shard(&r, args.shard);
             if mine {
                 println!(
                     "{:>4}  {:<50} seed {:<4} {:?}  {}",

@@ -1,15 +1,17 @@
-//! Replay buffer as preallocated device tensors: one ring write per lockstep step for all E
-//! environments, uniform sampling of indices on the device.
+//! Replay buffer as preallocated device tensors: one ring write per lockstep step for all
+//! environments of all seeds, uniform sample indices drawn per seed (see [`crate::rng`]).
 //!
 //! Memory: `4 (2 N D + 2 N + 1)` bytes per transition (f32 observations, next observations,
 //! actions, rewards and the terminated flag); 676 bytes for the paper scenario (N = 3, D = 27),
-//! so the paper's capacity of 1,000,000 takes 676 MB.
+//! so the paper's capacity of 1,000,000 takes 676 MB per seed.
 
-use burn::tensor::{Device, Distribution, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor};
 
 use crate::env::StepOutput;
+use crate::rng::SeedStreams;
 
-/// A batch of transitions, per UAV along the second axis.
+/// A batch of transitions, per UAV along the second axis; in a training of S seeds the rows are
+/// seed-major (seed s holds rows `s B .. (s + 1) B`).
 #[derive(Debug, Clone)]
 pub struct Batch {
     /// `[B, N, D]` observations.
@@ -37,14 +39,24 @@ impl Batch {
     }
 }
 
-/// Ring buffer of transitions on one device.
+/// Ring buffers of transitions on one device, one slice per seed of a batched training: seed s
+/// stores only its own environments' transitions and samples only from them, with its own
+/// index stream, so that its batches equal those of a run of s alone.
 #[derive(Debug)]
 pub struct ReplayBuffer {
+    /// `[S, capacity, N D]`.
     obs: Tensor<3>,
-    actions: Tensor<2>,
-    reward: Tensor<2>,
+    /// `[S, capacity, N]`.
+    actions: Tensor<3>,
+    /// `[S, capacity, N]`.
+    reward: Tensor<3>,
+    /// `[S, capacity, N D]`.
     next_obs: Tensor<3>,
-    terminated: Tensor<1>,
+    /// `[S, capacity, 1]`.
+    terminated: Tensor<3>,
+    streams: SeedStreams,
+    n: usize,
+    d: usize,
     capacity: usize,
     head: usize,
     len: usize,
@@ -56,27 +68,32 @@ pub fn bytes_per_transition(n: usize, d: usize) -> usize {
 }
 
 /// Moves a tensor out of a field so the write below can reuse its memory.
-fn take<const D: usize>(t: &mut Tensor<D>) -> Tensor<D> {
-    let placeholder = Tensor::zeros([1; D], &t.device());
+fn take(t: &mut Tensor<3>) -> Tensor<3> {
+    let placeholder = Tensor::zeros([1; 3], &t.device());
     std::mem::replace(t, placeholder)
 }
 
 impl ReplayBuffer {
-    /// An empty buffer of `capacity` transitions for `n` UAVs with `d` observation values each.
-    pub fn new(capacity: usize, n: usize, d: usize, device: &Device) -> Self {
+    /// An empty buffer of `capacity` transitions per seed of `streams` (which also draws the
+    /// sample indices) for `n` UAVs with `d` observation values each.
+    pub fn new(capacity: usize, n: usize, d: usize, streams: SeedStreams, device: &Device) -> Self {
+        let s = streams.len();
         Self {
-            obs: Tensor::zeros([capacity, n, d], device),
-            actions: Tensor::zeros([capacity, n], device),
-            reward: Tensor::zeros([capacity, n], device),
-            next_obs: Tensor::zeros([capacity, n, d], device),
-            terminated: Tensor::zeros([capacity], device),
+            obs: Tensor::zeros([s, capacity, n * d], device),
+            actions: Tensor::zeros([s, capacity, n], device),
+            reward: Tensor::zeros([s, capacity, n], device),
+            next_obs: Tensor::zeros([s, capacity, n * d], device),
+            terminated: Tensor::zeros([s, capacity, 1], device),
+            streams,
+            n,
+            d,
             capacity,
             head: 0,
             len: 0,
         }
     }
 
-    /// Transitions stored.
+    /// Transitions stored per seed.
     pub fn len(&self) -> usize {
         self.len
     }
@@ -86,9 +103,17 @@ impl ReplayBuffer {
         self.len == 0
     }
 
-    /// Stores one lockstep step of E transitions (overwriting the oldest when full).
+    /// Stores one lockstep step of S E transitions, seed-major (overwriting the oldest when
+    /// full).
     pub fn push(&mut self, step: &Batch) {
-        let [e, n, d] = step.obs.dims();
+        let (s, n, d) = (self.streams.len(), self.n, self.d);
+        let e = step.obs.dims()[0] / s;
+        let per_seed = |t: Tensor<3>, k: usize| t.reshape([s, e, k]);
+        let obs = per_seed(step.obs.clone(), n * d);
+        let next_obs = per_seed(step.next_obs.clone(), n * d);
+        let actions = per_seed(step.actions.clone().unsqueeze_dim(2), n);
+        let reward = per_seed(step.reward.clone().unsqueeze_dim(2), n);
+        let terminated = per_seed(step.terminated.clone().unsqueeze_dim::<2>(1).unsqueeze_dim(2), 1);
         let e_kept = e.min(self.capacity);
         // Only the newest `capacity` rows survive a step larger than the buffer.
         let skip = e - e_kept;
@@ -98,35 +123,44 @@ impl ReplayBuffer {
                 continue;
             }
             let dst = at..at + rows.len();
-            self.obs = take(&mut self.obs)
-                .slice_assign([dst.clone(), 0..n, 0..d], step.obs.clone().slice([rows.clone(), 0..n, 0..d]));
-            self.next_obs = take(&mut self.next_obs)
-                .slice_assign([dst.clone(), 0..n, 0..d], step.next_obs.clone().slice([rows.clone(), 0..n, 0..d]));
-            self.actions = take(&mut self.actions)
-                .slice_assign([dst.clone(), 0..n], step.actions.clone().slice([rows.clone(), 0..n]));
-            self.reward = take(&mut self.reward)
-                .slice_assign([dst.clone(), 0..n], step.reward.clone().slice([rows.clone(), 0..n]));
-            self.terminated = take(&mut self.terminated).slice_assign([dst], step.terminated.clone().slice([rows]));
+            for (field, src) in [
+                (&mut self.obs, &obs),
+                (&mut self.next_obs, &next_obs),
+                (&mut self.actions, &actions),
+                (&mut self.reward, &reward),
+                (&mut self.terminated, &terminated),
+            ] {
+                let k = src.dims()[2];
+                *field =
+                    take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));
+            }
         }
         self.head = (self.head + e_kept) % self.capacity;
         self.len = (self.len + e_kept).min(self.capacity);
     }
 
-    /// `batch` transitions drawn uniformly (with replacement) on the device.
+    /// `batch` transitions per seed drawn uniformly (with replacement) from that seed's slice:
+    /// `S batch` rows, seed-major.
     ///
     /// # Panics
     /// If the buffer is empty.
     pub fn sample(&self, batch: usize) -> Batch {
         assert!(self.len > 0, "sampling an empty replay buffer");
+        let (s, n, d, cap) = (self.streams.len(), self.n, self.d, self.capacity);
         let device = self.obs.device();
-        let u = Tensor::<1>::random([batch], Distribution::Uniform(0.0, self.len as f64), &device);
-        let idx: Tensor<1, Int> = u.floor().clamp(0.0, (self.len - 1) as f32).int();
+        let idx = self.streams.below([s, batch], self.len as u32, &device);
+        let base = Tensor::<1, Int>::arange(0..s as i64, &device).reshape([s, 1]) * cap as i64;
+        let flat = (idx + base).reshape([s * batch]);
+        let pick = |t: &Tensor<3>| {
+            let k = t.dims()[2];
+            t.clone().reshape([s * cap, k]).select(0, flat.clone())
+        };
         Batch {
-            obs: self.obs.clone().select(0, idx.clone()),
-            actions: self.actions.clone().select(0, idx.clone()),
-            reward: self.reward.clone().select(0, idx.clone()),
-            next_obs: self.next_obs.clone().select(0, idx.clone()),
-            terminated: self.terminated.clone().select(0, idx),
+            obs: pick(&self.obs).reshape([s * batch, n, d]),
+            actions: pick(&self.actions),
+            reward: pick(&self.reward),
+            next_obs: pick(&self.next_obs).reshape([s * batch, n, d]),
+            terminated: pick(&self.terminated).reshape([s * batch]),
         }
     }
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use burn::tensor::Device;
 
-use crate::algo::Learner;
+use crate::algo::{Learner, load_learner};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, EnvParams};
 use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
@@ -16,7 +16,7 @@ use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::train::{Greedy, Resume, read_checkpoint, train};
+use crate::train::{Counts, Greedy, Resume, Sink, read_checkpoint, train, write_checkpoint};
 
 /// What one run does (see `uav-marl train --help` for each option).
 #[derive(Debug, Clone)]
@@ -29,7 +29,7 @@ pub struct RunOptions {
     pub resume: bool,
     /// Episodes to reach.
     pub episodes: usize,
-    /// Seed of the layouts, the initialization and all sampling.
+    /// Seed of the layouts, the initialization and all sampling (see [`crate::rng`]).
     pub seed: u64,
     /// Environment engine.
     pub engine: Engine,
@@ -105,88 +105,69 @@ pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
     serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes"].as_u64()
 }
 
+/// Whether `dir` holds a checkpoint (also one a kill left as `checkpoint.old`), of one seed or
+/// of a batch.
+pub fn has_checkpoint(dir: &Path) -> bool {
+    ["checkpoint/meta.json", "checkpoint.old/meta.json"].iter().any(|f| dir.join(f).is_file())
+}
+
 /// Trains (or resumes) the run of `o` on `device`, writing its folder (`config.toml`,
 /// `metrics.csv`, `reward_curve.png`, `checkpoint/`, renderings, recordings, `eval.json` and
 /// `eval_episodes.csv`), and returns the final evaluation.
 pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
-    anyhow::ensure!(o.episodes >= 1, "--episodes must be at least 1 (got {})", o.episodes);
-    anyhow::ensure!(o.mcap_every != Some(0), "--mcap-every must be at least 1");
-    anyhow::ensure!(o.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
-    anyhow::ensure!(o.eval_episodes >= 1, "--eval-episodes must be at least 1");
-    let (cfg, out, seed, engine, episodes) = (&o.cfg, o.out.as_path(), o.seed, o.engine, o.episodes);
-    let resume = match o.resume {
-        true => read_checkpoint(cfg, out, device)?,
-        false => {
-            device.seed(seed);
-            Resume::fresh(cfg, device)
+    Ok(run_seeds(std::slice::from_ref(o), None, device)?.remove(0))
+}
+
+/// One seed's folder while its batch trains.
+struct SeedRun<'a> {
+    o: &'a RunOptions,
+    csv: Option<std::fs::File>,
+    render_at: Vec<u64>,
+    next_mcap: Option<u64>,
+    /// Its policy when it reached the target in this process (batches of several seeds).
+    last: Option<Box<dyn Learner>>,
+}
+
+/// The [`Sink`] of [`run_seeds`]: per-seed folders, and the batch checkpoint.
+struct FolderSink<'a> {
+    runs: Vec<SeedRun<'a>>,
+    seeds: Vec<u64>,
+    /// Where the batch's own checkpoint lives: the run folder for one seed.
+    batch_dir: PathBuf,
+    device: &'a Device,
+}
+
+impl FolderSink<'_> {
+    /// Calls `f` with seed number `s`'s part of `learner` (the learner itself for one seed).
+    fn with_part(&self, s: usize, learner: &dyn Learner, f: impl FnOnce(&dyn Learner) -> Result<()>) -> Result<()> {
+        match self.seeds.len() {
+            1 => f(learner),
+            _ => f(learner.seed_slice(s)?.as_ref()),
         }
-    };
-    let start = resume.counts.episodes;
-    if o.resume {
-        device.seed(seed ^ start);
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let csv_path = out.join("metrics.csv");
-    let mut csv = if o.resume {
-        if o.progress {
-            eprintln!("resuming {} at episode {start} of {episodes}", out.display());
-        }
-        // Rows logged after the checkpoint are trained again: drop them so none counts twice.
-        let kept: Vec<LogRow> = read_csv_for_resume(&csv_path)?.into_iter().filter(|r| r.episodes <= start).collect();
-        let mut text = format!("{}\n", LogRow::CSV_HEADER);
-        kept.iter().for_each(|r| text += &format!("{}\n", r.csv_line()));
-        let tmp = out.join("metrics.csv.tmp");
-        std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &csv_path)).context("rewriting metrics.csv")?;
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(&csv_path)
-            .with_context(|| format!("cannot append to {}", csv_path.display()))?
-    } else {
-        std::fs::write(out.join("config.toml"), cfg.to_toml()).context("writing config.toml")?;
-        let mut f =
-            std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-        writeln!(f, "{}", LogRow::CSV_HEADER)?;
-        f
-    };
-    // Renderings and recordings of the greedy policy on the first test layouts.
-    let mut render_at: Vec<u64> = o.render_at.iter().copied().filter(|&k| k >= start && k <= episodes as u64).collect();
-    render_at.sort_unstable();
-    let mut next_mcap = o.mcap_every.map(|k| (start / k + 1) * k);
-    let label = cfg.algorithm.label();
-    let snapshot = |learner: &dyn Learner, at: u64, render: bool, mcap: bool| -> Result<()> {
-        if render {
-            let eps = record_test_episodes(cfg, device, engine, seed, 1, &mut Greedy(learner))?;
-            let what = format!("{label} after {at} training episodes");
-            draw(&out.join(format!("trajectory_ep{at:06}.png")), cfg, &eps[0], &what, 800)?;
-        }
-        if mcap {
-            let dir = out.join("rollouts");
-            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-            let eps = record_test_episodes(cfg, device, engine, seed, o.mcap_episodes, &mut Greedy(learner))?;
-            let info = RunInfo {
-                config_toml: cfg.to_toml(),
-                seed,
-                policy: cfg.algorithm.name().into(),
-                checkpoint: Some(format!("{} at episode {at}", out.display())),
-            };
-            mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(cfg), &eps, &info)?;
-        }
-        Ok(())
-    };
-    if render_at.first() == Some(&start) && start == 0 {
-        snapshot(resume.learner.as_ref(), 0, true, false)?;
-        render_at.remove(0);
+
+    /// Exports seed number `s`'s part into its own folder's checkpoint (several seeds only).
+    fn export(&self, s: usize, part: &dyn Learner, counts: Counts) -> Result<()> {
+        let out = &self.runs[s].o.out;
+        write_checkpoint(part, out, &self.seeds[s..=s], &[counts], Some(&self.batch_dir))
     }
-    let on_row = |row: &LogRow, learner: &dyn Learner| -> Result<()> {
+}
+
+impl Sink for FolderSink<'_> {
+    fn row(&mut self, s: usize, row: &LogRow, learner: &dyn Learner) -> Result<()> {
+        let r = &mut self.runs[s];
+        let (o, out) = (r.o, r.o.out.as_path());
+        let csv = r.csv.as_mut().context("a finished seed got a log row")?;
         // One write per row, so that a kill leaves at most one torn last line.
         csv.write_all(format!("{}\n", row.csv_line()).as_bytes())?;
         csv.flush()?;
         // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
-        let rows = read_csv(&csv_path)?;
-        crate::log::reward_curve(&rows, label, &out.join("reward_curve.png"))?;
+        let rows = read_csv(&out.join("metrics.csv"))?;
+        crate::log::reward_curve(&rows, o.cfg.algorithm.label(), &out.join("reward_curve.png"))?;
         if o.progress {
+            let who = if self.seeds.len() > 1 { format!("seed {:>3}  ", o.seed) } else { String::new() };
             eprintln!(
-                "episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
+                "{who}episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
                 row.episodes,
                 row.mean_return,
                 row.completion_rate,
@@ -196,24 +177,192 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
                 row.seconds
             );
         }
-        let last = row.episodes >= episodes as u64;
-        let render = last || render_at.first().is_some_and(|&k| row.episodes >= k);
-        render_at.retain(|&k| k > row.episodes);
-        let mcap = match (o.mcap_every, next_mcap) {
+        let last = row.episodes >= o.episodes as u64;
+        let render = last || r.render_at.first().is_some_and(|&k| row.episodes >= k);
+        r.render_at.retain(|&k| k > row.episodes);
+        let mcap = match (o.mcap_every, r.next_mcap) {
             (Some(every), Some(k)) if last || row.episodes >= k => {
-                next_mcap = Some((row.episodes / every + 1) * every);
+                r.next_mcap = Some((row.episodes / every + 1) * every);
                 true
             }
             _ => false,
         };
-        snapshot(learner, row.episodes, render, mcap)
+        if render || mcap {
+            let (device, at) = (self.device, row.episodes);
+            self.with_part(s, learner, |part| snapshot(o, device, part, at, render, mcap))?;
+        }
+        Ok(())
+    }
+
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()> {
+        write_checkpoint(learner, &self.batch_dir, &self.seeds, counts, None)?;
+        if self.seeds.len() > 1 {
+            for s in (0..self.seeds.len()).filter(|&s| self.runs[s].csv.is_some()) {
+                self.export(s, learner.seed_slice(s)?.as_ref(), counts[s])?;
+            }
+        }
+        Ok(())
+    }
+
+    fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()> {
+        self.runs[s].csv = None;
+        if self.seeds.len() == 1 {
+            return write_checkpoint(learner, &self.batch_dir, &self.seeds, &[counts], None);
+        }
+        let part = learner.seed_slice(s)?;
+        self.export(s, part.as_ref(), counts)?;
+        self.runs[s].last = Some(part);
+        Ok(())
+    }
+}
+
+/// Draws (`render`) and records (`mcap`) the greedy `policy` of the run of `o` on its first test
+/// layouts after `at` training episodes.
+fn snapshot(o: &RunOptions, device: &Device, policy: &dyn Learner, at: u64, render: bool, mcap: bool) -> Result<()> {
+    let (cfg, out, seed) = (&o.cfg, o.out.as_path(), o.seed);
+    if render {
+        let eps = record_test_episodes(cfg, device, o.engine, seed, 1, &mut Greedy(policy))?;
+        let what = format!("{} after {at} training episodes", cfg.algorithm.label());
+        draw(&out.join(format!("trajectory_ep{at:06}.png")), cfg, &eps[0], &what, 800)?;
+    }
+    if mcap {
+        let dir = out.join("rollouts");
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let eps = record_test_episodes(cfg, device, o.engine, seed, o.mcap_episodes, &mut Greedy(policy))?;
+        let info = RunInfo {
+            config_toml: cfg.to_toml(),
+            seed,
+            policy: cfg.algorithm.name().into(),
+            checkpoint: Some(format!("{} at episode {at}", out.display())),
+        };
+        mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(cfg), &eps, &info)?;
+    }
+    Ok(())
+}
+
+/// Checks the options of one run.
+fn check_options(o: &RunOptions) -> Result<()> {
+    anyhow::ensure!(o.episodes >= 1, "--episodes must be at least 1 (got {})", o.episodes);
+    anyhow::ensure!(o.mcap_every != Some(0), "--mcap-every must be at least 1");
+    anyhow::ensure!(o.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
+    anyhow::ensure!(o.eval_episodes >= 1, "--eval-episodes must be at least 1");
+    Ok(())
+}
+
+/// Prepares the folder of a run that trains from `start` episodes: a fresh one gets its config
+/// and an empty log; a resumed one keeps the log rows up to `start` (rows logged after the
+/// checkpoint are trained again, so none counts twice). Returns the log, open for appending.
+fn open_log(o: &RunOptions, start: u64) -> Result<std::fs::File> {
+    let out = o.out.as_path();
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let csv_path = out.join("metrics.csv");
+    if o.resume {
+        if o.progress {
+            eprintln!("resuming {} at episode {start} of {}", out.display(), o.episodes);
+        }
+        let kept: Vec<LogRow> = read_csv_for_resume(&csv_path)?.into_iter().filter(|r| r.episodes <= start).collect();
+        let mut text = format!("{}\n", LogRow::CSV_HEADER);
+        kept.iter().for_each(|r| text += &format!("{}\n", r.csv_line()));
+        let tmp = out.join("metrics.csv.tmp");
+        std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &csv_path)).context("rewriting metrics.csv")?;
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&csv_path)
+            .with_context(|| format!("cannot append to {}", csv_path.display()))
+    } else {
+        std::fs::write(out.join("config.toml"), o.cfg.to_toml()).context("writing config.toml")?;
+        let mut f =
+            std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
+        writeln!(f, "{}", LogRow::CSV_HEADER)?;
+        Ok(f)
+    }
+}
+
+/// Trains (or resumes) the runs of `opts` as one batch on `device`: one seed and folder each,
+/// the same config, episodes, engine and `resume` flag. Each folder ends up as [`run`] would
+/// leave it for that seed alone; a batch of several seeds keeps its own checkpoint (networks
+/// and optimizer states of all seeds, what a resume starts from) in `batch_dir`, and exports
+/// each seed's networks into the seed's folder at every checkpoint and when the seed reaches
+/// its target. Returns the evaluations, in the order of `opts`.
+pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device) -> Result<Vec<EvalRun>> {
+    let first = opts.first().context("a batch needs at least one run")?;
+    for o in opts {
+        check_options(o)?;
+        anyhow::ensure!(
+            o.cfg == first.cfg && o.episodes == first.episodes && o.engine == first.engine && o.resume == first.resume,
+            "the runs of one batch must share config, episodes, engine and --resume"
+        );
+    }
+    let seeds: Vec<u64> = opts.iter().map(|o| o.seed).collect();
+    let batch_dir = match (opts.len(), batch_dir) {
+        (1, _) => first.out.clone(),
+        (_, Some(dir)) => dir.to_path_buf(),
+        (_, None) => anyhow::bail!("a batch of several seeds needs a folder for its checkpoint"),
     };
-    let learner = train(cfg, seed, device, engine, episodes, o.progress, Some(out), Some(resume), on_row)?;
-    let mut env = BatchedEnv::new(cfg, o.eval_episodes.min(256), test_seed(seed), device, engine)?;
-    let run = evaluate(&mut env, &mut Greedy(learner.as_ref()), o.eval_episodes, o.progress)?;
-    std::fs::write(out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
-    write_episodes(&out.join("eval_episodes.csv"), &run.episodes)?;
-    Ok(run)
+    let (cfg, episodes, target) = (&first.cfg, first.episodes, first.episodes as u64);
+    let mut resume = match first.resume {
+        true => read_checkpoint(cfg, &batch_dir, &seeds, device)?,
+        false => Resume::fresh(cfg, &seeds, device)?,
+    };
+    if opts.len() > 1 {
+        // A seed whose own checkpoint reached the target finished before the batch's last
+        // checkpoint: it trains along but is not reported on again.
+        for (c, o) in resume.counts.iter_mut().zip(opts) {
+            if first.resume
+                && let Some(e) = checkpoint_episodes(&o.out).filter(|&e| e >= target)
+            {
+                c.episodes = e;
+            }
+        }
+    }
+    let mut runs = Vec::with_capacity(opts.len());
+    for (o, c) in opts.iter().zip(&resume.counts) {
+        let start = c.episodes;
+        let training = start < target;
+        let mut render_at: Vec<u64> = o.render_at.iter().copied().filter(|&k| k >= start && k <= target).collect();
+        render_at.sort_unstable();
+        runs.push(SeedRun {
+            o,
+            csv: if training { Some(open_log(o, start)?) } else { None },
+            render_at,
+            next_mcap: o.mcap_every.map(|k| (start / k + 1) * k),
+            last: None,
+        });
+    }
+    let mut sink = FolderSink { runs, seeds: seeds.clone(), batch_dir, device };
+    for s in 0..opts.len() {
+        let r = &sink.runs[s];
+        if r.render_at.first() == Some(&0) && resume.counts[s].episodes == 0 {
+            let o = r.o;
+            sink.with_part(s, resume.learner.as_ref(), |part| snapshot(o, device, part, 0, true, false))?;
+            sink.runs[s].render_at.remove(0);
+        }
+    }
+    if opts.len() > 1 && !first.resume {
+        std::fs::create_dir_all(&sink.batch_dir)
+            .with_context(|| format!("cannot create {}", sink.batch_dir.display()))?;
+        std::fs::write(sink.batch_dir.join("config.toml"), cfg.to_toml()).context("writing the batch's config.toml")?;
+    }
+    if opts.len() > 1 && first.progress {
+        eprintln!("training seeds {seeds:?} as one batch ({} environments)", seeds.len() * cfg.train.envs);
+    }
+    let learner = train(cfg, &seeds, device, first.engine, episodes, first.progress, resume, &mut sink)?;
+    let mut results = Vec::with_capacity(opts.len());
+    for (s, r) in sink.runs.iter_mut().enumerate() {
+        let o = r.o;
+        let policy = match (opts.len(), r.last.take()) {
+            (1, _) => None,
+            (_, Some(p)) => Some(p),
+            (_, None) => Some(load_learner(&o.cfg, &seeds[s..=s], device, &o.out.join("checkpoint"), true)?),
+        };
+        let policy = policy.as_deref().unwrap_or(learner.as_ref());
+        let mut env = BatchedEnv::new(&o.cfg, o.eval_episodes.min(256), test_seed(o.seed), device, o.engine)?;
+        let run = evaluate(&mut env, &mut Greedy(policy), o.eval_episodes, o.progress)?;
+        std::fs::write(o.out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
+        write_episodes(&o.out.join("eval_episodes.csv"), &run.episodes)?;
+        results.push(run);
+    }
+    Ok(results)
 }
 
 /// Records `n` episodes of `policy` on the first `n` test layouts of `seed`.

@@ -8,12 +8,14 @@
 //! seeds = [0, 1, 2]
 //! episodes = 20000              # optional; default: the base config's train.episodes
 //! eval_episodes = 500           # optional
+//! batch_seeds = 3               # optional; train a point's seeds in batches of 3 (MA-SAC)
 //! [grid]                        # optional; any config key (dotted), each with a list of values
 //! algorithm = ["masac", "vdn"]
 //! "masac.target_entropy_ratio" = [0.1, 0.3]
 //! ```
 //! Runs live in `OUT/<point>/seed_<s>` with `<point>` = `key=value+key=value` in key order
-//! (`base` for an empty grid); `OUT/sweep.json` records the expansion for `merge`.
+//! (`base` for an empty grid); a batch of seeds keeps its checkpoint in
+//! `OUT/<point>/batch_<s1>_<s2>..`; `OUT/sweep.json` records the expansion for `merge`.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -26,7 +28,7 @@ use crate::compare::{SeedResult, TableRow, fmt_ci, read_run, write_fig3, write_m
 use crate::config::Config;
 use crate::env::{Engine, EnvParams};
 pub use crate::run::Status;
-use crate::run::{RunOptions, run, status};
+use crate::run::{RunOptions, run, run_seeds, status};
 
 /// A sweep file.
 #[derive(Debug, Clone, Deserialize)]
@@ -41,6 +43,10 @@ pub struct SweepFile {
     /// Test episodes per run.
     #[serde(default = "default_eval_episodes")]
     pub eval_episodes: usize,
+    /// Seeds of a grid point trained together as one batch (where its algorithm allows, see
+    /// [`crate::algo::Algorithm::batches_seeds`]): the point's seeds in chunks of this many.
+    #[serde(default = "one")]
+    pub batch_seeds: usize,
     /// Config keys and the values each takes.
     #[serde(default)]
     pub grid: BTreeMap<String, Vec<toml::Value>>,
@@ -48,6 +54,10 @@ pub struct SweepFile {
 
 fn default_eval_episodes() -> usize {
     500
+}
+
+fn one() -> usize {
+    1
 }
 
 /// One grid point: its name and the values it sets.
@@ -72,6 +82,9 @@ pub struct Manifest {
     pub episodes: usize,
     /// Test episodes per run.
     pub eval_episodes: usize,
+    /// Seeds per batch.
+    #[serde(default = "one")]
+    pub batch_seeds: usize,
 }
 
 /// One run of a sweep.
@@ -79,6 +92,11 @@ pub struct Manifest {
 pub struct RunSpec {
     /// Index in the sweep's run order (points outer, seeds inner).
     pub index: usize,
+    /// Index of its unit of work: the runs of one unit (one grid point's chunk of
+    /// `batch_seeds` seeds) always go to the same shard.
+    pub unit: usize,
+    /// The batch folder of its unit, when the unit trains its seeds as one batch.
+    pub batch: Option<PathBuf>,
     /// Its grid point.
     pub point: Point,
     /// Its config.
@@ -171,9 +189,10 @@ impl Manifest {
             points,
             seeds: file.seeds,
             eval_episodes: file.eval_episodes,
+            batch_seeds: file.batch_seeds,
         };
-        if m.episodes == 0 || m.eval_episodes == 0 {
-            bail!("{}: `episodes` and `eval_episodes` must be at least 1", path.display());
+        if m.episodes == 0 || m.eval_episodes == 0 || m.batch_seeds == 0 {
+            bail!("{}: `episodes`, `eval_episodes` and `batch_seeds` must be at least 1", path.display());
         }
         for p in &m.points {
             m.config(p).with_context(|| format!("{}: grid point {}", path.display(), p.name))?;
@@ -197,14 +216,28 @@ impl Manifest {
     /// Every run, in order, with its folder under `out`.
     pub fn runs(&self, out: &Path) -> Result<Vec<RunSpec>> {
         let mut runs = Vec::new();
+        let mut unit = 0;
         for p in &self.points {
             let cfg = self.config(p)?;
-            for &seed in &self.seeds {
-                let dir = out.join(&p.name).join(format!("seed_{seed}"));
-                runs.push(RunSpec { index: runs.len(), point: p.clone(), cfg: cfg.clone(), seed, dir });
+            for chunk in self.seeds.chunks(self.batch_seeds.max(1)) {
+                let batch = (chunk.len() > 1 && cfg.algorithm.batches_seeds()).then(|| {
+                    let names: Vec<String> = chunk.iter().map(u64::to_string).collect();
+                    out.join(&p.name).join(format!("batch_{}", names.join("_")))
+                });
+                for &seed in chunk {
+                    let dir = out.join(&p.name).join(format!("seed_{seed}"));
+                    let (index, point, cfg, batch) = (runs.len(), p.clone(), cfg.clone(), batch.clone());
+                    runs.push(RunSpec { index, unit, batch, point, cfg, seed, dir });
+                }
+                unit += 1;
             }
         }
         Ok(runs)
+    }
+
+    /// Whether `run` belongs to `shard` (every run without one).
+    pub fn in_shard(run: &RunSpec, shard: Option<Shard>) -> bool {
+        shard.is_none_or(|s| run.unit % s.count == s.index)
     }
 
     /// Where a run stands.
@@ -239,7 +272,9 @@ impl Manifest {
     }
 }
 
-/// Runs the runs of `shard` (all when `None`) that are not finished, one after another.
+/// Runs the runs of `shard` (all when `None`) that are not finished: unit by unit, the seeds of
+/// a batched unit together (resumed from the batch's checkpoint when it has one), the others
+/// one after another.
 pub fn run_sweep(
     m: &Manifest,
     out: &Path,
@@ -249,28 +284,49 @@ pub fn run_sweep(
     progress: bool,
 ) -> Result<()> {
     m.save_or_check(out)?;
-    let runs: Vec<RunSpec> =
-        m.runs(out)?.into_iter().filter(|r| shard.is_none_or(|s| r.index % s.count == s.index)).collect();
+    let runs: Vec<RunSpec> = m.runs(out)?.into_iter().filter(|r| Manifest::in_shard(r, shard)).collect();
     let total = runs.len();
-    for (k, r) in runs.iter().enumerate() {
-        let status = m.status(r);
+    let mut done = 0;
+    for unit in runs.chunk_by(|a, b| a.unit == b.unit) {
+        let statuses: Vec<Status> = unit.iter().map(|r| m.status(r)).collect();
         if progress {
-            eprintln!("[{}/{total}] {} seed {}: {status:?}", k + 1, r.point.name, r.seed);
+            for (r, status) in unit.iter().zip(&statuses) {
+                done += 1;
+                eprintln!("[{done}/{total}] {} seed {}: {status:?}", r.point.name, r.seed);
+            }
         }
-        if status == Status::Finished {
+        let options = |r: &RunSpec, status: Status| {
+            RunOptions::unattended(
+                r.cfg.clone(),
+                r.dir.clone(),
+                status,
+                m.episodes,
+                r.seed,
+                engine,
+                m.eval_episodes,
+                progress,
+            )
+        };
+        if let Some(batch) = &unit[0].batch {
+            if statuses.iter().all(|s| *s == Status::Finished) {
+                continue;
+            }
+            // The batch resumes from its own checkpoint; a unit killed before its first one
+            // starts again.
+            let resume = crate::run::has_checkpoint(batch);
+            let opts: Vec<RunOptions> =
+                unit.iter().zip(&statuses).map(|(r, &st)| RunOptions { resume, ..options(r, st) }).collect();
+            let seeds: Vec<u64> = unit.iter().map(|r| r.seed).collect();
+            run_seeds(&opts, Some(batch), device)
+                .with_context(|| format!("run {} seeds {seeds:?}", unit[0].point.name))?;
             continue;
         }
-        let options = RunOptions::unattended(
-            r.cfg.clone(),
-            r.dir.clone(),
-            status,
-            m.episodes,
-            r.seed,
-            engine,
-            m.eval_episodes,
-            progress,
-        );
-        run(&options, device).with_context(|| format!("run {} seed {}", r.point.name, r.seed))?;
+        for (r, &status) in unit.iter().zip(&statuses) {
+            if status == Status::Finished {
+                continue;
+            }
+            run(&options(r, status), device).with_context(|| format!("run {} seed {}", r.point.name, r.seed))?;
+        }
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! The lockstep training loop (paper Algorithm 1): act -> step -> store -> update over E
-//! environments. Episode statistics accumulate on the device and are read back once per
-//! `SYNC_STEPS` lockstep steps (progress, logging, stopping); `act` and `update` never read back.
+//! environments per seed, for one seed or several seeds trained as one batch. Episode
+//! statistics accumulate on the device and are read back once per `SYNC_STEPS` lockstep steps
+//! (progress, logging, stopping); `act` and `update` never read back.
 
 use std::path::Path;
 use std::time::Instant;
@@ -11,10 +12,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::algo::{Learner, load_learner, new_learner};
 use crate::config::Config;
-use crate::env::{BatchedEnv, Engine, NUM_TERMS, info};
+use crate::env::{BatchedEnv, Engine, NUM_ACTIONS, NUM_TERMS, info};
 pub use crate::log::metrics::LogRow;
-use crate::oracle::{Policy, RandomPolicy};
+use crate::oracle::Policy;
 use crate::replay::{Batch, ReplayBuffer};
+use crate::rng::{Purpose, SeedStreams};
 
 /// Lockstep steps between two read-backs of the episode counters.
 const SYNC_STEPS: usize = 8;
@@ -41,10 +43,19 @@ pub fn recover_checkpoint(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Writes a checkpoint of `learner` to `dir/checkpoint` atomically: into `checkpoint.tmp`, then
-/// swapped in, so that a killed run always leaves the last complete checkpoint (as
-/// `checkpoint`, or as `checkpoint.old` for [`recover_checkpoint`]).
-pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Result<()> {
+/// Writes a checkpoint of `learner` (which trains `seeds`, with `counts` per seed) to
+/// `dir/checkpoint` atomically: into `checkpoint.tmp`, then swapped in, so that a killed run
+/// always leaves the last complete checkpoint (as `checkpoint`, or as `checkpoint.old` for
+/// [`recover_checkpoint`]). `meta.json` holds the algorithm, the seeds and the counts (for one
+/// seed: `episodes` as a number, else one per seed); `exported_from` names the batch a
+/// single-seed learner was cut from (its optimizer states then start afresh).
+pub fn write_checkpoint(
+    learner: &dyn Learner,
+    dir: &Path,
+    seeds: &[u64],
+    counts: &[Counts],
+    exported_from: Option<&Path>,
+) -> Result<()> {
     recover_checkpoint(dir)?;
     let tmp = dir.join("checkpoint.tmp");
     let old = dir.join("checkpoint.old");
@@ -56,13 +67,18 @@ pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Re
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     learner.save(&tmp)?;
-    let meta = serde_json::json!({
+    let episodes: Vec<u64> = counts.iter().map(|c| c.episodes).collect();
+    let mut meta = serde_json::json!({
         "algorithm": learner.algorithm().name(),
-        "episodes": counts.episodes,
-        "updates": counts.updates,
-        "transitions": counts.transitions,
-        "seconds": counts.seconds,
+        "seeds": seeds,
+        "episodes": if episodes.len() == 1 { serde_json::json!(episodes[0]) } else { serde_json::json!(episodes) },
+        "updates": counts[0].updates,
+        "transitions": counts[0].transitions,
+        "seconds": counts[0].seconds,
     });
+    if let Some(batch) = exported_from {
+        meta["exported_from"] = serde_json::json!(batch.display().to_string());
+    }
     std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
     if target.exists() {
         std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
@@ -74,14 +90,15 @@ pub fn write_checkpoint(learner: &dyn Learner, dir: &Path, counts: Counts) -> Re
     Ok(())
 }
 
-/// How far a training has come.
+/// How far a training has come (per seed of a batch: the seeds of one batch share updates,
+/// transitions and time, and differ in episodes).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Counts {
-    /// Episodes finished (all environments).
+    /// Episodes finished (all of the seed's environments).
     pub episodes: u64,
     /// Gradient updates done.
     pub updates: u64,
-    /// Transitions collected (all environments).
+    /// Transitions collected (all of the seed's environments).
     pub transitions: u64,
     /// Training wall time so far, s (over every resumed part).
     pub seconds: f64,
@@ -92,19 +109,34 @@ pub struct Counts {
 pub struct Resume {
     /// The learner (networks, targets, temperature, optimizer states).
     pub learner: Box<dyn Learner>,
-    /// Its counts.
-    pub counts: Counts,
+    /// Its counts, one per seed.
+    pub counts: Vec<Counts>,
 }
 
 impl Resume {
-    /// A fresh learner of `cfg.algorithm` at zero.
-    pub fn fresh(cfg: &Config, device: &Device) -> Self {
-        Self { learner: new_learner(cfg, device), counts: Counts::default() }
+    /// A fresh learner of `cfg.algorithm` for `seeds` at zero.
+    pub fn fresh(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Self> {
+        Ok(Self { learner: new_learner(cfg, seeds, device)?, counts: vec![Counts::default(); seeds.len()] })
     }
 }
 
-/// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a run of `cfg`.
-pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resume> {
+/// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
+/// before seeds were recorded).
+pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
+    recover_checkpoint(dir)?;
+    let meta_path = dir.join("checkpoint/meta.json");
+    let text = std::fs::read_to_string(&meta_path)
+        .with_context(|| format!("no checkpoint: cannot read {}", meta_path.display()))?;
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
+    Ok(match meta["seeds"].as_array() {
+        Some(v) => v.iter().filter_map(serde_json::Value::as_u64).collect(),
+        None => vec![0],
+    })
+}
+
+/// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a training of `cfg` on `seeds`.
+pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device) -> Result<Resume> {
     recover_checkpoint(dir)?;
     let ckpt = dir.join("checkpoint");
     let meta_path = ckpt.join("meta.json");
@@ -112,11 +144,7 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resu
         .with_context(|| format!("no checkpoint to resume from: cannot read {}", meta_path.display()))?;
     let meta: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
-    let count = |key: &str| {
-        meta[key]
-            .as_u64()
-            .with_context(|| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display()))
-    };
+    let corrupt = |key: &str| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display());
     let algorithm = meta["algorithm"].as_str().unwrap_or("masac");
     if algorithm != cfg.algorithm.name() {
         bail!(
@@ -125,54 +153,139 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, device: &Device) -> Result<Resu
             cfg.algorithm.name()
         );
     }
-    let learner = load_learner(cfg, device, &ckpt, false)?;
-    let counts = Counts {
-        episodes: count("episodes")?,
-        updates: count("updates")?,
-        transitions: meta["transitions"].as_u64().unwrap_or(0),
-        seconds: meta["seconds"].as_f64().unwrap_or(0.0),
+    if let Some(saved) = meta["seeds"].as_array() {
+        let saved: Vec<u64> = saved.iter().filter_map(serde_json::Value::as_u64).collect();
+        if saved != seeds {
+            bail!("the checkpoint in {} trains seeds {saved:?}, not {seeds:?}", ckpt.display());
+        }
+    }
+    let episodes: Vec<u64> = match &meta["episodes"] {
+        serde_json::Value::Array(v) => {
+            v.iter().map(|e| e.as_u64().with_context(|| corrupt("episodes"))).collect::<Result<_>>()?
+        }
+        e => vec![e.as_u64().with_context(|| corrupt("episodes"))?],
     };
+    anyhow::ensure!(episodes.len() == seeds.len(), "{}", corrupt("episodes"));
+    if let Some(batch) = meta["exported_from"].as_str() {
+        eprintln!(
+            "note: {} was exported from the batched training in {batch}; its optimizer states start afresh",
+            ckpt.display()
+        );
+    }
+    let learner = load_learner(cfg, seeds, device, &ckpt, false)?;
+    let updates = meta["updates"].as_u64().with_context(|| corrupt("updates"))?;
+    let transitions = meta["transitions"].as_u64().unwrap_or(0);
+    let seconds = meta["seconds"].as_f64().unwrap_or(0.0);
+    let counts = episodes.into_iter().map(|episodes| Counts { episodes, updates, transitions, seconds }).collect();
     Ok(Resume { learner, counts })
 }
 
-/// Trains `cfg.algorithm` on `cfg` until `episodes` episodes have finished (counting those of `resume`,
-/// which may also hold a fresh learner at episode 0); calls `on_row` with each log row and the
-/// learner at that point and, when
-/// `checkpoints` names a folder, writes a checkpoint there every
-/// `train.checkpoint_every_episodes` episodes and at the end.
+/// What a training reports to, per seed of its batch. The learner passed is the whole batch's
+/// (see [`Learner::seed_slice`] for one seed's part).
+pub trait Sink {
+    /// A log row of seed number `s`.
+    fn row(&mut self, s: usize, row: &LogRow, learner: &dyn Learner) -> Result<()>;
+    /// A periodic checkpoint of the whole batch, `counts` per seed.
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()>;
+    /// Seed number `s` reached its episode target (it is not reported on again; the batch may
+    /// go on training the others).
+    fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()>;
+}
+
+/// A [`Sink`] for a training of one seed: rows to a closure, checkpoints (when `dir` is given)
+/// into `dir/checkpoint` every `train.checkpoint_every_episodes` episodes and at the end.
+pub struct SoloSink<'a, F> {
+    /// Checkpoint folder.
+    pub dir: Option<&'a Path>,
+    /// The seed.
+    pub seed: u64,
+    /// Called with each row and the learner at that point.
+    pub on_row: F,
+}
+
+impl<F: FnMut(&LogRow, &dyn Learner) -> Result<()>> Sink for SoloSink<'_, F> {
+    fn row(&mut self, _s: usize, row: &LogRow, learner: &dyn Learner) -> Result<()> {
+        (self.on_row)(row, learner)
+    }
+
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()> {
+        match self.dir {
+            Some(dir) => write_checkpoint(learner, dir, &[self.seed], counts, None),
+            None => Ok(()),
+        }
+    }
+
+    fn finished(&mut self, _s: usize, learner: &dyn Learner, counts: Counts) -> Result<()> {
+        self.checkpoint(learner, &[counts])
+    }
+}
+
+/// Per-seed bookkeeping of the training loop.
+struct SeedLog {
+    /// Episodes at the start of this part.
+    first: u64,
+    /// Host sums of the accumulator since the start of this part.
+    now: Vec<f64>,
+    /// `now` at the last row.
+    last_row: Vec<f64>,
+    next_row: u64,
+    /// Still reported on (not at its target yet).
+    active: bool,
+}
+
+/// Trains `cfg.algorithm` on `cfg` for each of `seeds` (one batch, see [`crate::rng`]) until
+/// each seed has finished `episodes` episodes, counting those of `resume`; reports rows,
+/// periodic checkpoints (every `train.checkpoint_every_episodes` episodes of the furthest
+/// seed) and each seed's end to `sink`. Seeds already at the target in `resume` are trained
+/// along but not reported on. Returns the learner at the end.
 #[allow(clippy::too_many_arguments)]
 pub fn train(
     cfg: &Config,
-    seed: u64,
+    seeds: &[u64],
     device: &Device,
     engine: Engine,
     episodes: usize,
     progress: bool,
-    checkpoints: Option<&Path>,
-    resume: Option<Resume>,
-    mut on_row: impl FnMut(&LogRow, &dyn Learner) -> Result<()>,
+    resume: Resume,
+    sink: &mut dyn Sink,
 ) -> Result<Box<dyn Learner>> {
     let t = &cfg.train;
-    let counts = resume.as_ref().map_or(Counts::default(), |r| r.counts);
-    let first = counts.episodes;
-    // A resumed run goes on with fresh layouts, not the ones its first part already saw.
-    let env_seed = if first == 0 { seed } else { crate::env::layout::SplitMix64::keyed(&[seed, first]).next_u64() };
-    let mut env = BatchedEnv::new(cfg, t.envs, env_seed, device, engine)?;
+    let ns = seeds.len();
+    anyhow::ensure!(resume.counts.len() == ns, "one count per seed is needed");
+    let target = episodes as u64;
+    let firsts: Vec<u64> = resume.counts.iter().map(|c| c.episodes).collect();
+    let base = resume.counts[0];
+    let mut learner = resume.learner;
+    if firsts.iter().all(|&f| f >= target) {
+        return Ok(learner);
+    }
+    // A resumed seed goes on with fresh layouts and random numbers, not those its first part
+    // already saw.
+    let env_seeds: Vec<u64> = seeds
+        .iter()
+        .zip(&firsts)
+        .map(|(&s, &f)| if f == 0 { s } else { crate::env::layout::SplitMix64::keyed(&[s, f]).next_u64() })
+        .collect();
+    let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds, device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
+    let se = ns * e;
     let m = env.params().n_tasks as f64;
-    let mut learner = match resume {
-        Some(r) => r.learner,
-        None => new_learner(cfg, device),
-    };
+    learner.streams().restart(&firsts);
+    let warmup_actions = SeedStreams::new(seeds, Purpose::Warmup);
+    warmup_actions.restart(&firsts);
     let on_policy = learner.on_policy();
     // Updates start once the buffer holds the warm-up transitions (Algorithm 1, line 11), which
     // random actions collect; after a resume the restored policy collects them (the buffer is
     // not saved). On-policy learners keep no buffer.
     let warmup = if on_policy { 0 } else { t.warmup_transitions };
-    let random_warmup = if first == 0 { warmup } else { 0 };
-    let mut buffer = (!on_policy).then(|| ReplayBuffer::new(t.buffer_capacity, n, d, device));
-    let bar = if progress { ProgressBar::new(episodes as u64) } else { ProgressBar::hidden() };
-    bar.set_position(first.min(episodes as u64));
+    let random_warmup = if firsts[0] == 0 { warmup } else { 0 };
+    let mut buffer = (!on_policy).then(|| {
+        let streams = SeedStreams::new(seeds, Purpose::Replay);
+        streams.restart(&firsts);
+        ReplayBuffer::new(t.buffer_capacity, n, d, streams, device)
+    });
+    let bar = if progress { ProgressBar::new(target * ns as u64) } else { ProgressBar::hidden() };
+    bar.set_position(firsts.iter().map(|&f| f.min(target)).sum());
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
@@ -181,25 +294,34 @@ pub fn train(
     );
     let start = Instant::now();
     let mut obs = env.observe();
-    // Per-env running sums of the team reward terms in the current episode [E, 3].
-    let mut ep_terms = Tensor::<2>::zeros([e, 3], device);
-    // Episode sums on the device since the last read-back, added into f64 host sums there.
-    let mut totals = Tensor::<1>::zeros([acc::LEN], device);
-    let mut now = vec![0.0f64; acc::LEN];
-    let mut last_row = vec![0.0f64; acc::LEN];
+    // Per-env running sums of the team reward terms in the current episode [S E, 3].
+    let mut ep_terms = Tensor::<2>::zeros([se, 3], device);
+    // Per-seed episode sums on the device since the last read-back, added into f64 host sums
+    // there.
+    let mut totals = Tensor::<2>::zeros([ns, acc::LEN], device);
+    let after = |first: u64, every: usize| (first / every as u64 + 1) * every as u64;
+    let mut logs: Vec<SeedLog> = firsts
+        .iter()
+        .map(|&first| SeedLog {
+            first,
+            now: vec![0.0; acc::LEN],
+            last_row: vec![0.0; acc::LEN],
+            next_row: after(first, t.log_every_episodes),
+            active: first < target,
+        })
+        .collect();
+    let mut next_checkpoint =
+        after(firsts.iter().copied().filter(|&f| f < target).max().unwrap_or(0), t.checkpoint_every_episodes);
     let mut stats = None;
-    let (mut updates, mut steps, mut transitions) = (counts.updates, 0usize, counts.transitions);
-    let after = |every: usize| (first / every as u64 + 1) * every as u64;
-    let mut next_row = after(t.log_every_episodes);
-    let mut next_checkpoint = after(t.checkpoint_every_episodes);
-    if first >= episodes as u64 {
-        return Ok(learner);
-    }
+    let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
     loop {
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
-        let actions =
-            if stored < random_warmup { RandomPolicy.act(&env, &obs) } else { learner.act(obs.clone(), true) };
+        let actions = if stored < random_warmup {
+            warmup_actions.below([se, n], NUM_ACTIONS as u32, device)
+        } else {
+            learner.act(obs.clone(), true)
+        };
         let out = env.step(actions.clone());
         transitions += e as u64;
         let step = Batch::transition(obs, actions, &out);
@@ -222,8 +344,8 @@ pub fn train(
             }
         }
         // Episode statistics, on the device.
-        let done = out.done.clone().reshape([e, 1]);
-        ep_terms = ep_terms + out.terms.clone().sum_dim(1).reshape([e, NUM_TERMS]).narrow(1, 0, 3);
+        let done = out.done.clone().reshape([se, 1]);
+        ep_terms = ep_terms + out.terms.clone().sum_dim(1).reshape([se, NUM_TERMS]).narrow(1, 0, 3);
         let ep = out.episode.clone();
         let col = |k: usize| ep.clone().narrow(1, k, 1);
         let row = Tensor::cat(
@@ -237,7 +359,7 @@ pub fn train(
             ],
             1,
         ) * done.clone();
-        totals = totals + row.sum_dim(0).reshape([acc::LEN]);
+        totals = totals + row.reshape([ns, e, acc::LEN]).sum_dim(1).reshape([ns, acc::LEN]);
         ep_terms = ep_terms * (done.neg() + 1.0);
         obs = out.obs;
         steps += 1;
@@ -245,36 +367,63 @@ pub fn train(
             continue;
         }
         let delta = totals.try_into_vec_as::<f32>()?;
-        totals = Tensor::<1>::zeros([acc::LEN], device);
-        now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(d));
-        let finished = first + now[acc::EPISODES] as u64;
-        bar.set_position(finished.min(episodes as u64));
-        let stop = finished >= episodes as u64;
-        let row_due = finished >= next_row || stop;
-        let checkpoint_due = checkpoints.is_some() && (finished >= next_checkpoint || stop);
-        if !(row_due || checkpoint_due) {
+        totals = Tensor::<2>::zeros([ns, acc::LEN], device);
+        for (log, delta) in logs.iter_mut().zip(delta.chunks(acc::LEN)) {
+            log.now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(*d));
+        }
+        let finished: Vec<u64> = logs.iter().map(|l| l.first + l.now[acc::EPISODES] as u64).collect();
+        bar.set_position(finished.iter().map(|&f| f.min(target)).sum());
+        let stops: Vec<bool> = logs.iter().zip(&finished).map(|(l, &f)| l.active && f >= target).collect();
+        let rows_due: Vec<bool> = logs
+            .iter()
+            .zip(&finished)
+            .zip(&stops)
+            .map(|((l, &f), &stop)| l.active && (f >= l.next_row || stop))
+            .collect();
+        let furthest = logs.iter().zip(&finished).filter(|(l, _)| l.active).map(|(_, &f)| f).max().unwrap_or(0);
+        let checkpoint_due = furthest >= next_checkpoint && stops.iter().all(|s| !s);
+        if !(rows_due.contains(&true) || checkpoint_due || stops.contains(&true)) {
             continue;
         }
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
         // the run before anything is logged or saved, so the last checkpoint stays good.
-        let read = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
-        let opt = |t: &Option<Tensor<1>>| t.as_ref().map_or(f64::NAN, read);
+        let per_seed = |t: &Option<Tensor<1>>| -> Result<Vec<f64>> {
+            Ok(match t {
+                Some(t) => t.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect(),
+                None => vec![f64::NAN; ns],
+            })
+        };
         let (alpha, critic_loss, actor_loss, entropy) = match &stats {
-            Some(s) => (opt(&s.alpha), read(&s.critic_loss), opt(&s.actor_loss), opt(&s.entropy)),
-            None => (f64::NAN, f64::NAN, f64::NAN, f64::NAN),
+            Some(s) => (
+                per_seed(&s.alpha)?,
+                per_seed(&Some(s.critic_loss.clone()))?,
+                per_seed(&s.actor_loss)?,
+                per_seed(&s.entropy)?,
+            ),
+            None => (vec![f64::NAN; ns], vec![f64::NAN; ns], vec![f64::NAN; ns], vec![f64::NAN; ns]),
         };
         let has_actor = stats.as_ref().is_some_and(|s| s.actor_loss.is_some());
-        if stats.is_some() && !(critic_loss.is_finite() && (actor_loss.is_finite() || !has_actor)) {
-            bail!(
-                "training diverged after {updates} updates: critic loss {critic_loss}, actor loss {actor_loss}{}",
-                checkpoints.map_or(String::new(), |d| format!("; the last good checkpoint is kept in {}", d.display()))
-            );
+        for k in 0..ns {
+            if stats.is_some()
+                && logs[k].active
+                && !(critic_loss[k].is_finite() && (actor_loss[k].is_finite() || !has_actor))
+            {
+                let which = if ns > 1 { format!(" (seed {})", seeds[k]) } else { String::new() };
+                bail!(
+                    "training diverged{which} after {updates} updates: critic loss {}, actor loss {}; the last good checkpoint is kept",
+                    critic_loss[k],
+                    actor_loss[k]
+                );
+            }
         }
-        if row_due {
-            let count = now[acc::EPISODES] - last_row[acc::EPISODES];
-            let mean = |k: usize| if count > 0.0 { (now[k] - last_row[k]) / count } else { f64::NAN };
+        let seconds = base.seconds + start.elapsed().as_secs_f64();
+        let counts = |k: usize| Counts { episodes: finished[k], updates, transitions, seconds };
+        for k in (0..ns).filter(|&k| rows_due[k]) {
+            let log = &mut logs[k];
+            let count = log.now[acc::EPISODES] - log.last_row[acc::EPISODES];
+            let mean = |i: usize| if count > 0.0 { (log.now[i] - log.last_row[i]) / count } else { f64::NAN };
             let row = LogRow {
-                episodes: finished,
+                episodes: finished[k],
                 row_episodes: count as u64,
                 mean_return: mean(acc::RETURN),
                 r_f: mean(acc::TERMS),
@@ -283,24 +432,29 @@ pub fn train(
                 energy_j: mean(acc::ENERGY),
                 completion_rate: mean(acc::COMPLETED) / m,
                 crash_rate: mean(acc::CRASHED),
-                alpha,
-                critic_loss,
-                actor_loss,
-                entropy,
+                alpha: alpha[k],
+                critic_loss: critic_loss[k],
+                actor_loss: actor_loss[k],
+                entropy: entropy[k],
                 updates,
-                seconds: counts.seconds + start.elapsed().as_secs_f64(),
+                seconds,
             };
-            bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
-            on_row(&row, learner.as_ref())?;
-            last_row.clone_from(&now);
-            next_row = after_now(next_row, t.log_every_episodes, finished);
+            if ns == 1 {
+                bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
+            }
+            sink.row(k, &row, learner.as_ref())?;
+            log.last_row.clone_from(&log.now);
+            log.next_row = after_now(log.next_row, t.log_every_episodes, finished[k]);
         }
-        if let (true, Some(dir)) = (checkpoint_due, checkpoints) {
-            let seconds = counts.seconds + start.elapsed().as_secs_f64();
-            write_checkpoint(learner.as_ref(), dir, Counts { episodes: finished, updates, transitions, seconds })?;
-            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, finished);
+        for k in (0..ns).filter(|&k| stops[k]) {
+            sink.finished(k, learner.as_ref(), counts(k))?;
+            logs[k].active = false;
         }
-        if stop {
+        if checkpoint_due {
+            sink.checkpoint(learner.as_ref(), &(0..ns).map(counts).collect::<Vec<_>>())?;
+            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, furthest);
+        }
+        if logs.iter().all(|l| !l.active) {
             break;
         }
     }

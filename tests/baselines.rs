@@ -57,10 +57,10 @@ fn vdn_team_value_is_the_sum_of_chosen_values() {
 #[test]
 fn straight_through_gumbel_is_one_hot_forward_and_soft_backward() {
     let dev = cpu().autodiff();
-    dev.seed(3);
     let values: Vec<f32> = (0..40).map(|k| ((k * 7) % 11) as f32 * 0.3 - 1.5).collect();
     let logits = Tensor::<3>::from_data(TensorData::new(values, [2, 4, 5]), &dev).require_grad();
-    let y = gumbel_softmax_st(logits.clone(), 1.0);
+    let noise = || uav_marl::rng::SeedStreams::new(&[3], uav_marl::rng::Purpose::Learner).uniform([2, 4, 5], &dev);
+    let y = gumbel_softmax_st(logits.clone(), noise(), 1.0);
     let fwd = y.clone().without_autodiff().try_into_vec_as::<f32>().unwrap();
     for row in fwd.chunks(5) {
         assert_eq!(row.iter().filter(|&&v| (v - 1.0).abs() < 1e-6).count(), 1, "one-hot row: {row:?}");
@@ -76,7 +76,7 @@ fn straight_through_gumbel_is_one_hot_forward_and_soft_backward() {
         assert!(row.iter().sum::<f32>().abs() < 1e-5, "{row:?}");
     }
     // Equal weights: the soft part sums to one whatever the logits, so the gradient vanishes.
-    let y = gumbel_softmax_st(logits.clone(), 1.0);
+    let y = gumbel_softmax_st(logits.clone(), noise(), 1.0);
     let grads = y.sum().backward();
     let g = logits.grad(&grads).unwrap().try_into_vec_as::<f32>().unwrap();
     assert!(g.iter().all(|v| v.abs() < 1e-5), "{g:?}");
@@ -92,18 +92,18 @@ fn every_algorithm_saves_and_loads_its_policy() {
     for algo in Algorithm::ALL {
         cfg.algorithm = algo;
         dev.seed(5);
-        let learner = new_learner(&cfg, &dev);
+        let learner = new_learner(&cfg, &[0], &dev).unwrap();
         assert_eq!(learner.algorithm(), algo);
         let dir = tempfile::tempdir().unwrap();
         learner.save(dir.path()).unwrap();
         for policy_only in [true, false] {
             dev.seed(99); // a different initialization: loading must overwrite it
-            let back = load_learner(&cfg, &dev, dir.path(), policy_only).unwrap();
+            let back = load_learner(&cfg, &[0], &dev, dir.path(), policy_only).unwrap();
             let a = learner.act(obs.clone(), false).try_into_vec_as::<i64>().unwrap();
             let b = back.act(obs.clone(), false).try_into_vec_as::<i64>().unwrap();
             assert_eq!(a, b, "{algo:?} greedy actions after load (policy only: {policy_only})");
         }
-        let err = format!("{:#}", load_learner(&cfg, &dev, &dir.path().join("missing"), false).err().unwrap());
+        let err = format!("{:#}", load_learner(&cfg, &[0], &dev, &dir.path().join("missing"), false).err().unwrap());
         assert!(err.contains("is missing"), "{algo:?}: {err}");
     }
 }

@@ -5,10 +5,12 @@ mod common;
 
 use burn::tensor::{Tensor, TensorData};
 use common::*;
+use uav_marl::algo::Learner;
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::nets::sample;
 use uav_marl::algo::nets::{StackedLinear, one_hot};
 use uav_marl::replay::{Batch, ReplayBuffer, bytes_per_transition};
+use uav_marl::rng::{Purpose, SeedStreams};
 
 fn step_batch(values: &[f32], n: usize, d: usize) -> Batch {
     let dev = cpu();
@@ -26,7 +28,7 @@ fn step_batch(values: &[f32], n: usize, d: usize) -> Batch {
 
 #[test]
 fn replay_ring_overwrites_the_oldest_and_samples_what_it_holds() {
-    let mut buf = ReplayBuffer::new(5, 2, 3, &cpu());
+    let mut buf = ReplayBuffer::new(5, 2, 3, SeedStreams::new(&[0], Purpose::Replay), &cpu());
     assert_eq!(bytes_per_transition(3, 27), 676);
     buf.push(&step_batch(&[10.0, 11.0, 12.0], 2, 3));
     assert_eq!(buf.len(), 3);
@@ -86,7 +88,8 @@ fn sampling_follows_the_probabilities() {
     let dev = cpu();
     dev.seed(3);
     let p: Vec<f32> = (0..2000).flat_map(|_| [0.0, 0.25, 0.0, 0.75, 0.0]).collect();
-    let a = sample(Tensor::from_data(TensorData::new(p, [1, 2000, 5]), &dev)).try_into_vec_as::<f32>().unwrap();
+    let u = SeedStreams::new(&[3], Purpose::Learner).uniform([1, 2000, 1], &dev);
+    let a = sample(Tensor::from_data(TensorData::new(p, [1, 2000, 5]), &dev), u).try_into_vec_as::<f32>().unwrap();
     assert!(a.iter().all(|&v| v == 1.0 || v == 3.0), "only actions with mass");
     let share = a.iter().filter(|&&v| v == 3.0).count() as f32 / 2000.0;
     assert!((share - 0.75).abs() < 0.04, "share of action 3: {share}");
@@ -101,7 +104,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     let dev = cpu();
     dev.seed(5);
     let (n, d) = (3, 27);
-    let mut buf = ReplayBuffer::new(512, n, d, &dev);
+    let mut buf = ReplayBuffer::new(512, n, d, SeedStreams::new(&[5], Purpose::Replay), &dev);
     let mut env = batch(&uav_marl::config::Config::paper(), 256, 1, uav_marl::env::Engine::Fused);
     let mut rng = uav_marl::env::layout::SplitMix64::new(2);
     let mut obs = env.observe();
@@ -112,7 +115,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
         obs = out.obs;
     }
     let fixed = buf.sample(256);
-    let mut learner = Masac::new(MasacConfig::default(), n, d, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), n, d, 0, &dev);
     let first = learner.update(&fixed).critic_loss.into_scalar::<f32>();
     let mut last = first;
     for _ in 0..60 {
@@ -135,21 +138,21 @@ fn checkpoint_round_trip_and_clear_errors() {
     let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
     let out = env.step(a.clone());
     let step = Batch::transition(obs.clone(), a, &out);
-    let mut learner = Masac::new(MasacConfig::default(), n, d, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), n, d, 0, &dev);
     for _ in 0..3 {
         learner.update(&step);
     }
     let dir = tempfile::tempdir().unwrap();
     learner.save(dir.path()).unwrap();
-    let mut restored = Masac::load(MasacConfig::default(), n, d, &dev, dir.path()).unwrap();
+    let mut restored = Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), false).unwrap();
     let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
     assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
-    let policy_only = Masac::load_policy(MasacConfig::default(), n, d, &dev, dir.path()).unwrap();
+    let policy_only = Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), true).unwrap();
     assert_eq!(p(&learner), p(&policy_only), "the policy alone loads for evaluation");
     // Both go on identically: the optimizer state came back too, and the restored learner trains.
-    dev.seed(9);
+    Learner::streams(&learner).restart(&[9]);
     let a1 = learner.update(&step).critic_loss.into_scalar::<f32>();
-    dev.seed(9);
+    Learner::streams(&restored).restart(&[9]);
     let a2 = restored.update(&step).critic_loss.into_scalar::<f32>();
     assert_eq!(a1, a2);
     assert_eq!(p(&learner), p(&restored));
@@ -159,10 +162,12 @@ fn checkpoint_round_trip_and_clear_errors() {
     // Missing and corrupt files are clear errors.
     let e = format!(
         "{:#}",
-        Masac::load(MasacConfig::default(), n, d, &dev, std::path::Path::new("/no/such/ckpt")).err().unwrap()
+        Masac::load(MasacConfig::default(), (n, d), &[0], &dev, std::path::Path::new("/no/such/ckpt"), false)
+            .err()
+            .unwrap()
     );
     assert!(e.contains("checkpoint file /no/such/ckpt/actor.bpk is missing"), "{e}");
     std::fs::write(dir.path().join("critic.bpk"), b"not a burnpack").unwrap();
-    let e = format!("{:#}", Masac::load(MasacConfig::default(), n, d, &dev, dir.path()).err().unwrap());
+    let e = format!("{:#}", Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), false).err().unwrap());
     assert!(e.contains("cannot load checkpoint file") && e.contains("critic.bpk"), "{e}");
 }

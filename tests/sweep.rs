@@ -45,7 +45,7 @@ fn grid_expands_into_named_points_with_their_values() {
     let mut seen = vec![0; runs.len()];
     for i in 0..3 {
         let s: Shard = format!("{i}/3").parse().unwrap();
-        for r in runs.iter().filter(|r| r.index % s.count == s.index) {
+        for r in runs.iter().filter(|r| Manifest::in_shard(r, Some(s))) {
             seen[r.index] += 1;
         }
     }
@@ -74,12 +74,15 @@ fn the_example_sweep_expands() {
     assert_eq!(m.config(&m.points[0]).unwrap().scenario.uavs, 2, "based on smoke.toml");
 }
 
-#[test]
-fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice() {
+/// Runs a 2 x 3 sweep (`extra` added to the sweep file), kills it once `kill_at` (a file under
+/// the output folder) exists, checks the dry-run listing with `listed`, reruns and merges it.
+fn kill_rerun_merge(extra: &str, kill_at: &str, listed: impl Fn(&str)) -> String {
     let dir = tempfile::tempdir().unwrap();
     let file = write_sweep(
         dir.path(),
-        "seeds = [0, 1, 2]\nepisodes = 400\neval_episodes = 20\n[grid]\nalgorithm = [\"masac\", \"vdn\"]\n",
+        &format!(
+            "seeds = [0, 1, 2]\nepisodes = 400\neval_episodes = 20\n{extra}[grid]\nalgorithm = [\"masac\", \"vdn\"]\n"
+        ),
     );
     let out = dir.path().join("out");
     let args = ["sweep", file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--backend", "ndarray"];
@@ -89,10 +92,9 @@ fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice()
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Kill it inside the third run, after its first checkpoint.
-    let third = out.join("algorithm=masac/seed_2");
+    let kill_at = out.join(kill_at);
     while child.try_wait().unwrap().is_none() {
-        if third.join("checkpoint/meta.json").is_file() {
+        if kill_at.is_file() {
             child.kill().unwrap();
             break;
         }
@@ -100,18 +102,16 @@ fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice()
     }
     child.wait().unwrap();
     let status = Command::new(env!("CARGO_BIN_EXE_uav-marl")).args(args).arg("--dry-run").output().unwrap();
-    let listing = String::from_utf8_lossy(&status.stdout);
-    assert_eq!(listing.matches("Finished").count(), 2, "{listing}");
-    assert!(listing.contains("Partial"), "{listing}");
+    listed(&String::from_utf8_lossy(&status.stdout));
     let res = Command::new(env!("CARGO_BIN_EXE_uav-marl")).args(args).output().unwrap();
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
-    let log = String::from_utf8_lossy(&res.stderr);
-    assert_eq!(log.matches(": Finished").count(), 2, "finished runs are skipped: {log}");
+    let log = String::from_utf8_lossy(&res.stderr).to_string();
     assert!(log.contains("resuming"), "{log}");
     for point in ["algorithm=masac", "algorithm=vdn"] {
         for seed in 0..3 {
             let rows = read_csv(&out.join(point).join(format!("seed_{seed}/metrics.csv"))).unwrap();
             assert!(rows.windows(2).all(|w| w[1].episodes > w[0].episodes), "{point} seed {seed}: rows counted twice");
+            assert!(rows.windows(2).all(|w| w[1].episodes - w[0].episodes < 200), "{point} seed {seed}: rows lost");
             assert!(rows.last().unwrap().episodes >= 400);
         }
     }
@@ -126,6 +126,27 @@ fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice()
     assert!(rows.iter().all(|r| r[1] == "3" && r[2] == "3"), "every seed finished once: {rows:?}");
     assert!(out.join("curves/algorithm=vdn.png").is_file() && out.join("results.json").is_file());
     assert!(!std::fs::read_to_string(out.join("results.md")).unwrap().contains("Incomplete"));
+    log
+}
+
+#[test]
+fn a_sweep_killed_halfway_reruns_and_merges_with_nothing_lost_or_counted_twice() {
+    // Killed inside the third run, after its first checkpoint.
+    let log = kill_rerun_merge("", "algorithm=masac/seed_2/checkpoint/meta.json", |listing| {
+        assert_eq!(listing.matches("Finished").count(), 2, "{listing}");
+        assert!(listing.contains("Partial"), "{listing}");
+    });
+    assert_eq!(log.matches(": Finished").count(), 2, "finished runs are skipped: {log}");
+}
+
+#[test]
+fn a_sweep_with_batched_seeds_killed_halfway_resumes_the_batch() {
+    // MA-SAC's three seeds train as one batch; killed after the batch's first checkpoint.
+    let log = kill_rerun_merge("batch_seeds = 3\n", "algorithm=masac/seed_2/checkpoint/meta.json", |listing| {
+        assert_eq!(listing.matches("Partial").count(), 3, "{listing}");
+        assert_eq!(listing.matches("New").count(), 3, "{listing}");
+    });
+    assert!(log.contains("training seeds [0, 1, 2] as one batch"), "{log}");
 }
 
 #[test]

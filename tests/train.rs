@@ -4,11 +4,17 @@ mod common;
 
 use common::*;
 use uav_marl::algo::Algorithm;
+use uav_marl::algo::Learner;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::eval::{evaluate, test_seed};
 use uav_marl::oracle::RandomPolicy;
-use uav_marl::train::{Greedy, LogRow, train};
+use uav_marl::train::{Greedy, LogRow, Resume, SoloSink, train};
+
+/// A fresh learner for seed 0 on the CPU backend.
+fn fresh(cfg: &Config) -> Resume {
+    Resume::fresh(cfg, &[0], &cpu()).unwrap()
+}
 
 fn smoke() -> Config {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
@@ -22,12 +28,13 @@ fn train_and_compare(cfg: &Config, episodes: usize) -> (f64, f64, f64, f64) {
     device.seed(0);
     let mut rows: Vec<LogRow> = Vec::new();
     let dir = tempfile::tempdir().unwrap();
-    let learner = train(cfg, 0, &device, Engine::Fused, episodes, false, Some(dir.path()), None, |r, l| {
+    let on_row = |r: &LogRow, l: &dyn Learner| {
         assert_eq!(l.algorithm(), cfg.algorithm);
         rows.push(r.clone());
         Ok(())
-    })
-    .unwrap();
+    };
+    let mut sink = SoloSink { dir: Some(dir.path()), seed: 0, on_row };
+    let learner = train(cfg, &[0], &device, Engine::Fused, episodes, false, fresh(cfg), &mut sink).unwrap();
     assert!(rows.len() >= episodes / cfg.train.log_every_episodes, "a row per log interval: {}", rows.len());
     assert!(rows.last().unwrap().episodes >= episodes as u64);
     assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite()));
@@ -97,7 +104,8 @@ fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
     let device = cpu();
     device.seed(0);
     let dir = tempfile::tempdir().unwrap();
-    let err = train(&cfg, 0, &device, Engine::Fused, 1000, false, Some(dir.path()), None, |_, _| Ok(())).err().unwrap();
+    let mut sink = SoloSink { dir: Some(dir.path()), seed: 0, on_row: |_: &LogRow, _: &dyn Learner| Ok(()) };
+    let err = train(&cfg, &[0], &device, Engine::Fused, 1000, false, fresh(&cfg), &mut sink).err().unwrap();
     let msg = format!("{err:#}");
     assert!(msg.contains("training diverged") && msg.contains("last good checkpoint"), "{msg}");
     let meta: serde_json::Value =
@@ -119,12 +127,13 @@ fn a_single_uav_trains_too() {
     cfg.train.log_every_episodes = 50;
     let device = cpu();
     let mut rows = 0;
-    train(&cfg, 0, &device, Engine::Fused, 100, false, None, None, |r, _| {
+    let on_row = |r: &LogRow, _: &dyn Learner| {
         rows += 1;
         assert!(r.updates == 0 || r.critic_loss.is_finite());
         Ok(())
-    })
-    .unwrap();
+    };
+    train(&cfg, &[0], &device, Engine::Fused, 100, false, fresh(&cfg), &mut SoloSink { dir: None, seed: 0, on_row })
+        .unwrap();
     assert!(rows >= 2);
 }
 

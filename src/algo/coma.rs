@@ -28,6 +28,7 @@ use super::nets::{
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
+use crate::rng::{Purpose, SeedStreams};
 
 /// COMA hyper-parameters. The paper gives none for its baselines; the defaults follow EPyMARL's
 /// COMA (lr 5e-4, entropy bonus 0.01, target updates) with Table 2's width and discount.
@@ -81,6 +82,7 @@ pub struct Coma {
     critic_opt: ModuleOptimizer,
     /// The rollout so far: each lockstep step and its `done` flags `[E]`.
     rollout: Vec<(Batch, Tensor<1>)>,
+    rng: SeedStreams,
 }
 
 /// The counterfactual advantage `Q(a_i) - sum_a pi(a) Q(a)` from per-action values `q`
@@ -92,7 +94,7 @@ pub fn counterfactual_advantage(q: Tensor<3>, probs: Tensor<3>, taken: Tensor<3,
 
 impl Coma {
     /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: ComaConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+    pub fn new(cfg: ComaConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS + n;
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
@@ -108,6 +110,7 @@ impl Coma {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             rollout: Vec::new(),
+            rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
     }
@@ -117,11 +120,12 @@ impl Coma {
         cfg: ComaConfig,
         n: usize,
         obs_dim: usize,
+        seed: u64,
         device: &Device,
         dir: &Path,
         policy_only: bool,
     ) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, device);
+        let mut m = Self::new(cfg, n, obs_dim, seed, device);
         m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
         if !policy_only {
             m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
@@ -135,7 +139,7 @@ impl Coma {
     /// Critic input `[N, B, N D + (N - 1) 5 + N]`: state, the others' actions, the UAV id.
     fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
         let [b, n, _] = obs.dims();
-        let x = state_and_others(obs, actions, &self.others);
+        let x = state_and_others(obs, actions, &self.others, 1);
         Tensor::cat(vec![x, self.ids.clone().expand([n, b, n])], 2)
     }
 
@@ -158,7 +162,8 @@ impl Coma {
         let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
         // Values of the next states under the current policies, all steps at once.
         let next_p = softmax(self.actor.valid().forward(next_obs.clone().swap_dims(0, 1)), 2);
-        let next_a = sample(next_p.clone()).squeeze_dim::<2>(2).swap_dims(0, 1); // [T E, N]
+        let u = self.rng.uniform([n, steps * e, 1], &next_p.device());
+        let next_a = sample(next_p.clone(), u).squeeze_dim::<2>(2).swap_dims(0, 1); // [T E, N]
         let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, next_a));
         let next_v = (next_p * next_q).sum_dim(2).reshape([n, steps, e]);
         let reward = reward.swap_dims(0, 1).reshape([n, steps, e]);
@@ -219,7 +224,12 @@ impl Learner for Coma {
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         let p = softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2);
-        let a = if explore { sample(p) } else { p.argmax(2).float() };
+        let a = if explore {
+            let u = self.rng.uniform([p.dims()[0], p.dims()[1], 1], &p.device());
+            sample(p, u)
+        } else {
+            p.argmax(2).float()
+        };
         a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
     }
 
@@ -239,6 +249,10 @@ impl Learner for Coma {
         }
         let rollout = std::mem::take(&mut self.rollout);
         Some(self.update_rollout(&rollout))
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

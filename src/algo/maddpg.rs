@@ -19,10 +19,13 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use super::nets::{StackedMlp, descend, gumbel_softmax_st, load_part, one_hot, sample, save_part, soft_update_toward};
+use super::nets::{
+    StackedMlp, descend, global_state, gumbel_softmax_st, load_part, one_hot, sample, save_part, soft_update_toward,
+};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
+use crate::rng::{Purpose, SeedStreams};
 
 /// MADDPG hyper-parameters. The paper gives none for its baselines; the defaults take Table 2's
 /// learning rate, discount and width (as the paper compares at equal settings) and the
@@ -62,11 +65,12 @@ pub struct Maddpg {
     target_critic: StackedMlp,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
+    rng: SeedStreams,
 }
 
 impl Maddpg {
     /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: MaddpgConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+    pub fn new(cfg: MaddpgConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let critic = StackedMlp::new(n, n * obs_dim + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
@@ -80,6 +84,7 @@ impl Maddpg {
             critic,
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
+            rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
     }
@@ -89,11 +94,12 @@ impl Maddpg {
         cfg: MaddpgConfig,
         n: usize,
         obs_dim: usize,
+        seed: u64,
         device: &Device,
         dir: &Path,
         policy_only: bool,
     ) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, device);
+        let mut m = Self::new(cfg, n, obs_dim, seed, device);
         m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
         if !policy_only {
             m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
@@ -108,8 +114,7 @@ impl Maddpg {
     /// Critic input `[N, B, N D + N 5]`: the global state (observations `[B, N, D]`) and each
     /// critic's joint one-hot action `[N, B, N 5]`.
     fn critic_input(obs: Tensor<3>, joint: Tensor<3>) -> Tensor<3> {
-        let [b, n, d] = obs.dims();
-        Tensor::cat(vec![obs.reshape([1, b, n * d]).expand([n, b, n * d]), joint], 2)
+        Tensor::cat(vec![global_state(&obs, 1), joint], 2)
     }
 
     /// The same joint action `[B, N, 5]` for every critic: `[N, B, N 5]`.
@@ -128,7 +133,12 @@ impl Learner for Maddpg {
     /// takes its argmax.
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         let logits = self.actor.valid().forward(obs.swap_dims(0, 1)); // [N, E, 5]
-        let a = if explore { sample(softmax(logits, 2)) } else { logits.argmax(2).float() };
+        let a = if explore {
+            let u = self.rng.uniform([logits.dims()[0], logits.dims()[1], 1], &logits.device());
+            sample(softmax(logits, 2), u)
+        } else {
+            logits.argmax(2).float()
+        };
         a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
     }
 
@@ -137,7 +147,8 @@ impl Learner for Maddpg {
         let [b, _, _] = batch.obs.dims();
         // Target: joint action of the target actors.
         let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
-        let next_joint = gumbel_softmax_st(next_logits, t).swap_dims(0, 1); // [B, N, 5]
+        let u = self.rng.uniform(next_logits.dims(), &next_logits.device());
+        let next_joint = gumbel_softmax_st(next_logits, u, t).swap_dims(0, 1); // [B, N, 5]
         let next_x = Self::critic_input(batch.next_obs.clone(), Self::shared(next_joint));
         let next_q = self.target_critic.forward(next_x); // [N, B, 1]
         let reward = batch.reward.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2);
@@ -150,7 +161,8 @@ impl Learner for Maddpg {
         descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone());
         // Actors: UAV i's slot of the joint action replaced by its differentiable action.
         let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff()); // [N, B, 5]
-        let own = gumbel_softmax_st(logits.clone(), t).reshape([n, b, 1, NUM_ACTIONS]);
+        let u = self.rng.uniform(logits.dims(), &logits.device()).autodiff();
+        let own = gumbel_softmax_st(logits.clone(), u, t).reshape([n, b, 1, NUM_ACTIONS]);
         let mask = self.own_slot.clone().autodiff();
         let stored = joint.autodiff().reshape([1, b, n, NUM_ACTIONS]);
         let mixed = stored * (mask.clone().neg() + 1.0) + own * mask; // [N(critic), B, N(slot), 5]
@@ -168,6 +180,10 @@ impl Learner for Maddpg {
             alpha: None,
             entropy: None,
         }
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

@@ -22,11 +22,13 @@ use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::nets::{
-    StackedMlp, descend, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
+    StackedMlp, descend, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample, save_part,
+    soft_update_toward, state_and_others, to_groups,
 };
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
+use crate::rng::{Purpose, SeedStreams};
 
 /// MA-SAC hyper-parameters (paper Table 2 where it gives them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -69,7 +71,9 @@ pub struct Temperature {
     pub log_alpha: Param<Tensor<1>>,
 }
 
-/// The MA-SAC learner: networks, targets, optimizers.
+/// The MA-SAC learner: networks, targets, optimizers; for S seeds trained as one batch, every
+/// network of every seed in one stack (groups seed-major: seed s, UAV i at `s N + i`; twin
+/// critics at `s 2N + k N + i`).
 pub struct Masac {
     cfg: MasacConfig,
     n: usize,
@@ -83,12 +87,13 @@ pub struct Masac {
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
     alpha_opt: ModuleOptimizer,
+    rng: SeedStreams,
 }
 
 impl Masac {
     /// Fresh networks for `n` UAVs with `obs_dim` observation values each, on `device`
-    /// (autodiff is enabled on it for the online networks).
-    pub fn new(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+    /// (autodiff is enabled on it for the online networks), sampling from `seed`'s stream.
+    pub fn new(cfg: MasacConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS;
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
@@ -105,68 +110,128 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
+            rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
     }
 
-    /// Action probabilities `[N, B, 5]` of the online actors for observations `[B, N, D]`.
-    pub fn probs(&self, obs: Tensor<3>) -> Tensor<3> {
-        softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2)
+    /// One learner for the seeds of `parts` (fresh single-seed learners of one config), which
+    /// trains each seed exactly as its part would alone.
+    pub fn stack(parts: Vec<Masac>) -> Self {
+        let seeds: Vec<u64> = parts.iter().flat_map(|p| p.rng.seeds().to_vec()).collect();
+        let cat =
+            |f: fn(&Masac) -> &StackedMlp| StackedMlp::cat(&parts.iter().map(|p| f(p).clone()).collect::<Vec<_>>());
+        let log_alpha = Tensor::cat(parts.iter().map(|p| p.temperature.log_alpha.val()).collect(), 0);
+        let first = &parts[0];
+        Self {
+            cfg: first.cfg.clone(),
+            n: first.n,
+            others: first.others.clone(),
+            actor: cat(|p| &p.actor),
+            critic: cat(|p| &p.critic),
+            temperature: Temperature { log_alpha: Param::from_tensor(log_alpha.detach()) },
+            target_actor: cat(|p| &p.target_actor),
+            target_critic: cat(|p| &p.target_critic),
+            actor_opt: AdamConfig::new().init(),
+            critic_opt: AdamConfig::new().init(),
+            alpha_opt: AdamConfig::new().init(),
+            rng: SeedStreams::new(&seeds, Purpose::Learner),
+        }
     }
 
-    /// Actions `[E, N]` for observations `[E, N, D]`: sampled from the policies when
+    /// Seed number `s` of the batch as a single-seed learner (networks, targets and
+    /// temperature; fresh optimizer states).
+    pub fn seed_slice(&self, s: usize) -> Self {
+        let n = self.n;
+        let log_alpha = self.temperature.log_alpha.val().narrow(0, s * n, n).detach();
+        Self {
+            cfg: self.cfg.clone(),
+            n,
+            others: self.others.clone(),
+            actor: self.actor.narrow(s * n, n),
+            critic: self.critic.narrow(2 * s * n, 2 * n),
+            temperature: Temperature { log_alpha: Param::from_tensor(log_alpha) },
+            target_actor: self.target_actor.narrow(s * n, n),
+            target_critic: self.target_critic.narrow(2 * s * n, 2 * n),
+            actor_opt: AdamConfig::new().init(),
+            critic_opt: AdamConfig::new().init(),
+            alpha_opt: AdamConfig::new().init(),
+            rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
+        }
+    }
+
+    /// Number of seeds S in the batch.
+    fn seeds(&self) -> usize {
+        self.rng.len()
+    }
+
+    /// Action probabilities `[S N, B, 5]` of the online actors for observations `[S B, N, D]`.
+    pub fn probs(&self, obs: Tensor<3>) -> Tensor<3> {
+        softmax(self.actor.valid().forward(to_groups(obs, self.seeds())), 2)
+    }
+
+    /// Actions `[S E, N]` for observations `[S E, N, D]`: sampled from the policies when
     /// `explore`, else the most probable (greedy, for evaluation).
     pub fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
-        let p = self.probs(obs); // [N, E, 5]
-        let a = if explore { sample(p) } else { p.argmax(2).float() };
-        a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+        let p = self.probs(obs); // [S N, E, 5]
+        let [g, e, _] = p.dims();
+        let a = if explore { sample(p.clone(), self.rng.uniform([g, e, 1], &p.device())) } else { p.argmax(2).float() };
+        from_groups(a, self.seeds()).squeeze_dim::<2>(2).int()
     }
 
-    /// Critic input per UAV `[N, B, N D + (N - 1) 5]`: the global state and the others' one-hot
-    /// actions (`actions` `[B, N]`).
-    fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
-        state_and_others(obs, actions, &self.others)
+    /// The two twins of per-(seed, UAV) values `[S N, B, K]`, stacked as the critic's groups
+    /// `[S 2N, B, K]`.
+    fn twins(&self, x: Tensor<3>) -> Tensor<3> {
+        let [g, b, k] = x.dims();
+        let x = x.reshape([self.seeds(), 1, g / self.seeds(), b, k]);
+        Tensor::cat(vec![x.clone(), x], 1).reshape([2 * g, b, k])
     }
 
-    /// One gradient update of critics, actors and temperature on `batch`, then soft target
-    /// updates. Nothing is read back to the host.
+    /// The smaller twin `[S N, B, K]` of critic outputs `[S 2N, B, K]`.
+    fn min_twin(&self, q: Tensor<3>) -> Tensor<3> {
+        let [g2, b, k] = q.dims();
+        let q = q.reshape([self.seeds(), 2, self.n, b, k]);
+        q.clone().narrow(1, 0, 1).min_pair(q.narrow(1, 1, 1)).reshape([g2 / 2, b, k])
+    }
+
+    /// One gradient update of critics, actors and temperature on `batch` (`B` rows per seed,
+    /// seed-major), then soft target updates. Nothing is read back to the host.
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
-        let n = self.n;
-        let [b, _, _] = batch.obs.dims();
-        let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([n, 1, 1]);
+        let (n, s) = (self.n, self.seeds());
+        let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([s * n, 1, 1]);
         // Target (eq. 15), without autodiff.
-        let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
+        let next_logits = self.target_actor.forward(to_groups(batch.next_obs.clone(), s)); // [S N, B, 5]
+        let [g, b, _] = next_logits.dims();
         let next_p = softmax(next_logits.clone(), 2);
         let next_logp = log_softmax(next_logits, 2);
-        let next_a = sample(next_p.clone()).squeeze_dim::<2>(2).swap_dims(0, 1); // [B, N]
-        let next_x = self.critic_input(&batch.next_obs, next_a);
-        let next_q = self.target_critic.forward(Tensor::cat(vec![next_x.clone(), next_x], 0));
-        let next_min = next_q.clone().narrow(0, 0, n).min_pair(next_q.narrow(0, n, n));
-        let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [N, B, 1]
-        let reward = batch.reward.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2);
-        let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
+        let u = self.rng.uniform([g, b, 1], &next_p.device());
+        let next_a = from_groups(sample(next_p.clone(), u), s).squeeze_dim::<2>(2); // [S B, N]
+        let next_x = state_and_others(&batch.next_obs, next_a, &self.others, s);
+        let next_min = self.min_twin(self.target_critic.forward(self.twins(next_x)));
+        let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [S N, B, 1]
+        let reward = to_groups(batch.reward.clone().unsqueeze_dim::<3>(2), s);
+        let not_term = rows_to_groups(batch.terminated.clone().neg() + 1.0, s, n);
         let y = reward + next_v * not_term * self.cfg.gamma;
-        // Critics (eq. 14): twins stacked as 2N groups, one backward.
-        let x = self.critic_input(&batch.obs, batch.actions.clone());
-        let x2 = Tensor::cat(vec![x.clone(), x], 0);
-        let own = batch.actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2); // [N, B, 1]
-        let own2 = Tensor::cat(vec![own.clone(), own], 0).int();
-        let q_all = self.critic.forward(x2.autodiff()); // [2N, B, 5]
+        // Critics (eq. 14): twins stacked in the groups, one backward.
+        let x = state_and_others(&batch.obs, batch.actions.clone(), &self.others, s);
+        let own = to_groups(batch.actions.clone().unsqueeze_dim::<3>(2), s); // [S N, B, 1]
+        let q_all = self.critic.forward(self.twins(x).autodiff()); // [S 2N, B, 5]
         // The actors use these values (before this step's critic update) as constants: no
         // second critic pass.
         let q_now = q_all.clone().without_autodiff();
-        let q = q_all.gather(2, own2.autodiff());
-        let critic_loss = (q - Tensor::cat(vec![y.clone(), y], 0)).powi_scalar(2).mean_dim(1).sum();
-        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone());
+        let q = q_all.gather(2, self.twins(own).int().autodiff());
+        let critic_losses = (q - self.twins(y).autodiff()).powi_scalar(2).mean_dim(1); // [S 2N, 1, 1]
+        let critic_loss = critic_losses.clone().sum();
+        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss);
         // Actors (eq. 13), exact expectation over own actions.
-        let q_min = q_now.clone().narrow(0, 0, n).min_pair(q_now.narrow(0, n, n));
-        let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
+        let q_min = self.min_twin(q_now);
+        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
         let p = softmax(logits.clone(), 2);
         let logp = log_softmax(logits, 2);
-        let actor_loss = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1).sum();
-        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_loss.clone());
+        let actor_losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
+        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum());
         // Temperature toward the target entropy.
-        let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([n]).without_autodiff(); // [N]
+        let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff(); // [S N]
         if self.cfg.auto_alpha {
             let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
             let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
@@ -176,10 +241,10 @@ impl Masac {
         soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
         soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
         UpdateStats {
-            critic_loss: critic_loss.without_autodiff(),
-            actor_loss: Some(actor_loss.without_autodiff()),
-            alpha: Some(alpha.reshape([n]).mean()),
-            entropy: Some(entropy.mean()),
+            critic_loss: per_seed_sum(critic_losses.without_autodiff(), s),
+            actor_loss: Some(per_seed_sum(actor_losses.without_autodiff(), s)),
+            alpha: Some(per_seed_sum(alpha, s) / n as f32),
+            entropy: Some(per_seed_sum(entropy, s) / n as f32),
         }
     }
 }
@@ -202,20 +267,31 @@ impl Masac {
         Ok(())
     }
 
-    /// Restores the policy (actors) saved by [`Masac::save`], for evaluation; the rest stays
-    /// freshly initialized.
-    pub fn load_policy(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, device);
-        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
-        Ok(m)
+    /// A learner of the shape of `seeds` trained as one batch, to load a checkpoint into.
+    fn template(cfg: MasacConfig, n: usize, obs_dim: usize, seeds: &[u64], device: &Device) -> Self {
+        match seeds {
+            [seed] => Self::new(cfg, n, obs_dim, *seed, device),
+            _ => Self::stack(seeds.iter().map(|&s| Self::new(cfg.clone(), n, obs_dim, s, device)).collect()),
+        }
     }
 
-    /// Restores a learner saved by [`Masac::save`], optimizer states included (to resume
-    /// training); a missing or unreadable part is an error that names the file.
-    pub fn load(cfg: MasacConfig, n: usize, obs_dim: usize, device: &Device, dir: &Path) -> Result<Self> {
-        let m = Self::new(cfg, n, obs_dim, device);
+    /// Restores a learner saved by [`Masac::save`] with its optimizer states (to resume
+    /// training), or only its actors when `policy_only` (evaluation; the rest stays freshly
+    /// initialized); a missing or unreadable part is an error that names the file.
+    pub fn load(
+        cfg: MasacConfig,
+        (n, obs_dim): (usize, usize),
+        seeds: &[u64],
+        device: &Device,
+        dir: &Path,
+        policy_only: bool,
+    ) -> Result<Self> {
+        let mut m = Self::template(cfg, n, obs_dim, seeds, device);
+        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        if policy_only {
+            return Ok(m);
+        }
         Ok(Self {
-            actor: load_part(dir, "actor", |p| m.actor.try_load_file(p))?,
             critic: load_part(dir, "critic", |p| m.critic.try_load_file(p))?,
             target_actor: load_part(dir, "target_actor", |p| m.target_actor.try_load_file(p))?,
             target_critic: load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?,
@@ -243,5 +319,13 @@ impl Learner for Masac {
 
     fn save(&self, dir: &Path) -> Result<()> {
         Masac::save(self, dir)
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
+    }
+
+    fn seed_slice(&self, s: usize) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(Masac::seed_slice(self, s)))
     }
 }

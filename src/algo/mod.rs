@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::env::EnvParams;
 use crate::replay::Batch;
+use crate::rng::SeedStreams;
 
 /// Which algorithm trains (`algorithm` in the config, `--algo` on the command line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
@@ -43,6 +44,12 @@ impl Algorithm {
             Algorithm::Coma => "coma",
             Algorithm::Vdn => "vdn",
         }
+    }
+
+    /// Whether one process can train several seeds of it as one batch (MA-SAC; the baselines
+    /// train their seeds one after the other).
+    pub fn batches_seeds(self) -> bool {
+        matches!(self, Algorithm::Masac)
     }
 
     /// Display name, as in the paper.
@@ -100,30 +107,72 @@ pub trait Learner {
 
     /// Writes every network, target and optimizer state into `dir` (which must exist).
     fn save(&self, dir: &Path) -> Result<()>;
-}
 
-/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`.
-pub fn new_learner(cfg: &Config, device: &Device) -> Box<dyn Learner> {
-    let p = EnvParams::from_config(cfg);
-    let (n, d) = (p.n_uavs, p.obs_dim());
-    match cfg.algorithm {
-        Algorithm::Masac => Box::new(masac::Masac::new(cfg.masac.clone(), n, d, device)),
-        Algorithm::Maddpg => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, device)),
-        Algorithm::Coma => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, device)),
-        Algorithm::Vdn => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, device)),
+    /// The per-seed random streams of acting and updating (one per seed of the batch).
+    fn streams(&self) -> &SeedStreams;
+
+    /// Seed number `s` of a learner that trains several seeds as one batch, as a single-seed
+    /// learner (networks and targets; fresh optimizer states).
+    fn seed_slice(&self, _s: usize) -> Result<Box<dyn Learner>> {
+        anyhow::bail!("{} does not train seeds as one batch", self.algorithm().label())
     }
 }
 
-/// Restores a learner of `cfg.algorithm` from `dir` with its optimizer states (to resume
-/// training), or only what acting needs when `policy_only` (evaluation).
-pub fn load_learner(cfg: &Config, device: &Device, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+/// Checks that `cfg.algorithm` can train `seeds` (at least one; several only where it batches
+/// seeds).
+fn check_seeds(cfg: &Config, seeds: &[u64]) -> Result<()> {
+    anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
+    anyhow::ensure!(
+        seeds.len() == 1 || cfg.algorithm.batches_seeds(),
+        "{} trains one seed at a time; run its seeds one after the other",
+        cfg.algorithm.label()
+    );
+    Ok(())
+}
+
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
+/// Each seed's networks are initialized from the device generator seeded with that seed, so a
+/// seed starts from the same weights alone and in a batch.
+pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
+    check_seeds(cfg, seeds)?;
     let p = EnvParams::from_config(cfg);
     let (n, d) = (p.n_uavs, p.obs_dim());
+    let init = |s: u64| {
+        device.seed(s);
+        s
+    };
+    Ok(match (cfg.algorithm, seeds) {
+        (Algorithm::Masac, _) => {
+            let mut parts: Vec<masac::Masac> =
+                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), n, d, init(s), device)).collect();
+            match parts.len() {
+                1 => Box::new(parts.remove(0)),
+                _ => Box::new(masac::Masac::stack(parts)),
+            }
+        }
+        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, init(s), device)),
+        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, init(s), device)),
+        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, init(s), device)),
+        _ => unreachable!("checked by check_seeds"),
+    })
+}
+
+/// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to
+/// resume training), or only what acting needs when `policy_only` (evaluation).
+pub fn load_learner(
+    cfg: &Config,
+    seeds: &[u64],
+    device: &Device,
+    dir: &Path,
+    policy_only: bool,
+) -> Result<Box<dyn Learner>> {
+    check_seeds(cfg, seeds)?;
+    let p = EnvParams::from_config(cfg);
+    let (n, d, s) = (p.n_uavs, p.obs_dim(), seeds[0]);
     Ok(match (cfg.algorithm, policy_only) {
-        (Algorithm::Masac, false) => Box::new(masac::Masac::load(cfg.masac.clone(), n, d, device, dir)?),
-        (Algorithm::Masac, true) => Box::new(masac::Masac::load_policy(cfg.masac.clone(), n, d, device, dir)?),
-        (Algorithm::Maddpg, po) => Box::new(maddpg::Maddpg::load(cfg.maddpg.clone(), n, d, device, dir, po)?),
-        (Algorithm::Coma, po) => Box::new(coma::Coma::load(cfg.coma.clone(), n, d, device, dir, po)?),
-        (Algorithm::Vdn, po) => Box::new(vdn::Vdn::load(cfg.vdn.clone(), n, d, device, dir, po)?),
+        (Algorithm::Masac, po) => Box::new(masac::Masac::load(cfg.masac.clone(), (n, d), seeds, device, dir, po)?),
+        (Algorithm::Maddpg, po) => Box::new(maddpg::Maddpg::load(cfg.maddpg.clone(), n, d, s, device, dir, po)?),
+        (Algorithm::Coma, po) => Box::new(coma::Coma::load(cfg.coma.clone(), n, d, s, device, dir, po)?),
+        (Algorithm::Vdn, po) => Box::new(vdn::Vdn::load(cfg.vdn.clone(), n, d, s, device, dir, po)?),
     })
 }

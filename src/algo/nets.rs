@@ -9,7 +9,7 @@ use burn::nn::Initializer;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::store::RecordError;
 use burn::tensor::activation::{relu, softmax};
-use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::env::NUM_ACTIONS;
 
@@ -76,6 +76,57 @@ impl StackedMlp {
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
         Self { layers: self.layers.into_iter().zip(&online.layers).map(|(t, o)| t.soft_update(o, tau)).collect() }
     }
+
+    /// The stacks of `parts` one after the other along the group axis (seed-major when each
+    /// part is one seed's networks), on the parts' device.
+    pub fn cat(parts: &[StackedMlp]) -> Self {
+        let layers = (0..parts[0].layers.len())
+            .map(|k| {
+                let join = |f: fn(&StackedLinear) -> Tensor<3>| {
+                    let t = Tensor::cat(parts.iter().map(|p| f(&p.layers[k])).collect(), 0);
+                    Param::from_tensor(t.detach())
+                };
+                StackedLinear { weight: join(|l| l.weight.val()), bias: join(|l| l.bias.val()) }
+            })
+            .collect();
+        Self { layers }
+    }
+
+    /// Groups `start .. start + len` as a stack of their own.
+    pub fn narrow(&self, start: usize, len: usize) -> Self {
+        let cut = |p: &Param<Tensor<3>>| Param::from_tensor(p.val().narrow(0, start, len).detach());
+        Self {
+            layers: self.layers.iter().map(|l| StackedLinear { weight: cut(&l.weight), bias: cut(&l.bias) }).collect(),
+        }
+    }
+}
+
+/// `[S B, N, K]` (seed-major rows, per-UAV values) as `[S N, B, K]` (one group per seed and UAV,
+/// seed-major), the input layout of stacked networks.
+pub fn to_groups(x: Tensor<3>, seeds: usize) -> Tensor<3> {
+    let [sb, n, k] = x.dims();
+    let b = sb / seeds;
+    x.reshape([seeds, b, n, k]).swap_dims(1, 2).reshape([seeds * n, b, k])
+}
+
+/// The inverse of [`to_groups`]: `[S N, B, K]` as `[S B, N, K]`.
+pub fn from_groups(x: Tensor<3>, seeds: usize) -> Tensor<3> {
+    let [sn, b, k] = x.dims();
+    let n = sn / seeds;
+    x.reshape([seeds, n, b, k]).swap_dims(1, 2).reshape([seeds * b, n, k])
+}
+
+/// `[S B]` per-row values (one per transition) as `[S N, B, 1]`, the same for every UAV of
+/// a seed.
+pub fn rows_to_groups(x: Tensor<1>, seeds: usize, n: usize) -> Tensor<3> {
+    let b = x.dims()[0] / seeds;
+    x.reshape([seeds, 1, b]).expand([seeds, n, b]).reshape([seeds * n, b, 1])
+}
+
+/// Per-group values `[S G, ...]` summed per seed: `[S]` (per-seed statistics).
+pub fn per_seed_sum<const D: usize>(x: Tensor<D>, seeds: usize) -> Tensor<1> {
+    let total: usize = x.dims().iter().product();
+    x.reshape([seeds, total / seeds]).sum_dim(1).reshape([seeds])
 }
 
 /// One-hot rows `[.., classes]` of integer-valued float indices `[.., 1]`, built with an
@@ -96,34 +147,39 @@ pub fn others_index(n: usize, device: &Device) -> Tensor<1, Int> {
     Tensor::from_data(TensorData::new(others.clone(), [others.len()]), device)
 }
 
-/// Per-UAV input of a centralized critic `[N, B, N D + (N - 1) 5]`: the global state (all
-/// observations `obs` `[B, N, D]`) and the other UAVs' one-hot actions (`actions` `[B, N]`,
-/// `others` from [`others_index`]).
-pub fn state_and_others(obs: &Tensor<3>, actions: Tensor<2>, others: &Tensor<1, Int>) -> Tensor<3> {
-    let [b, n, d] = obs.dims();
-    let state = obs.clone().reshape([1, b, n * d]).expand([n, b, n * d]);
+/// The global state of each seed's rows (all observations `obs` `[S B, N, D]`) for each of its
+/// UAVs: `[S N, B, N D]`.
+pub fn global_state(obs: &Tensor<3>, seeds: usize) -> Tensor<3> {
+    let [sb, n, d] = obs.dims();
+    let b = sb / seeds;
+    obs.clone().reshape([seeds, 1, b, n * d]).expand([seeds, n, b, n * d]).reshape([seeds * n, b, n * d])
+}
+
+/// Per-UAV input of a centralized critic `[S N, B, N D + (N - 1) 5]`: the global state (all
+/// observations `obs` `[S B, N, D]`) and the other UAVs' one-hot actions (`actions` `[S B, N]`,
+/// `others` from [`others_index`]), per seed.
+pub fn state_and_others(obs: &Tensor<3>, actions: Tensor<2>, others: &Tensor<1, Int>, seeds: usize) -> Tensor<3> {
+    let [sb, n, _] = obs.dims();
+    let state = global_state(obs, seeds);
     if n == 1 {
         return state; // no other UAVs
     }
-    let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
-    let others = onehot.select(1, others.clone()).reshape([b, n, (n - 1) * NUM_ACTIONS]).swap_dims(0, 1);
-    Tensor::cat(vec![state, others], 2)
+    let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [S B, N, 5]
+    let others = onehot.select(1, others.clone()).reshape([sb, n, (n - 1) * NUM_ACTIONS]);
+    Tensor::cat(vec![state, to_groups(others, seeds)], 2)
 }
 
 /// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices
-/// (as floats), by comparing a uniform draw with the cumulative distribution.
-pub fn sample(p: Tensor<3>) -> Tensor<3> {
-    let [g, b, _] = p.dims();
-    let u = Tensor::<3>::random([g, b, 1], Distribution::Default, &p.device());
+/// (as floats), by comparing uniform values `[G, B, 1]` with the cumulative distribution.
+pub fn sample(p: Tensor<3>, u: Tensor<3>) -> Tensor<3> {
     p.cumsum(2).lower(u).float().sum_dim(2).clamp_max((NUM_ACTIONS - 1) as f32)
 }
 
-/// Straight-through Gumbel-softmax of `logits` `[G, B, K]` at temperature `t`: the forward
-/// value is the one-hot of `argmax(logits + g)` (g standard Gumbel noise), the gradient that of
-/// `softmax((logits + g) / t)`.
-pub fn gumbel_softmax_st(logits: Tensor<3>, t: f32) -> Tensor<3> {
-    let u = Tensor::<3>::random(logits.dims(), Distribution::Uniform(1e-6, 1.0 - 1e-6), &logits.device());
-    let g = u.log().neg().log().neg();
+/// Straight-through Gumbel-softmax of `logits` `[G, B, K]` at temperature `t` with uniform
+/// values `u` of the same shape: the forward value is the one-hot of `argmax(logits + g)` (g
+/// standard Gumbel noise), the gradient that of `softmax((logits + g) / t)`.
+pub fn gumbel_softmax_st(logits: Tensor<3>, u: Tensor<3>, t: f32) -> Tensor<3> {
+    let g = u.clamp(1e-6, 1.0 - 1e-6).log().neg().log().neg();
     let soft = softmax((logits + g) / t, 2);
     let classes = soft.dims()[2];
     let hard = one_hot(soft.clone().detach().argmax(2).float(), classes);

@@ -12,13 +12,14 @@ use std::path::Path;
 use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
-use burn::tensor::{Device, Distribution, Int, Tensor};
+use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::nets::{StackedMlp, descend, load_part, save_part, soft_update_toward};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
+use crate::rng::{Purpose, SeedStreams};
 
 /// VDN hyper-parameters. The paper gives none for its baselines; the defaults follow
 /// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05), with Table 2's width and discount and a soft
@@ -63,13 +64,15 @@ pub struct Vdn {
     target_q: StackedMlp,
     opt: ModuleOptimizer,
     epsilon: f32,
+    rng: SeedStreams,
 }
 
 impl Vdn {
     /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, device: &Device) -> Self {
+    pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
         let q = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &device.clone().autodiff());
-        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: AdamConfig::new().init(), cfg }
+        let rng = SeedStreams::new(&[seed], Purpose::Learner);
+        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: AdamConfig::new().init(), rng, cfg }
     }
 
     /// Restores a learner saved by [`Learner::save`] (Q networks only when `policy_only`).
@@ -77,11 +80,12 @@ impl Vdn {
         cfg: VdnConfig,
         n: usize,
         obs_dim: usize,
+        seed: u64,
         device: &Device,
         dir: &Path,
         policy_only: bool,
     ) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, device);
+        let mut m = Self::new(cfg, n, obs_dim, seed, device);
         m.q = load_part(dir, "q", |p| m.q.try_load_file(p))?;
         if !policy_only {
             m.target_q = load_part(dir, "target_q", |p| m.target_q.try_load_file(p))?;
@@ -116,10 +120,8 @@ impl Learner for Vdn {
             return greedy.int();
         }
         let device = greedy.device();
-        let random = Tensor::<2>::random([e, n], Distribution::Uniform(0.0, NUM_ACTIONS as f64), &device)
-            .floor()
-            .clamp_max((NUM_ACTIONS - 1) as f32);
-        let explore_mask = Tensor::<2>::random([e, n], Distribution::Default, &device).lower_elem(self.epsilon);
+        let random = self.rng.below([e, n], NUM_ACTIONS as u32, &device).float();
+        let explore_mask = self.rng.uniform([e, n], &device).lower_elem(self.epsilon);
         greedy.mask_where(explore_mask, random).int()
     }
 
@@ -147,6 +149,10 @@ impl Learner for Vdn {
             alpha: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
             entropy: None,
         }
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

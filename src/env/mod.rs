@@ -105,14 +105,30 @@ struct LayoutBank {
 
 /// The layout row of reset `k` of env `e`; reuses `current` (or the fixed scene) and counts a
 /// failure if sampling cannot place every object.
-fn layout_row(p: &EnvParams, seed: u64, failures: &mut u64, e: usize, k: u64, current: Option<&[f32]>) -> Vec<f32> {
-    match Layout::sample(p, seed, e as u64, k) {
+fn layout_row(
+    p: &EnvParams,
+    keys: &LayoutKeys,
+    failures: &mut u64,
+    e: usize,
+    k: u64,
+    current: Option<&[f32]>,
+) -> Vec<f32> {
+    match Layout::sample(p, keys.seeds[e / keys.per_seed], (e % keys.per_seed) as u64, k) {
         Some(l) => l.to_row(),
         None => {
             *failures += 1;
             current.map(<[f32]>::to_vec).unwrap_or_else(|| p.fixed.to_row())
         }
     }
+}
+
+/// Which layout stream each environment follows: environment `e` is number `e % per_seed` of
+/// seed `seeds[e / per_seed]`, so that a batch of S seeds holds, per seed, exactly the
+/// environments a run of that seed alone has.
+#[derive(Debug, Clone)]
+struct LayoutKeys {
+    seeds: Vec<u64>,
+    per_seed: usize,
 }
 
 impl LayoutBank {
@@ -126,12 +142,12 @@ impl LayoutBank {
     }
 
     /// Stores the layouts of resets `resets[e] + 1 ..= resets[e] + depth` not stored yet.
-    fn refill(&mut self, p: &EnvParams, seed: u64, failures: &mut u64, resets: &[u64], device: &Device) {
+    fn refill(&mut self, p: &EnvParams, keys: &LayoutKeys, failures: &mut u64, resets: &[u64], device: &Device) {
         let len = p.layout_len();
         let depth = LAYOUT_BANK_DEPTH as u64;
         for (e, &k) in resets.iter().enumerate() {
             for kk in self.filled[e].max(k) + 1..=k + depth {
-                let row = layout_row(p, seed, failures, e, kk, None);
+                let row = layout_row(p, keys, failures, e, kk, None);
                 let at = (e * LAYOUT_BANK_DEPTH + (kk % depth) as usize) * len;
                 self.host[at..at + len].copy_from_slice(&row);
             }
@@ -152,7 +168,7 @@ enum Inner {
 pub struct BatchedEnv {
     params: EnvParams,
     device: Device,
-    seed: u64,
+    keys: LayoutKeys,
     n_envs: usize,
     layout_failures: u64,
     inner: Inner,
@@ -161,14 +177,26 @@ pub struct BatchedEnv {
 impl BatchedEnv {
     /// Builds `n_envs` environments, each at the first layout of its stream under `seed`.
     pub fn new(cfg: &Config, n_envs: usize, seed: u64, device: &Device, engine: Engine) -> Result<Self> {
+        Self::with_seeds(cfg, n_envs, &[seed], device, engine)
+    }
+
+    /// Builds `per_seed` environments for each of `seeds`, seed-major (the environments of
+    /// `seeds[s]` are `s * per_seed ..`), each equal to the same environment of a batch built
+    /// by [`BatchedEnv::new`] for that seed alone.
+    pub fn with_seeds(cfg: &Config, per_seed: usize, seeds: &[u64], device: &Device, engine: Engine) -> Result<Self> {
         cfg.validate().context("invalid config")?;
-        anyhow::ensure!(n_envs >= 1, "the number of environments must be at least 1 (got {n_envs})");
+        anyhow::ensure!(per_seed >= 1, "the number of environments must be at least 1 (got {per_seed})");
+        anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
         let params = EnvParams::from_config(cfg);
-        Layout::check_sampling(&params, seed, 256)?;
+        for &seed in seeds {
+            Layout::check_sampling(&params, seed, 256)?;
+        }
+        let keys = LayoutKeys { seeds: seeds.to_vec(), per_seed };
+        let n_envs = per_seed * seeds.len();
         let mut failures = 0;
         let mut state = HostState::new(&params, n_envs);
         for e in 0..n_envs {
-            let row = layout_row(&params, seed, &mut failures, e, 0, None);
+            let row = layout_row(&params, &keys, &mut failures, e, 0, None);
             state.load_layout(&params, e, &row);
         }
         let inner = match engine {
@@ -177,7 +205,7 @@ impl BatchedEnv {
             }
             Engine::Tensor => {
                 let mut bank = LayoutBank::new(n_envs, params.layout_len(), device);
-                bank.refill(&params, seed, &mut failures, &state.resets, device);
+                bank.refill(&params, &keys, &mut failures, &state.resets, device);
                 Inner::Tensor {
                     state: TensorState::from_host(&params, &state, device),
                     consts: StepConsts::new(&params, device),
@@ -185,7 +213,7 @@ impl BatchedEnv {
                 }
             }
         };
-        Ok(Self { params, device: device.clone(), seed, n_envs, layout_failures: failures, inner })
+        Ok(Self { params, device: device.clone(), keys, n_envs, layout_failures: failures, inner })
     }
 
     /// The flattened scenario constants.
@@ -239,7 +267,7 @@ impl BatchedEnv {
         let mut host = self.snapshot();
         for e in 0..self.n_envs {
             host.resets[e] += 1;
-            let row = layout_row(&self.params, self.seed, &mut self.layout_failures, e, host.resets[e], None);
+            let row = layout_row(&self.params, &self.keys, &mut self.layout_failures, e, host.resets[e], None);
             host.load_layout(&self.params, e, &row);
         }
         self.load(host);
@@ -253,7 +281,7 @@ impl BatchedEnv {
             Inner::Fused { state, .. } => *state = host,
             Inner::Tensor { state, bank, .. } => {
                 bank.filled.iter_mut().for_each(|f| *f = 0);
-                bank.refill(&self.params, self.seed, &mut self.layout_failures, &host.resets, &self.device);
+                bank.refill(&self.params, &self.keys, &mut self.layout_failures, &host.resets, &self.device);
                 *state = TensorState::from_host(&self.params, &host, &self.device);
             }
         }
@@ -271,13 +299,13 @@ impl BatchedEnv {
     /// right, hover; any other value coasts).
     pub fn step(&mut self, actions: Tensor<2, Int>) -> StepOutput {
         let p = &self.params;
-        let (seed, failures, dev) = (self.seed, &mut self.layout_failures, &self.device);
+        let (keys, failures, dev) = (&self.keys, &mut self.layout_failures, &self.device);
         match &mut self.inner {
             Inner::Fused { state, out, scratch } => {
                 let acts = actions.try_into_vec_as::<i64>().expect("actions read back");
                 let len = p.layout_len();
                 cpu_step::step(p, state, &acts, out, scratch, |e, s| {
-                    layout_row(p, seed, failures, e, s.resets[e], Some(&s.layouts[e * len..(e + 1) * len]))
+                    layout_row(p, keys, failures, e, s.resets[e], Some(&s.layouts[e * len..(e + 1) * len]))
                 });
                 let (ne, n, d) = (self.n_envs, p.n_uavs, p.obs_dim());
                 StepOutput {
@@ -303,7 +331,7 @@ impl BatchedEnv {
                         .into_iter()
                         .map(|r| r as u64)
                         .collect();
-                    bank.refill(p, seed, failures, &resets, dev);
+                    bank.refill(p, keys, failures, &resets, dev);
                 }
                 out
             }
