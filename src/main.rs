@@ -208,7 +208,8 @@ struct SweepArgs {
     /// Output folder (default: runs/sweep-<file name>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Run only the I-th (from 0) of N disjoint shares of the runs, e.g. `--shard 2/8`.
+    /// Run only the I-th (from 0) of N disjoint shares of the sweep's units (one grid point's
+    /// chunk of `batch_seeds` seeds each), e.g. `--shard 2/8`.
     #[arg(long)]
     shard: Option<uav_marl::sweep::Shard>,
     /// List the runs and where each stands; run nothing.

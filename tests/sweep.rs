@@ -66,6 +66,29 @@ fn grid_expands_into_named_points_with_their_values() {
 }
 
 #[test]
+fn batched_seeds_form_units_that_stay_in_one_shard() {
+    let dir = tempfile::tempdir().unwrap();
+    let file =
+        write_sweep(dir.path(), "seeds = [0, 1, 2]\nbatch_seeds = 2\n[grid]\nalgorithm = [\"masac\", \"vdn\"]\n");
+    let m = Manifest::from_file(&file).unwrap();
+    let runs = m.runs(dir.path()).unwrap();
+    let units: Vec<usize> = runs.iter().map(|r| r.unit).collect();
+    assert_eq!(units, [0, 0, 1, 2, 2, 3], "chunks of two seeds per point");
+    let batch = |k: usize| runs[k].batch.as_ref().map(|b| b.file_name().unwrap().to_string_lossy().into_owned());
+    assert_eq!(batch(0).as_deref(), Some("batch_0_1"));
+    assert_eq!(batch(1), batch(0));
+    assert_eq!(batch(2), None, "a chunk of one seed trains alone");
+    assert_eq!(batch(3), None, "VDN trains its seeds one after another");
+    for s in ["0/2", "1/2"] {
+        let shard = Some(s.parse::<Shard>().unwrap());
+        let mine: Vec<bool> = runs.iter().map(|r| Manifest::in_shard(r, shard)).collect();
+        assert_eq!(mine[0], mine[1], "a batch's seeds go to one shard");
+    }
+    let bad = write_sweep(dir.path(), "seeds = [0]\nbatch_seeds = 0\n");
+    assert!(format!("{:#}", Manifest::from_file(&bad).err().unwrap()).contains("batch_seeds"));
+}
+
+#[test]
 fn the_example_sweep_expands() {
     let m = Manifest::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sweep-example.toml").as_ref()).unwrap();
     assert_eq!(m.points.len(), 4);
