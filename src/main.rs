@@ -361,13 +361,29 @@ fn train(args: TrainArgs) -> Result<()> {
         );
         cfg.algorithm = algo;
     }
+    // A resumed one-seed run goes on with the seed its checkpoint names.
+    let seed = match (&args.resume, &seeds) {
+        (Some(dir), None) => match checkpoint_seeds(dir).ok().as_deref() {
+            Some(&[saved]) => {
+                anyhow::ensure!(
+                    args.run.seed == 0 || args.run.seed == saved,
+                    "{} was trained with --seed {saved}, not {}",
+                    dir.display(),
+                    args.run.seed
+                );
+                saved
+            }
+            _ => args.run.seed,
+        },
+        _ => args.run.seed,
+    };
     let device = args.run.backend.device()?;
     let options = RunOptions {
         episodes: args.episodes.unwrap_or(cfg.train.episodes),
         cfg,
         out: out.clone(),
         resume: args.resume.is_some(),
-        seed: args.run.seed,
+        seed,
         engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
         eval_episodes: args.eval_episodes,
         render_at: args.render_at,

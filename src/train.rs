@@ -120,15 +120,22 @@ impl Resume {
     }
 }
 
-/// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
-/// before seeds were recorded).
-pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
+/// `dir/checkpoint/meta.json` (after [`recover_checkpoint`]) and its path; `missing` starts the
+/// error when there is none.
+fn read_meta(dir: &Path, missing: &str) -> Result<(serde_json::Value, std::path::PathBuf)> {
     recover_checkpoint(dir)?;
     let meta_path = dir.join("checkpoint/meta.json");
     let text = std::fs::read_to_string(&meta_path)
-        .with_context(|| format!("no checkpoint: cannot read {}", meta_path.display()))?;
-    let meta: serde_json::Value =
+        .with_context(|| format!("{missing}: cannot read {}", meta_path.display()))?;
+    let meta =
         serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
+    Ok((meta, meta_path))
+}
+
+/// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
+/// before seeds were recorded).
+pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
+    let (meta, _) = read_meta(dir, "no checkpoint")?;
     Ok(match meta["seeds"].as_array() {
         Some(v) => v.iter().filter_map(serde_json::Value::as_u64).collect(),
         None => vec![0],
@@ -137,13 +144,8 @@ pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
 
 /// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a training of `cfg` on `seeds`.
 pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device) -> Result<Resume> {
-    recover_checkpoint(dir)?;
+    let (meta, meta_path) = read_meta(dir, "no checkpoint to resume from")?;
     let ckpt = dir.join("checkpoint");
-    let meta_path = ckpt.join("meta.json");
-    let text = std::fs::read_to_string(&meta_path)
-        .with_context(|| format!("no checkpoint to resume from: cannot read {}", meta_path.display()))?;
-    let meta: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
     let corrupt = |key: &str| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display());
     let algorithm = meta["algorithm"].as_str().unwrap_or("masac");
     if algorithm != cfg.algorithm.name() {

@@ -58,6 +58,8 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
         cfg,
         "--episodes",
         "300",
+        "--seed",
+        "3",
         "--out",
         out_s,
         "--eval-episodes",
@@ -116,6 +118,11 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
         uav_marl(&["train", "--resume", out_s, "--episodes", "500", "--eval-episodes", "10", "--backend", "ndarray"]);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     assert!(String::from_utf8_lossy(&res.stderr).contains("resuming"));
+    // The resumed run went on with the checkpoint's seed; another seed is refused.
+    let meta = std::fs::read_to_string(out.join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains("\"seeds\":[3]"), "{meta}");
+    let res = uav_marl(&["train", "--resume", out_s, "--seed", "4", "--backend", "ndarray"]);
+    assert!(String::from_utf8_lossy(&res.stderr).contains("was trained with --seed 3"));
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     assert!(csv.lines().count() >= rows_before + 2, "rows appended: {csv}");
     let last: u64 = csv.lines().last().unwrap().split(',').next().unwrap().parse().unwrap();
