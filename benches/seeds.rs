@@ -7,7 +7,6 @@ use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_m
 use uav_marl::algo::Learner;
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::Engine;
 use uav_marl::train::{Counts, LogRow, Resume, Sink, train};
 
 /// Episodes per seed in one measured training.

@@ -389,21 +389,17 @@ pub fn train(
         }
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
         // the run before anything is logged or saved, so the last checkpoint stays good.
-        let per_seed = |t: &Option<Tensor<1>>| -> Result<Vec<f64>> {
+        let per_seed = |t: Option<&Tensor<1>>| -> Result<Vec<f64>> {
             Ok(match t {
                 Some(t) => t.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect(),
                 None => vec![f64::NAN; ns],
             })
         };
-        let (alpha, critic_loss, actor_loss, entropy) = match &stats {
-            Some(s) => (
-                per_seed(&s.alpha)?,
-                per_seed(&Some(s.critic_loss.clone()))?,
-                per_seed(&s.actor_loss)?,
-                per_seed(&s.entropy)?,
-            ),
-            None => (vec![f64::NAN; ns], vec![f64::NAN; ns], vec![f64::NAN; ns], vec![f64::NAN; ns]),
-        };
+        let last = stats.as_ref();
+        let critic_loss = per_seed(last.map(|s| &s.critic_loss))?;
+        let actor_loss = per_seed(last.and_then(|s| s.actor_loss.as_ref()))?;
+        let alpha = per_seed(last.and_then(|s| s.alpha.as_ref()))?;
+        let entropy = per_seed(last.and_then(|s| s.entropy.as_ref()))?;
         let has_actor = stats.as_ref().is_some_and(|s| s.actor_loss.is_some());
         for k in 0..ns {
             if stats.is_some()

@@ -144,10 +144,10 @@ fn checkpoint_round_trip_and_clear_errors() {
     }
     let dir = tempfile::tempdir().unwrap();
     learner.save(dir.path()).unwrap();
-    let mut restored = Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), false).unwrap();
+    let mut restored = Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), false).unwrap();
     let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
     assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
-    let policy_only = Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), true).unwrap();
+    let policy_only = Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), true).unwrap();
     assert_eq!(p(&learner), p(&policy_only), "the policy alone loads for evaluation");
     // Both go on identically: the optimizer state came back too, and the restored learner trains.
     Learner::streams(&learner).restart(&[9]);
@@ -162,12 +162,13 @@ fn checkpoint_round_trip_and_clear_errors() {
     // Missing and corrupt files are clear errors.
     let e = format!(
         "{:#}",
-        Masac::load(MasacConfig::default(), (n, d), &[0], &dev, std::path::Path::new("/no/such/ckpt"), false)
+        Masac::new(MasacConfig::default(), n, d, 0, &dev)
+            .load(std::path::Path::new("/no/such/ckpt"), false)
             .err()
             .unwrap()
     );
     assert!(e.contains("checkpoint file /no/such/ckpt/actor.bpk is missing"), "{e}");
     std::fs::write(dir.path().join("critic.bpk"), b"not a burnpack").unwrap();
-    let e = format!("{:#}", Masac::load(MasacConfig::default(), (n, d), &[0], &dev, dir.path(), false).err().unwrap());
+    let e = format!("{:#}", Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), false).err().unwrap());
     assert!(e.contains("cannot load checkpoint file") && e.contains("critic.bpk"), "{e}");
 }

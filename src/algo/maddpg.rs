@@ -89,17 +89,10 @@ impl Maddpg {
         }
     }
 
-    /// Restores a learner saved by [`Learner::save`] (actors only when `policy_only`).
-    pub fn load(
-        cfg: MaddpgConfig,
-        n: usize,
-        obs_dim: usize,
-        seed: u64,
-        device: &Device,
-        dir: &Path,
-        policy_only: bool,
-    ) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, seed, device);
+    /// Restores into this (fresh) learner what [`Learner::save`] wrote (actors only when
+    /// `policy_only`).
+    pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
+        let mut m = self;
         m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
         if !policy_only {
             m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
@@ -184,6 +177,10 @@ impl Learner for Maddpg {
 
     fn streams(&self) -> &SeedStreams {
         &self.rng
+    }
+
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(self.load(dir, policy_only)?))
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

@@ -267,26 +267,11 @@ impl Masac {
         Ok(())
     }
 
-    /// A learner of the shape of `seeds` trained as one batch, to load a checkpoint into.
-    fn template(cfg: MasacConfig, n: usize, obs_dim: usize, seeds: &[u64], device: &Device) -> Self {
-        match seeds {
-            [seed] => Self::new(cfg, n, obs_dim, *seed, device),
-            _ => Self::stack(seeds.iter().map(|&s| Self::new(cfg.clone(), n, obs_dim, s, device)).collect()),
-        }
-    }
-
-    /// Restores a learner saved by [`Masac::save`] with its optimizer states (to resume
-    /// training), or only its actors when `policy_only` (evaluation; the rest stays freshly
-    /// initialized); a missing or unreadable part is an error that names the file.
-    pub fn load(
-        cfg: MasacConfig,
-        (n, obs_dim): (usize, usize),
-        seeds: &[u64],
-        device: &Device,
-        dir: &Path,
-        policy_only: bool,
-    ) -> Result<Self> {
-        let mut m = Self::template(cfg, n, obs_dim, seeds, device);
+    /// Restores into this (fresh) learner what [`Masac::save`] wrote, optimizer states included
+    /// (to resume training), or only the actors when `policy_only` (evaluation; the rest stays
+    /// freshly initialized); a missing or unreadable part is an error that names the file.
+    pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
+        let mut m = self;
         m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
         if policy_only {
             return Ok(m);
@@ -327,5 +312,9 @@ impl Learner for Masac {
 
     fn seed_slice(&self, s: usize) -> Result<Box<dyn Learner>> {
         Ok(Box::new(Masac::seed_slice(self, s)))
+    }
+
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(self.load(dir, policy_only)?))
     }
 }

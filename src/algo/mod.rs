@@ -111,6 +111,11 @@ pub trait Learner {
     /// The per-seed random streams of acting and updating (one per seed of the batch).
     fn streams(&self) -> &SeedStreams;
 
+    /// This fresh learner with what [`Learner::save`] wrote into `dir` restored: everything,
+    /// optimizer states included (to resume training), or only what acting needs when
+    /// `policy_only` (evaluation); a missing or unreadable part is an error naming the file.
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>>;
+
     /// Seed number `s` of a learner that trains several seeds as one batch, as a single-seed
     /// learner (networks and targets; fresh optimizer states).
     fn seed_slice(&self, _s: usize) -> Result<Box<dyn Learner>> {
@@ -130,31 +135,37 @@ fn check_seeds(cfg: &Config, seeds: &[u64]) -> Result<()> {
     Ok(())
 }
 
-/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
-/// Each seed's networks are initialized from the device generator seeded with that seed, so a
-/// seed starts from the same weights alone and in a batch.
-pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch;
+/// `init(seed)` runs before each seed's networks are built.
+fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Result<Box<dyn Learner>> {
     check_seeds(cfg, seeds)?;
     let p = EnvParams::from_config(cfg);
     let (n, d) = (p.n_uavs, p.obs_dim());
-    let init = |s: u64| {
-        device.seed(s);
+    let seed = |s: u64| {
+        init(s);
         s
     };
     Ok(match (cfg.algorithm, seeds) {
         (Algorithm::Masac, _) => {
             let mut parts: Vec<masac::Masac> =
-                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), n, d, init(s), device)).collect();
+                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), n, d, seed(s), device)).collect();
             match parts.len() {
                 1 => Box::new(parts.remove(0)),
                 _ => Box::new(masac::Masac::stack(parts)),
             }
         }
-        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, init(s), device)),
-        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, init(s), device)),
-        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, init(s), device)),
+        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, seed(s), device)),
+        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, seed(s), device)),
+        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, seed(s), device)),
         _ => unreachable!("checked by check_seeds"),
     })
+}
+
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
+/// Each seed's networks are initialized from the device generator seeded with that seed, so a
+/// seed starts from the same weights alone and in a batch.
+pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
+    build(cfg, seeds, device, |s| device.seed(s))
 }
 
 /// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to
@@ -166,13 +177,5 @@ pub fn load_learner(
     dir: &Path,
     policy_only: bool,
 ) -> Result<Box<dyn Learner>> {
-    check_seeds(cfg, seeds)?;
-    let p = EnvParams::from_config(cfg);
-    let (n, d, s) = (p.n_uavs, p.obs_dim(), seeds[0]);
-    Ok(match (cfg.algorithm, policy_only) {
-        (Algorithm::Masac, po) => Box::new(masac::Masac::load(cfg.masac.clone(), (n, d), seeds, device, dir, po)?),
-        (Algorithm::Maddpg, po) => Box::new(maddpg::Maddpg::load(cfg.maddpg.clone(), n, d, s, device, dir, po)?),
-        (Algorithm::Coma, po) => Box::new(coma::Coma::load(cfg.coma.clone(), n, d, s, device, dir, po)?),
-        (Algorithm::Vdn, po) => Box::new(vdn::Vdn::load(cfg.vdn.clone(), n, d, s, device, dir, po)?),
-    })
+    build(cfg, seeds, device, |_| ())?.restore(dir, policy_only)
 }

@@ -75,17 +75,10 @@ impl Vdn {
         Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: AdamConfig::new().init(), rng, cfg }
     }
 
-    /// Restores a learner saved by [`Learner::save`] (Q networks only when `policy_only`).
-    pub fn load(
-        cfg: VdnConfig,
-        n: usize,
-        obs_dim: usize,
-        seed: u64,
-        device: &Device,
-        dir: &Path,
-        policy_only: bool,
-    ) -> Result<Self> {
-        let mut m = Self::new(cfg, n, obs_dim, seed, device);
+    /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when
+    /// `policy_only`).
+    pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
+        let mut m = self;
         m.q = load_part(dir, "q", |p| m.q.try_load_file(p))?;
         if !policy_only {
             m.target_q = load_part(dir, "target_q", |p| m.target_q.try_load_file(p))?;
@@ -153,6 +146,10 @@ impl Learner for Vdn {
 
     fn streams(&self) -> &SeedStreams {
         &self.rng
+    }
+
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(self.load(dir, policy_only)?))
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
