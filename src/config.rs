@@ -579,8 +579,46 @@ impl Config {
                 "must be in [0, 1]",
             ),
             ("vdn.epsilon_end", discount(self.vdn.epsilon_end), self.vdn.epsilon_end.to_string(), "must be in [0, 1]"),
+            (
+                "vdn.epsilon_decay_transitions",
+                self.vdn.epsilon_decay_transitions >= 1,
+                self.vdn.epsilon_decay_transitions.to_string(),
+                "must be at least 1",
+            ),
+            (
+                "coma.critic_passes",
+                self.coma.critic_passes >= 1,
+                self.coma.critic_passes.to_string(),
+                "must be at least 1",
+            ),
+            (
+                "coma.epsilon_start",
+                discount(self.coma.epsilon_start),
+                self.coma.epsilon_start.to_string(),
+                "must be in [0, 1]",
+            ),
+            (
+                "coma.epsilon_end",
+                discount(self.coma.epsilon_end),
+                self.coma.epsilon_end.to_string(),
+                "must be in [0, 1]",
+            ),
+            (
+                "coma.epsilon_anneal_transitions",
+                self.coma.epsilon_anneal_transitions >= 1,
+                self.coma.epsilon_anneal_transitions.to_string(),
+                "must be at least 1",
+            ),
         ] {
             check(ok, key, v, what);
+        }
+        for (key, v) in [
+            ("masac.grad_clip_norm", self.masac.grad_clip_norm),
+            ("maddpg.grad_clip_norm", self.maddpg.grad_clip_norm),
+            ("coma.grad_clip_norm", self.coma.grad_clip_norm),
+            ("vdn.grad_clip_norm", self.vdn.grad_clip_norm),
+        ] {
+            check(v.is_finite() && v >= 0.0, key, v.to_string(), "must be >= 0 (0 turns clipping off)");
         }
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);

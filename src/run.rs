@@ -167,12 +167,12 @@ impl Sink for FolderSink<'_> {
         if o.progress {
             let who = if self.seeds.len() > 1 { format!("seed {:>3}  ", o.seed) } else { String::new() };
             eprintln!(
-                "{who}episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}  alpha {:.4}  critic {:.4}  {:.0} s",
+                "{who}episodes {:>7}  return {:>8.2}  completion {:.3}  crash {:.3}{}  critic {:.4}  {:.0} s",
                 row.episodes,
                 row.mean_return,
                 row.completion_rate,
                 row.crash_rate,
-                row.alpha,
+                row.signals(),
                 row.critic_loss,
                 row.seconds
             );

@@ -400,6 +400,8 @@ pub fn train(
         let actor_loss = per_seed(last.and_then(|s| s.actor_loss.as_ref()))?;
         let alpha = per_seed(last.and_then(|s| s.alpha.as_ref()))?;
         let entropy = per_seed(last.and_then(|s| s.entropy.as_ref()))?;
+        let epsilon = per_seed(last.and_then(|s| s.epsilon.as_ref()))?;
+        let q_mean = per_seed(last.and_then(|s| s.q_mean.as_ref()))?;
         let has_actor = stats.as_ref().is_some_and(|s| s.actor_loss.is_some());
         for k in 0..ns {
             if stats.is_some()
@@ -436,9 +438,16 @@ pub fn train(
                 entropy: entropy[k],
                 updates,
                 seconds,
+                epsilon: epsilon[k],
+                q_mean: q_mean[k],
             };
             if ns == 1 {
-                bar.set_message(format!("return {:.1} completion {:.3}", row.mean_return, row.completion_rate));
+                bar.set_message(format!(
+                    "return {:.1} completion {:.3}{}",
+                    row.mean_return,
+                    row.completion_rate,
+                    row.signals()
+                ));
             }
             sink.row(k, &row, learner.as_ref())?;
             log.last_row.clone_from(&log.now);

@@ -6,7 +6,7 @@ mod common;
 
 use burn::tensor::{Int, Tensor, TensorData};
 use common::*;
-use uav_marl::algo::coma::counterfactual_advantage;
+use uav_marl::algo::coma::{Coma, ComaConfig, counterfactual_advantage};
 use uav_marl::algo::nets::gumbel_softmax_st;
 use uav_marl::algo::vdn::{Vdn, VdnConfig, q_total};
 use uav_marl::algo::{Algorithm, load_learner, new_learner};
@@ -52,6 +52,15 @@ fn vdn_team_value_is_the_sum_of_chosen_values() {
     assert_eq!(Vdn::epsilon_at(&cfg, 0), 1.0);
     assert!((Vdn::epsilon_at(&cfg, cfg.epsilon_decay_transitions / 2) - 0.525).abs() < 1e-6);
     assert!((Vdn::epsilon_at(&cfg, 10 * cfg.epsilon_decay_transitions) - 0.05).abs() < 1e-6);
+}
+
+#[test]
+fn coma_exploration_floor_follows_its_schedule() {
+    let cfg = ComaConfig::default();
+    assert_eq!(Coma::epsilon_at(&cfg, 0), cfg.epsilon_start);
+    let half = Coma::epsilon_at(&cfg, cfg.epsilon_anneal_transitions / 2);
+    assert!((half - (cfg.epsilon_start + cfg.epsilon_end) / 2.0).abs() < 1e-6, "{half}");
+    assert!((Coma::epsilon_at(&cfg, 10 * cfg.epsilon_anneal_transitions) - cfg.epsilon_end).abs() < 1e-6);
 }
 
 #[test]

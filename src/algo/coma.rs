@@ -5,12 +5,18 @@
 //!
 //! Each update uses the last `rollout_steps` lockstep steps of all E environments, collected by
 //! the current policies (no replay):
+//! - policy: `pi_i = (1 - eps) softmax(logits_i) + eps / 5`, with the exploration floor `eps`
+//!   annealed over the training (pymarl's COMA; `eps = 0` is the plain softmax of EPyMARL);
+//! - reward: the team reward (the sum of the UAVs' rewards, EPyMARL's `common_reward`) or each
+//!   UAV's own, standardised with running statistics when asked;
 //! - critic target: the TD(lambda) return `G_t = r_t + gamma (1 - term_t) [(1 - lambda c_t) V_{t+1}
 //!   + lambda c_t G_{t+1}]` with `V_{t+1} = sum_a pi_i(a|o'_i) Q'(X', a'_-i, a, i)` (`a'_-i` drawn
 //!   from the current policies, `Q'` a soft-updated target critic), `c_t = 0` where an episode
 //!   ended (the environment reset) and at the rollout's end;
-//! - advantage: `A_i = Q(X, a_-i, a_i, i) - sum_a pi_i(a|o_i) Q(X, a_-i, a, i)`, scaled per UAV by
-//!   its root mean square over the rollout;
+//! - critic fit: one gradient step per lockstep step, the latest first (pymarl), or one on the
+//!   whole rollout (EPyMARL), `critic_passes` sweeps;
+//! - advantage: `A_i = Q(X, a_-i, a_i, i) - sum_a pi_i(a|o_i) Q(X, a_-i, a, i)` with the values
+//!   each step saw before its critic update, optionally scaled per UAV by its root mean square;
 //! - actor loss: `-log pi_i(a_i|o_i) A_i - c H(pi_i)`, with an entropy bonus c.
 
 use std::path::Path;
@@ -18,20 +24,33 @@ use std::path::Path;
 use anyhow::Result;
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
-use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use super::nets::{
-    StackedMlp, descend, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
+    StackedMlp, descend_clipped, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
 };
+use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
-/// COMA hyper-parameters. The paper gives none for its baselines; the defaults follow EPyMARL's
-/// COMA (lr 5e-4, entropy bonus 0.01, target updates) with Table 2's width and discount.
+/// How the critic fits each rollout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticFit {
+    /// One gradient step per lockstep step of the rollout, the latest first (the original
+    /// COMA code, pymarl's `coma_learner`).
+    PerStep,
+    /// One gradient step on the whole rollout (EPyMARL's `coma_learner`).
+    Rollout,
+}
+
+/// COMA hyper-parameters. The paper gives none for its baselines; the defaults follow the
+/// references (the original COMA code in pymarl and EPyMARL's COMA, README "Algorithms") with
+/// Table 2's width and discount, and the choices measured best where they disagree.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ComaConfig {
@@ -41,7 +60,7 @@ pub struct ComaConfig {
     pub lr_critic: f64,
     /// Discount factor.
     pub gamma: f32,
-    /// Soft update ratio of the target critic.
+    /// Soft update ratio of the target critic, once per rollout.
     pub tau: f32,
     /// Hidden units per layer (two hidden layers).
     pub hidden: usize,
@@ -49,8 +68,28 @@ pub struct ComaConfig {
     pub entropy_coef: f32,
     /// Lambda of the critic's TD(lambda) targets.
     pub td_lambda: f32,
-    /// Lockstep steps per rollout (one update per rollout of E x this many transitions).
+    /// Lockstep steps per rollout (one actor update per rollout of E x this many transitions).
     pub rollout_steps: usize,
+    /// How the critic fits a rollout: `per_step` or `rollout`.
+    pub critic_fit: CriticFit,
+    /// Sweeps of the critic fit over each rollout.
+    pub critic_passes: usize,
+    /// Train every UAV on the team reward (the sum of the UAVs' rewards), as EPyMARL's default
+    /// `common_reward`; else each UAV on its own reward.
+    pub common_reward: bool,
+    /// Divide each UAV's advantages by their root mean square over the rollout.
+    pub scale_advantage: bool,
+    /// Exploration floor at the start: the policy acted on and trained is
+    /// `(1 - epsilon) pi + epsilon / 5` (pymarl's COMA; 0 = plain softmax, EPyMARL).
+    pub epsilon_start: f32,
+    /// Exploration floor after the schedule.
+    pub epsilon_end: f32,
+    /// Transitions over which the floor falls linearly from start to end.
+    pub epsilon_anneal_transitions: u64,
+    /// Per-network gradient-norm limit of actors and critic; 0 = off.
+    pub grad_clip_norm: f32,
+    /// Standardise the rewards with running statistics.
+    pub standardise_rewards: bool,
 }
 
 impl Default for ComaConfig {
@@ -61,9 +100,18 @@ impl Default for ComaConfig {
             gamma: 0.99,
             tau: 0.01,
             hidden: 128,
-            entropy_coef: 0.01,
+            entropy_coef: 0.001,
             td_lambda: 0.8,
             rollout_steps: 8,
+            critic_fit: CriticFit::PerStep,
+            critic_passes: 1,
+            common_reward: true,
+            scale_advantage: false,
+            epsilon_start: 0.5,
+            epsilon_end: 0.01,
+            epsilon_anneal_transitions: 100_000,
+            grad_clip_norm: 10.0,
+            standardise_rewards: true,
         }
     }
 }
@@ -82,6 +130,9 @@ pub struct Coma {
     critic_opt: ModuleOptimizer,
     /// The rollout so far: each lockstep step and its `done` flags `[E]`.
     rollout: Vec<(Batch, Tensor<1>)>,
+    /// The current exploration floor.
+    epsilon: f32,
+    stabilizers: Stabilizers,
     rng: SeedStreams,
 }
 
@@ -110,6 +161,14 @@ impl Coma {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             rollout: Vec::new(),
+            epsilon: cfg.epsilon_start,
+            stabilizers: Stabilizers::new(
+                cfg.grad_clip_norm,
+                cfg.standardise_rewards,
+                1,
+                if cfg.common_reward { 1 } else { n },
+                device,
+            ),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
@@ -125,6 +184,7 @@ impl Coma {
             m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
             m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
             m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+            m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)
     }
@@ -144,6 +204,30 @@ impl Coma {
 }
 
 impl Coma {
+    /// The exploration floor after `transitions` collected transitions.
+    pub fn epsilon_at(cfg: &ComaConfig, transitions: u64) -> f32 {
+        let f = (transitions as f64 / cfg.epsilon_anneal_transitions.max(1) as f64).min(1.0) as f32;
+        cfg.epsilon_start + (cfg.epsilon_end - cfg.epsilon_start) * f
+    }
+
+    /// The policies acted on and trained, `[N, B, 5]` from actor logits: the softmax mixed with
+    /// the uniform policy by the exploration floor.
+    fn policy(&self, logits: Tensor<3>) -> Tensor<3> {
+        let p = softmax(logits, 2);
+        if self.epsilon > 0.0 { p * (1.0 - self.epsilon) + self.epsilon / NUM_ACTIONS as f32 } else { p }
+    }
+
+    /// One critic gradient step on rows `x` `[N, B, in]` with taken actions `own` `[N, B, 1]`
+    /// and targets `y` `[N, B, 1]`; returns the values `[N, B, 5]` before the step and the loss.
+    fn critic_step(&mut self, x: Tensor<3>, own: &Tensor<3, Int>, y: &Tensor<3>) -> (Tensor<3>, Tensor<1>) {
+        let q_all = Self::values(&self.critic, x.autodiff());
+        let q_before = q_all.clone().without_autodiff();
+        let loss = (q_all.gather(2, own.clone().autodiff()) - y.clone().autodiff()).powi_scalar(2).mean();
+        let clip = self.stabilizers.clip;
+        descend_clipped(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, loss.clone(), clip);
+        (q_before, loss.without_autodiff())
+    }
+
     /// One update of critic and actors on a rollout of T lockstep steps (each `[E]` wide).
     fn update_rollout(&mut self, rollout: &[(Batch, Tensor<1>)]) -> UpdateStats {
         let n = self.n;
@@ -153,8 +237,14 @@ impl Coma {
         let cat2 = |f: fn(&Batch) -> Tensor<2>| Tensor::cat(rollout.iter().map(|(b, _)| f(b)).collect(), 0);
         let (obs, next_obs) = (cat3(|b| b.obs.clone()), cat3(|b| b.next_obs.clone())); // [T E, N, D]
         let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
+        // The team reward (EPyMARL's common reward) or each UAV's own, standardised if asked.
+        let reward = if self.cfg.common_reward {
+            self.stabilizers.reward(reward.sum_dim(1)).expand([steps * e, n])
+        } else {
+            self.stabilizers.reward(reward)
+        };
         // Values of the next states under the current policies, all steps at once.
-        let next_p = softmax(self.actor.valid().forward(next_obs.clone().swap_dims(0, 1)), 2);
+        let next_p = self.policy(self.actor.valid().forward(next_obs.clone().swap_dims(0, 1)));
         let u = self.rng.uniform([n, steps * e, 1], &next_p.device());
         let next_a = sample(next_p.clone(), u).squeeze_dim::<2>(2).swap_dims(0, 1); // [T E, N]
         let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, next_a));
@@ -184,28 +274,55 @@ impl Coma {
         let y = Tensor::stack::<3>(returns, 1).reshape([n, steps * e, 1]);
         let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
         let x = self.critic_input(&obs, actions);
-        let q_all = Self::values(&self.critic, x.autodiff());
-        let q_now = q_all.clone().without_autodiff();
-        let critic_loss = (q_all.gather(2, own.clone().autodiff()) - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
-        descend(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, critic_loss.clone());
+        // Critic fit; the actors use the values each step saw before its update (last sweep).
+        let mut q_now = None;
+        let mut critic_loss = None;
+        for _ in 0..self.cfg.critic_passes.max(1) {
+            match self.cfg.critic_fit {
+                CriticFit::Rollout => {
+                    let (q, loss) = self.critic_step(x.clone(), &own, &y);
+                    q_now = Some(q);
+                    critic_loss = Some(loss);
+                }
+                CriticFit::PerStep => {
+                    let mut per_step = vec![None; steps];
+                    let mut total = None;
+                    for t in (0..steps).rev() {
+                        let rows = |v: &Tensor<3>| v.clone().narrow(1, t * e, e);
+                        let own_t = own.clone().narrow(1, t * e, e);
+                        let (q, loss) = self.critic_step(rows(&x), &own_t, &rows(&y));
+                        per_step[t] = Some(q);
+                        total = Some(match total {
+                            Some(sum) => sum + loss,
+                            None => loss,
+                        });
+                    }
+                    q_now = Some(Tensor::cat(per_step.into_iter().flatten().collect(), 1));
+                    critic_loss = total.map(|sum| sum / steps as f32);
+                }
+            }
+        }
+        let (q_now, critic_loss) = (q_now.expect("one sweep at least"), critic_loss.expect("one sweep at least"));
         // Actors: counterfactual advantages (constants) weight the log-probabilities.
-        let logits = self.actor.forward(obs.swap_dims(0, 1).autodiff());
-        let p = softmax(logits.clone(), 2);
-        let logp = log_softmax(logits, 2);
+        let p = self.policy(self.actor.forward(obs.swap_dims(0, 1).autodiff()));
+        let logp = p.clone().log();
         let adv = counterfactual_advantage(q_now, p.clone().without_autodiff(), own.clone()); // [N, T E, 1]
-        // Scaled per UAV by the rollout's spread, so that the step size does not follow the
-        // reward scale.
-        let adv = adv.clone() / (adv.powi_scalar(2).mean_dim(1).sqrt() + 1e-6);
+        let adv =
+            if self.cfg.scale_advantage { adv.clone() / (adv.powi_scalar(2).mean_dim(1).sqrt() + 1e-6) } else { adv };
         let entropy = (p * logp.clone()).sum_dim(2).neg().mean_dim(1).reshape([n]); // [N]
         let pg = (logp.gather(2, own.autodiff()) * adv.autodiff()).mean_dim(1).sum().neg();
         let actor_loss = pg - entropy.clone().sum() * self.cfg.entropy_coef;
-        descend(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_loss.clone());
+        let clip = self.stabilizers.clip;
+        descend_clipped(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_loss.clone(), clip);
         soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        let device = critic_loss.device();
         UpdateStats {
-            critic_loss: critic_loss.without_autodiff(),
+            critic_loss,
             actor_loss: Some(actor_loss.without_autodiff()),
             alpha: None,
             entropy: Some(entropy.without_autodiff().mean()),
+            epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device)),
+            q_mean: None,
         }
     }
 }
@@ -216,7 +333,7 @@ impl Learner for Coma {
     }
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
-        let p = softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2);
+        let p = self.policy(self.actor.valid().forward(obs.swap_dims(0, 1)));
         let a = if explore {
             let u = self.rng.uniform([p.dims()[0], p.dims()[1], 1], &p.device());
             sample(p, u)
@@ -228,6 +345,10 @@ impl Learner for Coma {
 
     fn on_policy(&self) -> bool {
         true
+    }
+
+    fn set_progress(&mut self, transitions: u64) {
+        self.epsilon = Self::epsilon_at(&self.cfg, transitions);
     }
 
     /// One step as a rollout of length one.
@@ -257,6 +378,7 @@ impl Learner for Coma {
         save_part(dir, "critic", |p| self.critic.valid().save_file(p))?;
         save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
         save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
-        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))
+        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))?;
+        self.stabilizers.save(dir)
     }
 }

@@ -20,16 +20,20 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
 use super::nets::{
-    StackedMlp, descend, global_state, gumbel_softmax_st, load_part, one_hot, sample, save_part, soft_update_toward,
+    StackedMlp, descend_clipped, global_state, gumbel_softmax_st, load_part, one_hot, policy_entropy, sample,
+    save_part, soft_update_toward,
 };
+use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
-/// MADDPG hyper-parameters. The paper gives none for its baselines; the defaults take Table 2's
-/// learning rate, discount and width (as the paper compares at equal settings) and the
-/// reference implementation's tau 0.01, Gumbel temperature 1 and logit regularizer 1e-3.
+/// MADDPG hyper-parameters. The paper gives none for its baselines; the defaults keep Table 2's
+/// discount and width and take the rest from the references (README "Algorithms"): EPyMARL's
+/// learning rate 5e-4, the openai/maddpg target pace (tau 0.01 once per 100 transitions, here
+/// tau 0.001 with 6 updates per 64 transitions), Gumbel temperature 1 and logit regularizer
+/// 1e-3, and the clipping and reward standardisation measured best of the references' choices.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MaddpgConfig {
@@ -45,11 +49,24 @@ pub struct MaddpgConfig {
     pub gumbel_temperature: f32,
     /// Weight of the squared-logit regularizer of the actor loss.
     pub logit_reg: f32,
+    /// Per-network gradient-norm limit of actors and critics; 0 = off.
+    pub grad_clip_norm: f32,
+    /// Standardise each UAV's reward with running statistics.
+    pub standardise_rewards: bool,
 }
 
 impl Default for MaddpgConfig {
     fn default() -> Self {
-        Self { lr: 1e-3, gamma: 0.99, tau: 0.01, hidden: 128, gumbel_temperature: 1.0, logit_reg: 1e-3 }
+        Self {
+            lr: 5e-4,
+            gamma: 0.99,
+            tau: 0.001,
+            hidden: 128,
+            gumbel_temperature: 1.0,
+            logit_reg: 1e-3,
+            grad_clip_norm: 0.5,
+            standardise_rewards: false,
+        }
     }
 }
 
@@ -65,6 +82,7 @@ pub struct Maddpg {
     target_critic: StackedMlp,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
+    stabilizers: Stabilizers,
     rng: SeedStreams,
 }
 
@@ -84,6 +102,7 @@ impl Maddpg {
             critic,
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
+            stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
@@ -100,6 +119,7 @@ impl Maddpg {
             m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
             m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
             m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+            m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)
     }
@@ -144,14 +164,15 @@ impl Learner for Maddpg {
         let next_joint = gumbel_softmax_st(next_logits, u, t).swap_dims(0, 1); // [B, N, 5]
         let next_x = Self::critic_input(batch.next_obs.clone(), Self::shared(next_joint));
         let next_q = self.target_critic.forward(next_x); // [N, B, 1]
-        let reward = batch.reward.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2);
+        let reward = self.stabilizers.reward(batch.reward.clone()).swap_dims(0, 1).unsqueeze_dim::<3>(2);
         let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
         let y = reward + next_q * not_term * self.cfg.gamma;
         // Critics on the stored joint action.
         let joint = one_hot(batch.actions.clone().unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
         let q = self.critic.forward(Self::critic_input(batch.obs.clone(), Self::shared(joint.clone())).autodiff());
         let critic_loss = (q - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
-        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone());
+        let clip = self.stabilizers.clip;
+        descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone(), clip);
         // Actors: UAV i's slot of the joint action replaced by its differentiable action.
         let logits = self.actor.forward(batch.obs.clone().swap_dims(0, 1).autodiff()); // [N, B, 5]
         let u = self.rng.uniform(logits.dims(), &logits.device()).autodiff();
@@ -161,17 +182,20 @@ impl Learner for Maddpg {
         let mixed = stored * (mask.clone().neg() + 1.0) + own * mask; // [N(critic), B, N(slot), 5]
         let x = Self::critic_input(batch.obs.clone().autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
         let q_pi = self.critic.forward(x); // [N, B, 1]
+        let entropy = policy_entropy(logits.clone().without_autodiff());
         let reg = logits.powi_scalar(2).mean_dim(2).mean_dim(1).sum() * self.cfg.logit_reg;
         let actor_loss = q_pi.mean_dim(1).sum().neg() + reg;
         // Only the actors step: the critic's gradients from this loss are dropped.
-        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_loss.clone());
+        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_loss.clone(), clip);
         soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
         soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
         UpdateStats {
             critic_loss: critic_loss.without_autodiff(),
             actor_loss: Some(actor_loss.without_autodiff()),
             alpha: None,
-            entropy: None,
+            entropy: Some(entropy),
+            epsilon: None,
+            q_mean: None,
         }
     }
 
@@ -189,6 +213,7 @@ impl Learner for Maddpg {
         save_part(dir, "target_actor", |p| self.target_actor.clone().save_file(p))?;
         save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
         save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
-        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))
+        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))?;
+        self.stabilizers.save(dir)
     }
 }

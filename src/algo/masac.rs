@@ -22,9 +22,10 @@ use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::nets::{
-    StackedMlp, descend, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample, save_part,
-    soft_update_toward, state_and_others, to_groups,
+    StackedMlp, descend, descend_clipped, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample,
+    save_part, soft_update_toward, state_and_others, to_groups,
 };
+use super::stabilize::{RewardStats, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
@@ -48,6 +49,10 @@ pub struct MasacConfig {
     pub auto_alpha: bool,
     /// Target entropy as a fraction of the maximum, ln(5) (the paper gives none).
     pub target_entropy_ratio: f32,
+    /// Per-network gradient-norm limit of actors and critics; 0 = off (the paper clips nothing).
+    pub grad_clip_norm: f32,
+    /// Standardise each UAV's reward with running statistics (off: the paper's raw rewards).
+    pub standardise_rewards: bool,
 }
 
 impl Default for MasacConfig {
@@ -60,6 +65,8 @@ impl Default for MasacConfig {
             init_alpha: 0.2,
             auto_alpha: true,
             target_entropy_ratio: 0.3,
+            grad_clip_norm: 0.0,
+            standardise_rewards: false,
         }
     }
 }
@@ -87,6 +94,7 @@ pub struct Masac {
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
     alpha_opt: ModuleOptimizer,
+    stabilizers: Stabilizers,
     rng: SeedStreams,
 }
 
@@ -110,6 +118,7 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
+            stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
         }
@@ -135,6 +144,12 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
+            stabilizers: Stabilizers {
+                clip: first.stabilizers.clip,
+                rewards: first.stabilizers.rewards.as_ref().map(|_| {
+                    RewardStats::cat(&parts.iter().filter_map(|p| p.stabilizers.rewards.clone()).collect::<Vec<_>>())
+                }),
+            },
             rng: SeedStreams::new(&seeds, Purpose::Learner),
         }
     }
@@ -156,6 +171,10 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
+            stabilizers: Stabilizers {
+                clip: self.stabilizers.clip,
+                rewards: self.stabilizers.rewards.as_ref().map(|r| r.narrow(s, 1)),
+            },
             rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
         }
     }
@@ -209,7 +228,7 @@ impl Masac {
         let next_x = state_and_others(&batch.next_obs, next_a, &self.others, s);
         let next_min = self.min_twin(self.target_critic.forward(self.twins(next_x)));
         let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [S N, B, 1]
-        let reward = to_groups(batch.reward.clone().unsqueeze_dim::<3>(2), s);
+        let reward = to_groups(self.stabilizers.reward(batch.reward.clone()).unsqueeze_dim::<3>(2), s);
         let not_term = rows_to_groups(batch.terminated.clone().neg() + 1.0, s, n);
         let y = reward + next_v * not_term * self.cfg.gamma;
         // Critics (eq. 14): twins stacked in the groups, one backward.
@@ -222,14 +241,15 @@ impl Masac {
         let q = q_all.gather(2, self.twins(own).int().autodiff());
         let critic_losses = (q - self.twins(y).autodiff()).powi_scalar(2).mean_dim(1); // [S 2N, 1, 1]
         let critic_loss = critic_losses.clone().sum();
-        descend(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss);
+        let clip = self.stabilizers.clip;
+        descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss, clip);
         // Actors (eq. 13), exact expectation over own actions.
         let q_min = self.min_twin(q_now);
         let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
         let p = softmax(logits.clone(), 2);
         let logp = log_softmax(logits, 2);
         let actor_losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
-        descend(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum());
+        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
         // Temperature toward the target entropy.
         let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff(); // [S N]
         if self.cfg.auto_alpha {
@@ -245,6 +265,8 @@ impl Masac {
             actor_loss: Some(per_seed_sum(actor_losses.without_autodiff(), s)),
             alpha: Some(per_seed_sum(alpha, s) / n as f32),
             entropy: Some(per_seed_sum(entropy, s) / n as f32),
+            epsilon: None,
+            q_mean: None,
         }
     }
 }
@@ -264,7 +286,7 @@ impl Masac {
         for (name, opt) in OPTIMIZERS.iter().zip([&self.actor_opt, &self.critic_opt, &self.alpha_opt]) {
             save_part(dir, name, |p| opt.save(p))?;
         }
-        Ok(())
+        self.stabilizers.save(dir)
     }
 
     /// Restores into this (fresh) learner what [`Masac::save`] wrote, optimizer states included
@@ -284,6 +306,7 @@ impl Masac {
             actor_opt: load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?,
             critic_opt: load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?,
             alpha_opt: load_part(dir, "alpha_opt", |p| m.alpha_opt.load(p))?,
+            stabilizers: m.stabilizers.clone().load(dir)?,
             ..m
         })
     }

@@ -5,6 +5,7 @@ pub mod coma;
 pub mod maddpg;
 pub mod masac;
 pub mod nets;
+pub mod stabilize;
 pub mod vdn;
 
 use std::path::Path;
@@ -71,10 +72,14 @@ pub struct UpdateStats {
     pub critic_loss: Tensor<1>,
     /// Actor loss, summed over UAVs.
     pub actor_loss: Option<Tensor<1>>,
-    /// Mean entropy temperature (MA-SAC) or exploration rate epsilon (VDN).
+    /// Mean entropy temperature (MA-SAC).
     pub alpha: Option<Tensor<1>>,
-    /// Mean policy entropy, nats.
+    /// Mean policy entropy, nats (policy-gradient algorithms).
     pub entropy: Option<Tensor<1>>,
+    /// Exploration rate epsilon (VDN; COMA's policy floor).
+    pub epsilon: Option<Tensor<1>>,
+    /// Mean greedy team value `sum_i max_a Q_i` on the batch (VDN).
+    pub q_mean: Option<Tensor<1>>,
 }
 
 /// What the training loop, checkpoints and evaluation need from an algorithm.

@@ -8,7 +8,7 @@ use burn::module::{Module, Param};
 use burn::nn::Initializer;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::store::RecordError;
-use burn::tensor::activation::{relu, softmax};
+use burn::tensor::activation::{log_softmax, relu, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::env::NUM_ACTIONS;
@@ -186,6 +186,13 @@ pub fn gumbel_softmax_st(logits: Tensor<3>, u: Tensor<3>, t: f32) -> Tensor<3> {
     hard - soft.clone().detach() + soft
 }
 
+/// Mean entropy (nats) of the softmax policies of `logits` `[G, B, 5]` over groups and rows:
+/// `[1]`.
+pub fn policy_entropy(logits: Tensor<3>) -> Tensor<1> {
+    let logp = log_softmax(logits, 2);
+    (logp.clone().exp() * logp).sum_dim(2).neg().mean().reshape([1])
+}
+
 /// Saves one part of a checkpoint as `dir/name.bpk` with `save`; an error names the file.
 pub fn save_part(dir: &Path, name: &str, save: impl FnOnce(&Path) -> Result<(), RecordError>) -> Result<()> {
     let path = dir.join(format!("{name}.bpk"));
@@ -202,6 +209,22 @@ pub fn load_part<T>(dir: &Path, name: &str, load: impl FnOnce(&Path) -> Result<T
 /// One optimizer step of `module` down the gradient of `loss` (in place).
 pub fn descend<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, loss: Tensor<1>) {
     let grads = GradientsParams::from_grads(loss.backward(), module);
+    apply(opt, lr, module, grads);
+}
+
+/// One optimizer step of the stacked networks `net` down the gradient of `loss` (in place),
+/// each network's gradient norm clipped to `clip` first when given (see
+/// [`super::stabilize::clip_grad_norm`]).
+pub fn descend_clipped(opt: &mut ModuleOptimizer, lr: f64, net: &mut StackedMlp, loss: Tensor<1>, clip: Option<f32>) {
+    let mut grads = GradientsParams::from_grads(loss.backward(), net);
+    if let Some(max_norm) = clip {
+        super::stabilize::clip_grad_norm(&mut grads, net, max_norm);
+    }
+    apply(opt, lr, net, grads);
+}
+
+/// Applies `grads` to `module` with `opt` (in place).
+fn apply<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, grads: GradientsParams) {
     let placeholder = module.clone();
     let current = std::mem::replace(module, placeholder);
     *module = opt.step(lr, current, grads);

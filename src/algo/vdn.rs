@@ -15,15 +15,17 @@ use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::nets::{StackedMlp, descend, load_part, save_part, soft_update_toward};
+use super::nets::{StackedMlp, descend_clipped, load_part, save_part, soft_update_toward};
+use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
 /// VDN hyper-parameters. The paper gives none for its baselines; the defaults follow
-/// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05), with Table 2's width and discount and a soft
-/// target update instead of EPyMARL's hard one every 200 episodes.
+/// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05 over 50,000 transitions, gradient clipping at
+/// 10, reward standardisation), with Table 2's width and discount and a soft target update
+/// instead of EPyMARL's hard one every 200 episodes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VdnConfig {
@@ -41,6 +43,10 @@ pub struct VdnConfig {
     pub epsilon_end: f32,
     /// Transitions over which epsilon falls linearly from start to end.
     pub epsilon_decay_transitions: u64,
+    /// Gradient-norm limit of each UAV's Q network; 0 = off.
+    pub grad_clip_norm: f32,
+    /// Standardise the team reward with running statistics.
+    pub standardise_rewards: bool,
 }
 
 impl Default for VdnConfig {
@@ -48,11 +54,13 @@ impl Default for VdnConfig {
         Self {
             lr: 5e-4,
             gamma: 0.99,
-            tau: 0.005,
+            tau: 0.001,
             hidden: 128,
             epsilon_start: 1.0,
             epsilon_end: 0.05,
-            epsilon_decay_transitions: 500_000,
+            epsilon_decay_transitions: 50_000,
+            grad_clip_norm: 10.0,
+            standardise_rewards: true,
         }
     }
 }
@@ -64,6 +72,7 @@ pub struct Vdn {
     target_q: StackedMlp,
     opt: ModuleOptimizer,
     epsilon: f32,
+    stabilizers: Stabilizers,
     rng: SeedStreams,
 }
 
@@ -72,7 +81,16 @@ impl Vdn {
     pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
         let q = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &device.clone().autodiff());
         let rng = SeedStreams::new(&[seed], Purpose::Learner);
-        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: AdamConfig::new().init(), rng, cfg }
+        let stabilizers = Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, 1, device);
+        Self {
+            epsilon: cfg.epsilon_start,
+            target_q: q.valid(),
+            q,
+            opt: AdamConfig::new().init(),
+            stabilizers,
+            rng,
+            cfg,
+        }
     }
 
     /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when
@@ -83,6 +101,7 @@ impl Vdn {
         if !policy_only {
             m.target_q = load_part(dir, "target_q", |p| m.target_q.try_load_file(p))?;
             m.opt = load_part(dir, "q_opt", |p| m.opt.load(p))?;
+            m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)
     }
@@ -127,20 +146,23 @@ impl Learner for Vdn {
         let next = batch.next_obs.clone().swap_dims(0, 1); // [N, B, D]
         let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
         let next_tot = q_total(self.target_q.forward(next), best);
-        let team_reward = batch.reward.clone().sum_dim(1).reshape([b]);
+        let team_reward = self.stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]);
         let not_term = batch.terminated.clone().neg() + 1.0;
         let y = team_reward + next_tot * not_term * self.cfg.gamma;
         let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
         let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
+        let greedy_tot = q.clone().without_autodiff().max_dim(2).sum_dim(0).mean().reshape([1]);
         let loss = (q_total(q, own.autodiff()) - y.autodiff()).powi_scalar(2).mean();
-        descend(&mut self.opt, self.cfg.lr, &mut self.q, loss.clone());
+        descend_clipped(&mut self.opt, self.cfg.lr, &mut self.q, loss.clone(), self.stabilizers.clip);
         soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
         let device = loss.device();
         UpdateStats {
             critic_loss: loss.without_autodiff(),
             actor_loss: None,
-            alpha: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
+            alpha: None,
             entropy: None,
+            epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
+            q_mean: Some(greedy_tot),
         }
     }
 
@@ -155,6 +177,7 @@ impl Learner for Vdn {
     fn save(&self, dir: &Path) -> Result<()> {
         save_part(dir, "q", |p| self.q.valid().save_file(p))?;
         save_part(dir, "target_q", |p| self.target_q.clone().save_file(p))?;
-        save_part(dir, "q_opt", |p| self.opt.save(p))
+        save_part(dir, "q_opt", |p| self.opt.save(p))?;
+        self.stabilizers.save(dir)
     }
 }

@@ -38,16 +38,35 @@ pub struct LogRow {
     pub updates: u64,
     /// Wall-clock seconds since the start.
     pub seconds: f64,
+    /// Exploration rate at the row's end (VDN's epsilon, COMA's policy floor; NaN otherwise).
+    pub epsilon: f64,
+    /// Mean greedy team value `sum_i max_a Q_i` of the last update (VDN; NaN otherwise).
+    pub q_mean: f64,
 }
 
 impl LogRow {
     /// Column names of [`LogRow::csv_line`].
-    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds";
+    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds,epsilon,q_mean";
+
+    /// The header of logs written before `epsilon` and `q_mean` were logged (still read; those
+    /// two columns read as NaN).
+    pub const CSV_HEADER_V1: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds";
+
+    /// The quantities that show a collapsing policy or value estimate, where the algorithm
+    /// has them: temperature, policy entropy, exploration rate, greedy value (`"  alpha 0.2000
+    /// ..."`, for progress lines).
+    pub fn signals(&self) -> String {
+        [("alpha", self.alpha), ("entropy", self.entropy), ("epsilon", self.epsilon), ("q", self.q_mean)]
+            .iter()
+            .filter(|(_, v)| v.is_finite())
+            .map(|(name, v)| format!("  {name} {v:.4}"))
+            .collect()
+    }
 
     /// The row as one CSV line.
     pub fn csv_line(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{}",
             self.episodes,
             self.row_episodes,
             self.mean_return,
@@ -62,14 +81,23 @@ impl LogRow {
             self.actor_loss,
             self.entropy,
             self.updates,
-            self.seconds
+            self.seconds,
+            self.epsilon,
+            self.q_mean
         )
     }
 
-    /// Parses one line written by [`LogRow::csv_line`].
+    /// Parses one line written by [`LogRow::csv_line`] (or in the older layout of
+    /// [`LogRow::CSV_HEADER_V1`]).
     pub fn parse_csv_line(line: &str) -> Result<Self> {
+        let old = Self::CSV_HEADER_V1.split(',').count();
+        let columns = if line.trim().split(',').count() == old { old } else { Self::CSV_HEADER.split(',').count() };
+        Self::parse_fields(line, columns)
+    }
+
+    /// Parses one line of exactly `columns` values (the layout of the file's header).
+    fn parse_fields(line: &str, columns: usize) -> Result<Self> {
         let fields: Vec<&str> = line.trim().split(',').collect();
-        let columns = Self::CSV_HEADER.split(',').count();
         if fields.len() != columns {
             bail!("expected {columns} comma-separated values, found {}", fields.len());
         }
@@ -95,6 +123,8 @@ impl LogRow {
             entropy: num(12)?,
             updates: int(13)?,
             seconds: num(14)?,
+            epsilon: if columns > 15 { num(15)? } else { f64::NAN },
+            q_mean: if columns > 16 { num(16)? } else { f64::NAN },
         })
     }
 }
@@ -112,10 +142,13 @@ pub fn read_csv_for_resume(path: &Path) -> Result<Vec<LogRow>> {
 fn parse_csv(path: &Path, drop_torn_last: bool) -> Result<Vec<LogRow>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     let mut lines: Vec<&str> = text.lines().collect();
-    if lines.first().map(|h| h.trim()) != Some(LogRow::CSV_HEADER) {
-        bail!("{} is not a training log: its first line is not `{}`", path.display(), LogRow::CSV_HEADER);
-    }
-    let torn = |l: &str| !text.ends_with('\n') || LogRow::parse_csv_line(l).is_err();
+    let header = lines.first().map(|h| h.trim());
+    let columns = match header {
+        Some(LogRow::CSV_HEADER) => LogRow::CSV_HEADER.split(',').count(),
+        Some(LogRow::CSV_HEADER_V1) => LogRow::CSV_HEADER_V1.split(',').count(),
+        _ => bail!("{} is not a training log: its first line is not `{}`", path.display(), LogRow::CSV_HEADER),
+    };
+    let torn = |l: &str| !text.ends_with('\n') || LogRow::parse_fields(l, columns).is_err();
     if drop_torn_last && lines.len() > 1 && torn(lines[lines.len() - 1]) {
         lines.pop();
     }
@@ -123,6 +156,6 @@ fn parse_csv(path: &Path, drop_torn_last: bool) -> Result<Vec<LogRow>> {
         .iter()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| LogRow::parse_csv_line(l).with_context(|| format!("{} line {}", path.display(), i + 2)))
+        .map(|(i, l)| LogRow::parse_fields(l, columns).with_context(|| format!("{} line {}", path.display(), i + 2)))
         .collect()
 }

@@ -1,0 +1,130 @@
+//! The stabilizers of the reference implementations: per-network gradient clipping over a stack
+//! of networks, and running reward standardisation per seed, checked against direct
+//! computations.
+
+mod common;
+
+use burn::optim::GradientsParams;
+use burn::tensor::{Tensor, TensorData};
+use common::*;
+use uav_marl::algo::nets::StackedMlp;
+use uav_marl::algo::stabilize::{RewardStats, clip_grad_norm};
+
+/// Per-group gradients of `net` in `grads`, flattened per group: `[G][values]`.
+fn group_grads(grads: &GradientsParams, net: &StackedMlp) -> Vec<Vec<f32>> {
+    let mut out: Vec<Vec<f32>> = Vec::new();
+    for layer in &net.layers {
+        for id in [layer.weight.id, layer.bias.id] {
+            let g = grads.get::<3>(id).expect("every parameter has a gradient");
+            let groups = g.dims()[0];
+            let values = g.try_into_vec_as::<f32>().unwrap();
+            let per = values.len() / groups;
+            out.resize(groups, Vec::new());
+            for (k, chunk) in values.chunks(per).enumerate() {
+                out[k].extend_from_slice(chunk);
+            }
+        }
+    }
+    out
+}
+
+fn norm(v: &[f32]) -> f64 {
+    v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt()
+}
+
+#[test]
+fn clipping_scales_one_network_down_to_the_limit_and_leaves_the_others_alone() {
+    let dev = cpu().autodiff();
+    dev.seed(3);
+    // Three UAVs' networks in one stack; UAV 0's loss is weighted so that its gradient is large.
+    let net = StackedMlp::new(3, 4, 8, 5, &dev);
+    let x = Tensor::<3>::from_data(
+        TensorData::new((0..24).map(|k| (k % 5) as f32 * 0.3 - 0.4).collect::<Vec<_>>(), [3, 2, 4]),
+        &dev,
+    );
+    let weights = Tensor::<3>::from_data(TensorData::new(vec![100.0f32, 0.01, 0.02], [3, 1, 1]), &dev);
+    let loss = (net.forward(x) * weights).sum();
+    let mut grads = GradientsParams::from_grads(loss.backward(), &net);
+    let before = group_grads(&grads, &net);
+    let norms_before: Vec<f64> = before.iter().map(|g| norm(g)).collect();
+    assert!(norms_before[0] > 5.0 && norms_before[1] < 1.0 && norms_before[2] < 1.0, "{norms_before:?}");
+    let reported = clip_grad_norm(&mut grads, &net, 1.0).try_into_vec_as::<f32>().unwrap();
+    for (r, b) in reported.iter().zip(&norms_before) {
+        assert!((f64::from(*r) - b).abs() <= 1e-4 * b.max(1.0), "reported norms {reported:?} vs {norms_before:?}");
+    }
+    let after = group_grads(&grads, &net);
+    // UAV 0: the same direction, its norm over all six tensors of its network now the limit.
+    assert!((norm(&after[0]) - 1.0).abs() < 1e-4, "clipped norm {}", norm(&after[0]));
+    let scale = 1.0 / norms_before[0];
+    for (a, b) in after[0].iter().zip(&before[0]) {
+        assert!((f64::from(*a) - f64::from(*b) * scale).abs() < 1e-6, "{a} vs {b} * {scale}");
+    }
+    // UAVs 1 and 2, below the limit: untouched.
+    assert_eq!(after[1], before[1]);
+    assert_eq!(after[2], before[2]);
+}
+
+/// The statistics of a stream with a start of weight 1e-4 at mean 0, variance 1 (EPyMARL's
+/// `RunningMeanStd`), computed directly: mean and population variance of all values.
+fn direct(values: &[f64]) -> (f64, f64) {
+    let eps = 1e-4;
+    let n = values.len() as f64 + eps;
+    let mean = values.iter().sum::<f64>() / n;
+    let ss: f64 = values.iter().map(|x| (x - mean).powi(2)).sum::<f64>() + eps * (1.0 + mean * mean);
+    (mean, ss / n)
+}
+
+#[test]
+fn reward_statistics_match_a_direct_computation_per_seed_and_survive_a_checkpoint() {
+    let dev = cpu();
+    // Two seeds, two reward columns, four batches of 32 rows per seed.
+    let (seeds, cols, rows) = (2usize, 2usize, 32usize);
+    let value = |batch: usize, s: usize, r: usize, c: usize| -> f32 {
+        let k = (batch * 131 + s * 17 + r * 7 + c * 3) % 23;
+        (k as f32 - 9.0) * (1.0 + 4.0 * s as f32) + 50.0 * c as f32 + 3.0 * batch as f32
+    };
+    let mut stats = RewardStats::new(seeds, cols, &dev);
+    let mut solo = RewardStats::new(1, cols, &dev);
+    let mut last = Vec::new();
+    for batch in 0..4 {
+        let data: Vec<f32> = (0..seeds)
+            .flat_map(|s| (0..rows).flat_map(move |r| (0..cols).map(move |c| value(batch, s, r, c))))
+            .collect();
+        let t = Tensor::<2>::from_data(TensorData::new(data.clone(), [seeds * rows, cols]), &dev);
+        last = stats.standardise(t).try_into_vec_as::<f32>().unwrap();
+        // Seed 1 alone sees the same statistics as in the batch.
+        let t1 = Tensor::<2>::from_data(TensorData::new(data[rows * cols..].to_vec(), [rows, cols]), &dev);
+        solo.standardise(t1);
+    }
+    assert_eq!(stats.count(), (4 * rows) as f64);
+    let (mean, var) = stats.read().unwrap();
+    for s in 0..seeds {
+        for c in 0..cols {
+            let stream: Vec<f64> = (0..4).flat_map(|b| (0..rows).map(move |r| f64::from(value(b, s, r, c)))).collect();
+            let (m, v) = direct(&stream);
+            let (got_m, got_v) = (f64::from(mean[s * cols + c]), f64::from(var[s * cols + c]));
+            assert!((got_m - m).abs() < 1e-3 * m.abs().max(1.0), "seed {s} column {c}: mean {got_m} vs {m}");
+            assert!((got_v - v).abs() < 1e-3 * v, "seed {s} column {c}: var {got_v} vs {v}");
+            // The last batch standardised with the updated statistics.
+            let r = 5;
+            let want = (f64::from(value(3, s, r, c)) - m) / v.sqrt();
+            let got = f64::from(last[(s * rows + r) * cols + c]);
+            assert!((got - want).abs() < 1e-3, "seed {s} column {c}: standardised {got} vs {want}");
+        }
+    }
+    let (solo_mean, solo_var) = solo.read().unwrap();
+    assert_eq!(solo_mean, mean[cols..].to_vec());
+    assert_eq!(solo_var, var[cols..].to_vec());
+    // A checkpoint round trip restores every value and the count.
+    let dir = tempfile::tempdir().unwrap();
+    stats.save(dir.path()).unwrap();
+    let back = RewardStats::new(seeds, cols, &dev).load(dir.path()).unwrap();
+    assert_eq!(back.read().unwrap(), (mean, var));
+    assert_eq!(back.count(), stats.count());
+    // A missing or mis-shaped file is an error that names it.
+    let err = RewardStats::new(3, cols, &dev).load(dir.path()).unwrap_err();
+    assert!(format!("{err:#}").contains("reward_stats.json"), "{err:#}");
+    let empty = tempfile::tempdir().unwrap();
+    let err = RewardStats::new(seeds, cols, &dev).load(empty.path()).unwrap_err();
+    assert!(format!("{err:#}").contains("missing"), "{err:#}");
+}
