@@ -70,7 +70,9 @@ fn short(algo: Algorithm) -> Config {
 fn short_trainings_beat_random() {
     let mut masac = short(Algorithm::Masac);
     masac.masac.tau = 0.01;
-    let maddpg = short(Algorithm::Maddpg);
+    // Faster targets than the 50,000-episode defaults, for runs of a few thousand episodes.
+    let mut maddpg = short(Algorithm::Maddpg);
+    maddpg.maddpg.tau = 0.01;
     let mut vdn = short(Algorithm::Vdn);
     vdn.vdn.lr = 1e-3;
     vdn.vdn.epsilon_decay_transitions = 60_000;
@@ -78,7 +80,7 @@ fn short_trainings_beat_random() {
     let mut coma = short(Algorithm::Coma);
     coma.train.envs = 16;
     let mut failures = Vec::new();
-    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
+    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 20_000)] {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
         if !(completion >= random_completion + 0.1 && ret > random_ret) {
             failures.push(format!(
