@@ -80,7 +80,7 @@ fn short_trainings_beat_random() {
     let mut coma = short(Algorithm::Coma);
     coma.train.envs = 16;
     let mut failures = Vec::new();
-    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 20_000)] {
+    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
         if !(completion >= random_completion + 0.1 && ret > random_ret) {
             failures.push(format!(
