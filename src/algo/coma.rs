@@ -228,6 +228,42 @@ impl Coma {
         (q_before, loss.without_autodiff())
     }
 
+    /// Fits the critic to targets `y` on a rollout's inputs `x` `[N, T E, in]` and taken actions
+    /// `own` (`critic_passes` sweeps, each one step per lockstep step latest first, or one on the
+    /// whole rollout); returns the values `[N, T E, 5]` that each step saw before its update in
+    /// the last sweep (the actors' advantages) and that sweep's mean loss.
+    fn fit_critic(
+        &mut self,
+        x: &Tensor<3>,
+        own: &Tensor<3, Int>,
+        y: &Tensor<3>,
+        steps: usize,
+    ) -> (Tensor<3>, Tensor<1>) {
+        let e = x.dims()[1] / steps;
+        let mut last = None;
+        for _ in 0..self.cfg.critic_passes.max(1) {
+            last = Some(match self.cfg.critic_fit {
+                CriticFit::Rollout => self.critic_step(x.clone(), own, y),
+                CriticFit::PerStep => {
+                    let mut per_step = vec![None; steps];
+                    let mut total = None;
+                    for t in (0..steps).rev() {
+                        let rows = |v: &Tensor<3>| v.clone().narrow(1, t * e, e);
+                        let (q, loss) = self.critic_step(rows(x), &own.clone().narrow(1, t * e, e), &rows(y));
+                        per_step[t] = Some(q);
+                        total = Some(match total {
+                            Some(sum) => sum + loss,
+                            None => loss,
+                        });
+                    }
+                    let q = Tensor::cat(per_step.into_iter().flatten().collect(), 1);
+                    (q, total.expect("a rollout has a step") / steps as f32)
+                }
+            });
+        }
+        last.expect("one sweep at least")
+    }
+
     /// One update of critic and actors on a rollout of T lockstep steps (each `[E]` wide).
     fn update_rollout(&mut self, rollout: &[(Batch, Tensor<1>)]) -> UpdateStats {
         let n = self.n;
@@ -274,35 +310,7 @@ impl Coma {
         let y = Tensor::stack::<3>(returns, 1).reshape([n, steps * e, 1]);
         let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
         let x = self.critic_input(&obs, actions);
-        // Critic fit; the actors use the values each step saw before its update (last sweep).
-        let mut q_now = None;
-        let mut critic_loss = None;
-        for _ in 0..self.cfg.critic_passes.max(1) {
-            match self.cfg.critic_fit {
-                CriticFit::Rollout => {
-                    let (q, loss) = self.critic_step(x.clone(), &own, &y);
-                    q_now = Some(q);
-                    critic_loss = Some(loss);
-                }
-                CriticFit::PerStep => {
-                    let mut per_step = vec![None; steps];
-                    let mut total = None;
-                    for t in (0..steps).rev() {
-                        let rows = |v: &Tensor<3>| v.clone().narrow(1, t * e, e);
-                        let own_t = own.clone().narrow(1, t * e, e);
-                        let (q, loss) = self.critic_step(rows(&x), &own_t, &rows(&y));
-                        per_step[t] = Some(q);
-                        total = Some(match total {
-                            Some(sum) => sum + loss,
-                            None => loss,
-                        });
-                    }
-                    q_now = Some(Tensor::cat(per_step.into_iter().flatten().collect(), 1));
-                    critic_loss = total.map(|sum| sum / steps as f32);
-                }
-            }
-        }
-        let (q_now, critic_loss) = (q_now.expect("one sweep at least"), critic_loss.expect("one sweep at least"));
+        let (q_now, critic_loss) = self.fit_critic(&x, &own, &y, steps);
         // Actors: counterfactual advantages (constants) weight the log-probabilities.
         let p = self.policy(self.actor.forward(obs.swap_dims(0, 1).autodiff()));
         let logp = p.clone().log();
