@@ -43,6 +43,14 @@ fn bad_values_name_their_key() {
         ("[coma]\ntd_lambda = 1.5", "coma.td_lambda"),
         ("[vdn]\nepsilon_end = 2.0", "vdn.epsilon_end"),
         ("[vdn]\nlr = -1.0", "vdn.lr"),
+        ("[vdn]\nepsilon_decay_transitions = 0", "vdn.epsilon_decay_transitions"),
+        ("[vdn]\ngrad_clip_norm = -1.0", "vdn.grad_clip_norm"),
+        ("[masac]\ngrad_clip_norm = nan", "masac.grad_clip_norm"),
+        ("[maddpg]\ngrad_clip_norm = -0.5", "maddpg.grad_clip_norm"),
+        ("[coma]\ncritic_passes = 0", "coma.critic_passes"),
+        ("[coma]\nepsilon_start = 1.5", "coma.epsilon_start"),
+        ("[coma]\nepsilon_anneal_transitions = 0", "coma.epsilon_anneal_transitions"),
+        ("[coma]\ncritic_fit = \"sometimes\"", "critic_fit"),
     ] {
         let e = err_of(toml);
         assert!(e.contains(key), "error for {toml:?} should name {key:?}, got: {e}");

@@ -25,7 +25,7 @@ use super::nets::{
     StackedMlp, descend, descend_clipped, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample,
     save_part, soft_update_toward, state_and_others, to_groups,
 };
-use super::stabilize::{RewardStats, Stabilizers};
+use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
@@ -144,12 +144,7 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
-            stabilizers: Stabilizers {
-                clip: first.stabilizers.clip,
-                rewards: first.stabilizers.rewards.as_ref().map(|_| {
-                    RewardStats::cat(&parts.iter().filter_map(|p| p.stabilizers.rewards.clone()).collect::<Vec<_>>())
-                }),
-            },
+            stabilizers: Stabilizers::cat(&parts.iter().map(|p| &p.stabilizers).collect::<Vec<_>>()),
             rng: SeedStreams::new(&seeds, Purpose::Learner),
         }
     }
@@ -171,10 +166,7 @@ impl Masac {
             actor_opt: AdamConfig::new().init(),
             critic_opt: AdamConfig::new().init(),
             alpha_opt: AdamConfig::new().init(),
-            stabilizers: Stabilizers {
-                clip: self.stabilizers.clip,
-                rewards: self.stabilizers.rewards.as_ref().map(|r| r.narrow(s, 1)),
-            },
+            stabilizers: self.stabilizers.narrow(s, 1),
             rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
         }
     }

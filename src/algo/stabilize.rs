@@ -184,6 +184,18 @@ impl Stabilizers {
         }
     }
 
+    /// The stabilizers of seeds `start .. start + len` (the same clipping).
+    pub fn narrow(&self, start: usize, len: usize) -> Self {
+        Self { clip: self.clip, rewards: self.rewards.as_ref().map(|r| r.narrow(start, len)) }
+    }
+
+    /// The stabilizers of `parts` (learners of one config) one after the other along the seed
+    /// axis.
+    pub fn cat(parts: &[&Stabilizers]) -> Self {
+        let rewards: Option<Vec<RewardStats>> = parts.iter().map(|p| p.rewards.clone()).collect();
+        Self { clip: parts[0].clip, rewards: rewards.map(|r| RewardStats::cat(&r)) }
+    }
+
     /// Saves the reward statistics into `dir`, if there are any.
     pub fn save(&self, dir: &Path) -> Result<()> {
         self.rewards.as_ref().map_or(Ok(()), |r| r.save(dir))
