@@ -81,8 +81,9 @@ impl TableRow {
 /// Column names of `table3.csv`.
 pub const TABLE_HEADER: &str = "algorithm,seeds,completion_rate,completion_ci95,all_done_rate,crash_rate,mean_energy_j,mean_return,return_ci95,train_completion_rate,train_seconds";
 
-/// Trains and evaluates everything `o` names and writes `table3.md`, `table3.csv`, `fig3.png`
-/// and `results.json` into `o.out`; returns the table's rows (algorithms, then oracle and random).
+/// Trains and evaluates everything `o` names and writes `table3.md`, `table3.csv`, `fig3.png`,
+/// `results.json` and `references.json` (marl-eval layout, [`write_marl_eval`]) into `o.out`;
+/// returns the table's rows (algorithms, then oracle and random).
 pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
     if o.algorithms.is_empty() || o.seeds.is_empty() {
         bail!("compare needs at least one algorithm and one seed");
@@ -129,7 +130,7 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
     }
     write_table(&o.out, &table, o)?;
     write_fig3(&o.out.join("fig3.png"), &table[..o.algorithms.len()])?;
-    write_marl_eval(&o.out.join("results.json"), &table, &o.cfg)?;
+    write_marl_eval(&o.out, &table, &o.cfg)?;
     Ok(table)
 }
 
@@ -256,38 +257,80 @@ pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
     save_panels(path, &[panel], 900, 520)
 }
 
-/// The marl-eval raw-data layout (DESIGN section 4): training rows as evaluation steps, the
-/// test episodes as `absolute_metrics`.
-pub fn write_marl_eval(path: &Path, table: &[TableRow], cfg: &Config) -> Result<()> {
+/// The metrics of every step and of `absolute_metrics` in the marl-eval files (marl-eval needs
+/// the same names in both). Per test episode: the return, the fraction of tasks completed
+/// (1 where all were done), 1 where a UAV crashed, the team's communication energy in J; per
+/// step, the training log row's means of the same.
+pub const MARL_EVAL_METRICS: [&str; 4] = ["return", "completion_rate", "crash_rate", "energy_j"];
+
+/// The values of [`MARL_EVAL_METRICS`] for one test episode's info row (of `n_tasks` tasks).
+fn episode_metrics(e: &[f32; NUM_INFO], n_tasks: usize) -> [f64; 4] {
+    [
+        f64::from(e[info::RETURN]),
+        f64::from(e[info::COMPLETED]) / n_tasks as f64,
+        f64::from(e[info::CRASHES] > 0.0),
+        f64::from(e[info::ENERGY]),
+    ]
+}
+
+/// Writes the marl-eval raw-data layout (DESIGN section 4) into `dir`: `results.json` with the
+/// trained rows of `table` (training log rows as evaluation steps, the test episodes as
+/// `absolute_metrics`, the metrics of [`MARL_EVAL_METRICS`] in each), and `references.json`
+/// with the rows that have no training (the oracle and random policies), when there are any:
+/// their test episodes as `absolute_metrics`, and their test means at the trained runs' step
+/// counts as steps (a flat line), so that marl-eval reads either file as it is. Returns the
+/// paths written.
+pub fn write_marl_eval(dir: &Path, table: &[TableRow], cfg: &Config) -> Result<Vec<PathBuf>> {
     let p = EnvParams::from_config(cfg);
     let task = format!("uavs{}_tasks{}_obstacles{}", p.n_uavs, p.n_tasks, p.n_obstacles);
-    let mut algos = BTreeMap::new();
+    let is_reference = |row: &TableRow| row.seeds.iter().all(|s| s.rows.is_empty());
+    let step_counts: Vec<u64> = table
+        .iter()
+        .find(|row| !is_reference(row))
+        .map_or_else(Vec::new, |row| row.seeds[0].rows.iter().map(|r| r.episodes).collect());
+    let step = |count: u64, values: [f64; 4]| {
+        let mut step = serde_json::Map::from_iter([("step_count".to_string(), json!(count))]);
+        step.extend(MARL_EVAL_METRICS.iter().zip(values).map(|(name, v)| (name.to_string(), json!([v]))));
+        Value::Object(step)
+    };
+    let (mut trained, mut references) = (BTreeMap::new(), BTreeMap::new());
     for row in table {
         let mut runs = serde_json::Map::new();
         for s in &row.seeds {
+            let per_episode: Vec<[f64; 4]> = s.episodes.iter().map(|e| episode_metrics(e, s.n_tasks)).collect();
+            let columns: Vec<Vec<f64>> = (0..4).map(|k| per_episode.iter().map(|v| v[k]).collect()).collect();
             let mut run = serde_json::Map::new();
-            for (k, r) in s.rows.iter().enumerate() {
-                run.insert(
-                    format!("step_{k}"),
-                    json!({ "step_count": r.episodes, "return": [r.mean_return], "completion_rate": [r.completion_rate] }),
-                );
+            if is_reference(row) {
+                let means = columns.iter().map(|c| c.iter().sum::<f64>() / c.len().max(1) as f64).collect::<Vec<_>>();
+                let means = [means[0], means[1], means[2], means[3]];
+                for (k, &count) in step_counts.iter().enumerate() {
+                    run.insert(format!("step_{k}"), step(count, means));
+                }
+            } else {
+                for (k, r) in s.rows.iter().enumerate() {
+                    run.insert(
+                        format!("step_{k}"),
+                        step(r.episodes, [r.mean_return, r.completion_rate, r.crash_rate, r.energy_j]),
+                    );
+                }
             }
-            let col = |f: &dyn Fn(&[f32; NUM_INFO]) -> f64| s.episodes.iter().map(f).collect::<Vec<f64>>();
-            let m = s.n_tasks as f64;
-            run.insert(
-                "absolute_metrics".into(),
-                json!({
-                    "return": col(&|e| f64::from(e[info::RETURN])),
-                    "completion_rate": col(&|e| f64::from(e[info::COMPLETED]) / m),
-                    "all_done": col(&|e| f64::from(e[info::COMPLETED] as usize >= s.n_tasks)),
-                    "crash": col(&|e| f64::from(e[info::CRASHES] > 0.0)),
-                    "energy_j": col(&|e| f64::from(e[info::ENERGY])),
-                }),
-            );
+            let absolute =
+                MARL_EVAL_METRICS.iter().zip(columns).map(|(name, c)| (name.to_string(), json!(c))).collect();
+            run.insert("absolute_metrics".into(), Value::Object(absolute));
             runs.insert(format!("run_{}", s.seed), Value::Object(run));
         }
-        algos.insert(row.name.clone(), Value::Object(runs));
+        let to = if is_reference(row) { &mut references } else { &mut trained };
+        to.insert(row.name.clone(), Value::Object(runs));
     }
-    let doc = json!({ "uav_marl": { task: algos } });
-    std::fs::write(path, serde_json::to_string(&doc)?).with_context(|| format!("writing {}", path.display()))
+    let mut written = Vec::new();
+    for (name, algos) in [("results.json", trained), ("references.json", references)] {
+        if algos.is_empty() {
+            continue;
+        }
+        let path = dir.join(name);
+        let doc = json!({ "uav_marl": { task.clone(): algos } });
+        std::fs::write(&path, serde_json::to_string(&doc)?).with_context(|| format!("writing {}", path.display()))?;
+        written.push(path);
+    }
+    Ok(written)
 }

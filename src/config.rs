@@ -18,6 +18,40 @@ pub use crate::algo::vdn::VdnConfig;
 /// The paper's setting, embedded in the binary: the default when no `--config` is given.
 pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
 
+/// One `KEY=VALUE` override (`--set`, a sweep's grid point): a dotted config key and a TOML
+/// value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    /// Dotted key, e.g. `masac.tau`, `train.envs` or `algorithm`.
+    pub key: String,
+    /// The value.
+    pub value: toml::Value,
+}
+
+impl Setting {
+    /// The setting of `key` to the TOML value written `text` (`0.005`, `true`, `"fixed"`,
+    /// `[1, 2]`); a bare word that is no TOML value, such as `vdn` or `rollout`, is a string.
+    pub fn new(key: &str, text: &str) -> Self {
+        let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(text.to_string()));
+        Self { key: key.to_string(), value }
+    }
+}
+
+impl std::str::FromStr for Setting {
+    type Err = String;
+
+    /// Parses `KEY=VALUE`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text.split_once('=') {
+            Some((key, value)) if !key.trim().is_empty() => Ok(Self::new(key.trim(), value.trim())),
+            _ => Err(format!("`{text}` is not KEY=VALUE (for example masac.tau=0.005)")),
+        }
+    }
+}
+
 /// A whole run configuration (one TOML file).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -357,25 +391,38 @@ impl Config {
         }
     }
 
-    /// This config with `key` (dotted, e.g. `masac.tau` or `algorithm`) set to `value`,
-    /// validated; an unknown key or a bad value is an error that names it.
-    pub fn with_override(&self, key: &str, value: &toml::Value) -> Result<Self> {
+    /// This config with each setting's dotted key (e.g. `masac.tau` or `algorithm`) set to its
+    /// value, then validated as a whole (so that settings which depend on each other, like
+    /// `train.batch_size` and `train.buffer_capacity`, may change together); an unknown key or
+    /// a bad value is an error that names it.
+    pub fn with_settings(&self, settings: &[Setting]) -> Result<Self> {
+        if settings.is_empty() {
+            return Ok(self.clone());
+        }
         let mut doc = toml::Value::try_from(self).context("a config always serializes")?;
-        let mut parts: Vec<&str> = key.split('.').collect();
-        let last = parts.pop().filter(|l| !l.is_empty()).with_context(|| format!("empty config key '{key}'"))?;
-        let mut table = doc.as_table_mut().expect("a config is a table");
-        for part in parts {
-            table = table
-                .get_mut(part)
-                .and_then(toml::Value::as_table_mut)
-                .with_context(|| format!("unknown config section '{part}' in key '{key}'"))?;
+        for Setting { key, value } in settings {
+            let mut parts: Vec<&str> = key.split('.').collect();
+            let last = parts.pop().filter(|l| !l.is_empty()).with_context(|| format!("empty config key '{key}'"))?;
+            let mut table = doc.as_table_mut().expect("a config is a table");
+            for part in parts {
+                table = table
+                    .get_mut(part)
+                    .and_then(toml::Value::as_table_mut)
+                    .with_context(|| format!("unknown config section '{part}' in key '{key}'"))?;
+            }
+            let value = match (table.get(last), value) {
+                (None, _) => bail!("unknown config key '{key}'"),
+                // `--set masac.lr=1` means the float 1.0.
+                (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
+                (Some(_), v) => v.clone(),
+            };
+            table.insert(last.to_string(), value.clone());
+            // Each value alone must fit its key's type, so that a bad one is named.
+            doc.clone().try_into::<Config>().with_context(|| format!("bad value {value} for config key '{key}'"))?;
         }
-        if !table.contains_key(last) {
-            bail!("unknown config key '{key}'");
-        }
-        table.insert(last.to_string(), value.clone());
-        let cfg: Config = doc.try_into().with_context(|| format!("bad value {value} for config key '{key}'"))?;
-        cfg.validate().with_context(|| format!("invalid config with {key} = {value}"))?;
+        let cfg: Config = doc.try_into().context("the settings give no valid config")?;
+        let given: Vec<String> = settings.iter().map(|s| format!("{}={}", s.key, s.value)).collect();
+        cfg.validate().with_context(|| format!("invalid config with {}", given.join(" ")))?;
         Ok(cfg)
     }
 
@@ -495,131 +542,31 @@ impl Config {
             ("train.episodes", t.episodes, 1),
             ("train.envs", t.envs, 1),
             ("train.batch_size", t.batch_size, 1),
-            ("train.updates_per_step", t.updates_per_step, 0),
             ("train.buffer_capacity", t.buffer_capacity, 1),
             ("train.log_every_episodes", t.log_every_episodes, 1),
             ("train.checkpoint_every_episodes", t.checkpoint_every_episodes, 1),
         ] {
-            check(v >= lo, key, v.to_string(), if lo == 0 { "must be >= 0" } else { "must be at least 1" });
+            check(v >= lo, key, v.to_string(), "must be at least 1");
         }
+        check(
+            t.updates_per_step >= 1,
+            "train.updates_per_step",
+            t.updates_per_step.to_string(),
+            "must be at least 1: with 0 the replay learners (MA-SAC, MADDPG, VDN) train nothing (COMA ignores it)",
+        );
+        check(
+            t.batch_size <= t.buffer_capacity,
+            "train.batch_size",
+            t.batch_size.to_string(),
+            "must not exceed train.buffer_capacity",
+        );
         check(
             t.warmup_transitions <= t.buffer_capacity,
             "train.warmup_transitions",
             t.warmup_transitions.to_string(),
             "must not exceed train.buffer_capacity",
         );
-        let a = &self.masac;
-        let unit = |v: f32| v.is_finite() && v > 0.0 && v <= 1.0;
-        check(a.lr.is_finite() && a.lr > 0.0, "masac.lr", a.lr.to_string(), "must be > 0");
-        check(
-            a.gamma.is_finite() && (0.0..=1.0).contains(&a.gamma),
-            "masac.gamma",
-            a.gamma.to_string(),
-            "must be in [0, 1]",
-        );
-        check(unit(a.tau), "masac.tau", a.tau.to_string(), "must be in (0, 1]");
-        check(a.hidden >= 1, "masac.hidden", a.hidden.to_string(), "must be at least 1");
-        check(
-            a.init_alpha.is_finite() && a.init_alpha > 0.0,
-            "masac.init_alpha",
-            a.init_alpha.to_string(),
-            "must be > 0",
-        );
-        check(
-            unit(a.target_entropy_ratio),
-            "masac.target_entropy_ratio",
-            a.target_entropy_ratio.to_string(),
-            "must be in (0, 1]",
-        );
-        let rate = |v: f64| v.is_finite() && v > 0.0;
-        let discount = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
-        for (key, ok, v, what) in [
-            ("maddpg.lr", rate(self.maddpg.lr), self.maddpg.lr.to_string(), "must be > 0"),
-            ("maddpg.gamma", discount(self.maddpg.gamma), self.maddpg.gamma.to_string(), "must be in [0, 1]"),
-            ("maddpg.tau", unit(self.maddpg.tau), self.maddpg.tau.to_string(), "must be in (0, 1]"),
-            ("maddpg.hidden", self.maddpg.hidden >= 1, self.maddpg.hidden.to_string(), "must be at least 1"),
-            (
-                "maddpg.gumbel_temperature",
-                self.maddpg.gumbel_temperature.is_finite() && self.maddpg.gumbel_temperature > 0.0,
-                self.maddpg.gumbel_temperature.to_string(),
-                "must be > 0",
-            ),
-            (
-                "maddpg.logit_reg",
-                self.maddpg.logit_reg.is_finite() && self.maddpg.logit_reg >= 0.0,
-                self.maddpg.logit_reg.to_string(),
-                "must be >= 0",
-            ),
-            ("coma.lr_actor", rate(self.coma.lr_actor), self.coma.lr_actor.to_string(), "must be > 0"),
-            ("coma.lr_critic", rate(self.coma.lr_critic), self.coma.lr_critic.to_string(), "must be > 0"),
-            ("coma.gamma", discount(self.coma.gamma), self.coma.gamma.to_string(), "must be in [0, 1]"),
-            ("coma.tau", unit(self.coma.tau), self.coma.tau.to_string(), "must be in (0, 1]"),
-            ("coma.hidden", self.coma.hidden >= 1, self.coma.hidden.to_string(), "must be at least 1"),
-            (
-                "coma.entropy_coef",
-                self.coma.entropy_coef.is_finite() && self.coma.entropy_coef >= 0.0,
-                self.coma.entropy_coef.to_string(),
-                "must be >= 0",
-            ),
-            ("coma.td_lambda", discount(self.coma.td_lambda), self.coma.td_lambda.to_string(), "must be in [0, 1]"),
-            (
-                "coma.rollout_steps",
-                self.coma.rollout_steps >= 1,
-                self.coma.rollout_steps.to_string(),
-                "must be at least 1",
-            ),
-            ("vdn.lr", rate(self.vdn.lr), self.vdn.lr.to_string(), "must be > 0"),
-            ("vdn.gamma", discount(self.vdn.gamma), self.vdn.gamma.to_string(), "must be in [0, 1]"),
-            ("vdn.tau", unit(self.vdn.tau), self.vdn.tau.to_string(), "must be in (0, 1]"),
-            ("vdn.hidden", self.vdn.hidden >= 1, self.vdn.hidden.to_string(), "must be at least 1"),
-            (
-                "vdn.epsilon_start",
-                discount(self.vdn.epsilon_start),
-                self.vdn.epsilon_start.to_string(),
-                "must be in [0, 1]",
-            ),
-            ("vdn.epsilon_end", discount(self.vdn.epsilon_end), self.vdn.epsilon_end.to_string(), "must be in [0, 1]"),
-            (
-                "vdn.epsilon_decay_transitions",
-                self.vdn.epsilon_decay_transitions >= 1,
-                self.vdn.epsilon_decay_transitions.to_string(),
-                "must be at least 1",
-            ),
-            (
-                "coma.critic_passes",
-                self.coma.critic_passes >= 1,
-                self.coma.critic_passes.to_string(),
-                "must be at least 1",
-            ),
-            (
-                "coma.epsilon_start",
-                discount(self.coma.epsilon_start),
-                self.coma.epsilon_start.to_string(),
-                "must be in [0, 1]",
-            ),
-            (
-                "coma.epsilon_end",
-                discount(self.coma.epsilon_end),
-                self.coma.epsilon_end.to_string(),
-                "must be in [0, 1]",
-            ),
-            (
-                "coma.epsilon_anneal_transitions",
-                self.coma.epsilon_anneal_transitions >= 1,
-                self.coma.epsilon_anneal_transitions.to_string(),
-                "must be at least 1",
-            ),
-        ] {
-            check(ok, key, v, what);
-        }
-        for (key, v) in [
-            ("masac.grad_clip_norm", self.masac.grad_clip_norm),
-            ("maddpg.grad_clip_norm", self.maddpg.grad_clip_norm),
-            ("coma.grad_clip_norm", self.coma.grad_clip_norm),
-            ("vdn.grad_clip_norm", self.vdn.grad_clip_norm),
-        ] {
-            check(v.is_finite() && v >= 0.0, key, v.to_string(), "must be >= 0 (0 turns clipping off)");
-        }
+        self.validate_hyper_parameters(&mut check);
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
         }
@@ -631,6 +578,99 @@ impl Config {
             let _ = writeln!(msg, "  - {e}");
         }
         bail!("{} bad value(s):\n{}", errs.len(), msg.trim_end())
+    }
+
+    /// Checks every algorithm's hyper-parameters against its [`Interval`], with the reason
+    /// the bound has in the error.
+    fn validate_hyper_parameters(&self, check: &mut impl FnMut(bool, &str, String, &str)) {
+        use Interval as I;
+        const LR: (I, &str) = (
+            I::open_closed(0.0, 1.0),
+            "a learning rate; above 1 Adam moves every weight by more than its scale per step",
+        );
+        const GAMMA: (I, &str) = (I::closed(0.0, 1.0), "a discount factor");
+        const TAU: (I, &str) = (I::open_closed(0.0, 1.0), "the share of the online weights a target takes per update");
+        const PROB: (I, &str) = (I::closed(0.0, 1.0), "a probability");
+        const CLIP: (I, &str) = (I::at_least(0.0), "a gradient-norm limit, 0 turns clipping off");
+        const ALPHA: (I, &str) = (
+            I::open_closed(0.0, 100.0),
+            "the entropy temperature; above 100 alpha times the entropy (at most ln 5 = 1.6 nats) outweighs every reward term of eq. 8",
+        );
+        const ENTROPY_RATIO: (I, &str) =
+            (I::open_closed(0.0, 1.0), "the target entropy as a share of the uniform policy's ln 5");
+        const GUMBEL: (I, &str) = (
+            I::closed(0.01, 100.0),
+            "below 0.01 the Gumbel-softmax gradients (which scale with 1 / temperature) blow up; above 100 its samples are uniform whatever the logits",
+        );
+        const LOGIT_REG: (I, &str) = (
+            I::closed(0.0, 1.0),
+            "the logit penalty (openai/maddpg: 1e-3); above 1 it outweighs the critic's gradient",
+        );
+        const ENTROPY_COEF: (I, &str) = (
+            I::closed(0.0, 10.0),
+            "the entropy bonus; above 10 the entropy (at most ln 5 = 1.6 nats) outweighs any advantage of standardised rewards",
+        );
+        const LAMBDA: (I, &str) = (I::closed(0.0, 1.0), "the TD(lambda) weight");
+        const HIDDEN: (usize, usize, &str) = (1, 4096, "units per hidden layer");
+        const DECAY: (u64, &str) = (1, "a schedule length in transitions");
+        let (a, d, c, v) = (&self.masac, &self.maddpg, &self.coma, &self.vdn);
+        // An f32 compares by its shortest decimal form, so `0.01` meets a bound of 0.01.
+        let f = |x: f32| (x.to_string().parse().unwrap_or(f64::NAN), x.to_string());
+        let g = |x: f64| (x, x.to_string());
+        let reals = [
+            ("masac.lr", g(a.lr), LR),
+            ("masac.gamma", f(a.gamma), GAMMA),
+            ("masac.tau", f(a.tau), TAU),
+            ("masac.init_alpha", f(a.init_alpha), ALPHA),
+            ("masac.target_entropy_ratio", f(a.target_entropy_ratio), ENTROPY_RATIO),
+            ("masac.grad_clip_norm", f(a.grad_clip_norm), CLIP),
+            ("maddpg.lr", g(d.lr), LR),
+            ("maddpg.gamma", f(d.gamma), GAMMA),
+            ("maddpg.tau", f(d.tau), TAU),
+            ("maddpg.gumbel_temperature", f(d.gumbel_temperature), GUMBEL),
+            ("maddpg.logit_reg", f(d.logit_reg), LOGIT_REG),
+            ("maddpg.grad_clip_norm", f(d.grad_clip_norm), CLIP),
+            ("coma.lr_actor", g(c.lr_actor), LR),
+            ("coma.lr_critic", g(c.lr_critic), LR),
+            ("coma.gamma", f(c.gamma), GAMMA),
+            ("coma.tau", f(c.tau), TAU),
+            ("coma.entropy_coef", f(c.entropy_coef), ENTROPY_COEF),
+            ("coma.td_lambda", f(c.td_lambda), LAMBDA),
+            ("coma.epsilon_start", f(c.epsilon_start), PROB),
+            ("coma.epsilon_end", f(c.epsilon_end), PROB),
+            ("coma.grad_clip_norm", f(c.grad_clip_norm), CLIP),
+            ("vdn.lr", g(v.lr), LR),
+            ("vdn.gamma", f(v.gamma), GAMMA),
+            ("vdn.tau", f(v.tau), TAU),
+            ("vdn.epsilon_start", f(v.epsilon_start), PROB),
+            ("vdn.epsilon_end", f(v.epsilon_end), PROB),
+            ("vdn.grad_clip_norm", f(v.grad_clip_norm), CLIP),
+        ];
+        for (key, (value, text), (range, why)) in reals {
+            check(range.contains(value), key, text, &format!("must be in {range}: {why}"));
+        }
+        for (key, value) in [
+            ("masac.hidden", a.hidden),
+            ("maddpg.hidden", d.hidden),
+            ("coma.hidden", c.hidden),
+            ("vdn.hidden", v.hidden),
+        ] {
+            let (lo, hi, why) = HIDDEN;
+            check((lo..=hi).contains(&value), key, value.to_string(), &format!("must be in {lo}..={hi}: {why}"));
+        }
+        for (key, value, hi, why) in [
+            ("coma.rollout_steps", c.rollout_steps, 100_000, "lockstep steps per on-policy update"),
+            ("coma.critic_passes", c.critic_passes, 100, "sweeps of the critic fit per rollout; each costs a full fit"),
+        ] {
+            check((1..=hi).contains(&value), key, value.to_string(), &format!("must be in 1..={hi}: {why}"));
+        }
+        for (key, value) in [
+            ("coma.epsilon_anneal_transitions", c.epsilon_anneal_transitions),
+            ("vdn.epsilon_decay_transitions", v.epsilon_decay_transitions),
+        ] {
+            let (lo, why) = DECAY;
+            check(value >= lo, key, value.to_string(), &format!("must be at least {lo}: {why}"));
+        }
     }
 
     fn validate_fixed(&self, errs: &mut Vec<String>) {
@@ -666,6 +706,46 @@ impl Config {
             if !(o[2].is_finite() && o[2] > 0.0) {
                 errs.push(format!("fixed_layout.obstacles[{i}] radius = {}: must be > 0 m", o[2]));
             }
+        }
+    }
+}
+
+/// An interval of allowed values, shown in errors as `(0, 1]`, `[0, 10]` or `[0, inf)`; only
+/// finite values are inside.
+#[derive(Debug, Clone, Copy)]
+struct Interval {
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+}
+
+impl Interval {
+    /// `[lo, hi]`.
+    const fn closed(lo: f64, hi: f64) -> Self {
+        Self { lo, lo_open: false, hi }
+    }
+
+    /// `(lo, hi]`.
+    const fn open_closed(lo: f64, hi: f64) -> Self {
+        Self { lo, lo_open: true, hi }
+    }
+
+    /// `[lo, inf)`.
+    const fn at_least(lo: f64) -> Self {
+        Self { lo, lo_open: false, hi: f64::INFINITY }
+    }
+
+    fn contains(self, v: f64) -> bool {
+        v.is_finite() && (v > self.lo || (!self.lo_open && v == self.lo)) && v <= self.hi
+    }
+}
+
+impl std::fmt::Display for Interval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let open = if self.lo_open { "(" } else { "[" };
+        match self.hi.is_finite() {
+            true => write!(f, "{open}{}, {}]", self.lo, self.hi),
+            false => write!(f, "{open}{}, inf)", self.lo),
         }
     }
 }

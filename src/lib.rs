@@ -5,11 +5,13 @@
 
 pub mod algo;
 pub mod backend;
+pub mod checkpoint;
 pub mod compare;
 pub mod config;
 pub mod env;
 pub mod eval;
 pub mod log;
+pub mod memory;
 pub mod oracle;
 pub mod replay;
 pub mod rng;

@@ -9,15 +9,15 @@ use serde::Serialize;
 
 use uav_marl::algo::{Algorithm, Learner, load_learner};
 use uav_marl::backend::BackendKind;
+use uav_marl::checkpoint::checkpoint_seeds;
 use uav_marl::compare::CompareOptions;
-use uav_marl::config::Config;
+use uav_marl::config::{Config, Setting};
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
 use uav_marl::log::mcap::{self as mcap_log, RunInfo};
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
 use uav_marl::run::{RunOptions, draw, record_test_episodes};
 use uav_marl::train::Greedy;
-use uav_marl::train::checkpoint_seeds;
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
 #[derive(Debug, Parser)]
@@ -70,6 +70,10 @@ struct RunArgs {
     /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
     #[arg(long, value_enum)]
     engine: Option<Engine>,
+    /// Override one config key (dotted, as in sweep grids), repeatable: `--set masac.tau=0.005
+    /// --set train.envs=128`; checked like the config file and saved in the run's config.toml.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Setting>,
 }
 
 /// Which policy to run: a policy that needs no training, or a checkpoint.
@@ -89,8 +93,12 @@ impl PolicyArgs {
     fn config(&self, run: &RunArgs) -> Result<(Config, String)> {
         let from_run = self.checkpoint.as_ref().map(|d| d.join("config.toml"));
         let path = run.config.clone().or(from_run);
-        let name = path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
-        Ok((Config::load(path.as_deref())?, name))
+        let mut name =
+            path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
+        for s in &run.set {
+            name += &format!(" --set {}={}", s.key, s.value);
+        }
+        Ok((Config::load(path.as_deref())?.with_settings(&run.set)?, name))
     }
 
     /// The checkpoint's learner, if any.
@@ -134,7 +142,7 @@ struct EvalArgs {
     episodes: usize,
     #[command(flatten)]
     run: RunArgs,
-    /// Parallel environments (default: min(episodes, 256)).
+    /// Parallel environments (default: min(episodes, 256); never more than --episodes).
     #[arg(long)]
     envs: Option<usize>,
     /// Print exactly one JSON object on stdout instead of a table.
@@ -179,9 +187,10 @@ struct CompareArgs {
     /// Episodes per training run (default: `train.episodes` of the config, the paper's 50,000).
     #[arg(long)]
     episodes: Option<usize>,
-    /// Output folder: `table3.md`, `table3.csv`, `fig3.png`, `results.json` (marl-eval layout)
-    /// and one run folder per algorithm and seed (`<algo>/seed_<s>`); a rerun skips finished runs
-    /// and resumes interrupted ones.
+    /// Output folder: `table3.md`, `table3.csv`, `fig3.png`, `results.json` (marl-eval layout),
+    /// `references.json` (the oracle and random rows, test episodes only) and one run folder per
+    /// algorithm and seed (`<algo>/seed_<s>`); a rerun skips finished runs and resumes
+    /// interrupted ones.
     #[arg(long, default_value = "runs/compare")]
     out: PathBuf,
     /// Test episodes per algorithm and seed (and for the oracle and random rows).
@@ -196,6 +205,10 @@ struct CompareArgs {
     /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
     #[arg(long, value_enum)]
     engine: Option<Engine>,
+    /// Override one config key of every algorithm's runs (dotted), repeatable, e.g. `--set
+    /// train.envs=128`; saved in the comparison's config.toml, so a rerun must give the same.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Setting>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -351,7 +364,11 @@ fn train(args: TrainArgs) -> Result<()> {
         (_, seeds) => seeds.clone().map(|s| s.0),
     };
     let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
-    let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?;
+    anyhow::ensure!(
+        args.resume.is_none() || args.run.set.is_empty(),
+        "--set cannot change the config of a resumed run (its config.toml); start a new run with --out"
+    );
+    let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?.with_settings(&args.run.set)?;
     if let Some(algo) = args.algo {
         anyhow::ensure!(
             args.resume.is_none() || algo == cfg.algorithm,
@@ -445,8 +462,13 @@ struct Recording {
 fn eval(args: EvalArgs) -> Result<()> {
     let (cfg, config_name) = args.policy.config(&args.run)?;
     anyhow::ensure!(args.episodes >= 1, "--episodes must be at least 1 (got {})", args.episodes);
-    let envs = args.envs.unwrap_or(args.episodes.min(256));
+    let mut envs = args.envs.unwrap_or(args.episodes.min(256));
     anyhow::ensure!(envs >= 1, "--envs must be at least 1 (got {envs})");
+    if envs > args.episodes {
+        // Each environment runs one test layout at a time: more would step layouts nobody asked for.
+        eprintln!("note: --envs {envs} capped at --episodes {}", args.episodes);
+        envs = args.episodes;
+    }
     let record = args.record.unwrap_or(args.episodes.min(20));
     anyhow::ensure!(args.mcap.is_none() || record >= 1, "--record must be at least 1 (got {record})");
     let device = args.run.backend.device()?;
@@ -521,7 +543,7 @@ fn eval(args: EvalArgs) -> Result<()> {
 }
 
 fn compare(args: CompareArgs) -> Result<()> {
-    let cfg = Config::load(args.config.as_deref())?;
+    let cfg = Config::load(args.config.as_deref())?.with_settings(&args.set)?;
     anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1 (got {})", args.seeds);
     anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes must be at least 1");
     let device = args.backend.device()?;

@@ -67,6 +67,12 @@ pub fn bytes_per_transition(n: usize, d: usize) -> usize {
     4 * (2 * n * d + 2 * n + 1)
 }
 
+/// Bytes a buffer of `capacity` transitions for each of `seeds` seeds takes (see
+/// [`bytes_per_transition`]).
+pub fn bytes_needed(capacity: usize, seeds: usize, n: usize, d: usize) -> u64 {
+    (bytes_per_transition(n, d) as u64).saturating_mul(capacity as u64).saturating_mul(seeds as u64)
+}
+
 /// Moves a tensor out of a field so the write below can reuse its memory.
 fn take(t: &mut Tensor<3>) -> Tensor<3> {
     let placeholder = Tensor::zeros([1; 3], &t.device());

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use burn::tensor::Device;
 
 use crate::algo::{Learner, load_learner};
+use crate::checkpoint::{read_checkpoint, write_checkpoint};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, EnvParams};
 use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
@@ -16,7 +17,7 @@ use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::train::{Counts, Greedy, Resume, Sink, read_checkpoint, train, write_checkpoint};
+use crate::train::{Counts, Greedy, Resume, Sink, train};
 
 /// What one run does (see `uav-marl train --help` for each option).
 #[derive(Debug, Clone)]
@@ -97,7 +98,7 @@ pub fn status(dir: &Path, episodes: usize) -> Status {
 }
 
 /// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
-/// `checkpoint.old`, see [`crate::train::recover_checkpoint`]).
+/// `checkpoint.old`, see [`crate::checkpoint::recover_checkpoint`]).
 pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
     let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
         .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))

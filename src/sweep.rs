@@ -25,7 +25,7 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::compare::{SeedResult, TableRow, fmt_ci, read_run, write_fig3, write_marl_eval};
-use crate::config::Config;
+use crate::config::{Config, Setting};
 use crate::env::{Engine, EnvParams};
 pub use crate::run::Status;
 use crate::run::{RunOptions, run, run_seeds, status};
@@ -202,15 +202,8 @@ impl Manifest {
 
     /// The config of grid point `p`.
     pub fn config(&self, p: &Point) -> Result<Config> {
-        let mut cfg = Config::from_toml_str(&self.base_toml, "the sweep's base config")?;
-        for (key, value) in &p.overrides {
-            let v: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
-                .ok()
-                .and_then(|mut t| t.remove("v"))
-                .with_context(|| format!("bad value {value} for '{key}'"))?;
-            cfg = cfg.with_override(key, &v)?;
-        }
-        Ok(cfg)
+        let settings: Vec<Setting> = p.overrides.iter().map(|(key, value)| Setting::new(key, value)).collect();
+        Config::from_toml_str(&self.base_toml, "the sweep's base config")?.with_settings(&settings)
     }
 
     /// Every run, in order, with its folder under `out`.
@@ -388,7 +381,7 @@ pub fn merge(out: &Path) -> Result<(Vec<TableRow>, Vec<String>)> {
     std::fs::write(out.join("results.md"), md).context("writing results.md")?;
     std::fs::write(out.join("results.csv"), csv).context("writing results.csv")?;
     let base = Config::from_toml_str(&m.base_toml, "the sweep's base config")?;
-    write_marl_eval(&out.join("results.json"), &table, &base)?;
+    write_marl_eval(out, &table, &base)?;
     let curves = out.join("curves");
     std::fs::create_dir_all(&curves).with_context(|| format!("cannot create {}", curves.display()))?;
     for row in &table {

@@ -6,16 +6,17 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::algo::{Learner, load_learner, new_learner};
+use crate::algo::{Learner, new_learner};
+use crate::checkpoint::write_checkpoint;
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_ACTIONS, NUM_TERMS, info};
 pub use crate::log::metrics::LogRow;
 use crate::oracle::Policy;
-use crate::replay::{Batch, ReplayBuffer};
+use crate::replay::{self, Batch, ReplayBuffer};
 use crate::rng::{Purpose, SeedStreams};
 
 /// Lockstep steps between two read-backs of the episode counters.
@@ -31,63 +32,6 @@ mod acc {
     /// R_F, R_L, R_c follow.
     pub const TERMS: usize = 5;
     pub const LEN: usize = 8;
-}
-
-/// Puts `dir/checkpoint.old` back as `dir/checkpoint` when a run was killed between the two
-/// renames of [`write_checkpoint`] (the old one moved aside, the new one not yet in place).
-pub fn recover_checkpoint(dir: &Path) -> Result<()> {
-    let (old, target) = (dir.join("checkpoint.old"), dir.join("checkpoint"));
-    if !target.exists() && old.join("meta.json").is_file() {
-        std::fs::rename(&old, &target).context("restoring the previous checkpoint")?;
-    }
-    Ok(())
-}
-
-/// Writes a checkpoint of `learner` (which trains `seeds`, with `counts` per seed) to
-/// `dir/checkpoint` atomically: into `checkpoint.tmp`, then swapped in, so that a killed run
-/// always leaves the last complete checkpoint (as `checkpoint`, or as `checkpoint.old` for
-/// [`recover_checkpoint`]). `meta.json` holds the algorithm, the seeds and the counts (for one
-/// seed: `episodes` as a number, else one per seed); `exported_from` names the batch a
-/// single-seed learner was cut from (its optimizer states then start afresh).
-pub fn write_checkpoint(
-    learner: &dyn Learner,
-    dir: &Path,
-    seeds: &[u64],
-    counts: &[Counts],
-    exported_from: Option<&Path>,
-) -> Result<()> {
-    recover_checkpoint(dir)?;
-    let tmp = dir.join("checkpoint.tmp");
-    let old = dir.join("checkpoint.old");
-    let target = dir.join("checkpoint");
-    for d in [&tmp, &old] {
-        if d.exists() {
-            std::fs::remove_dir_all(d).with_context(|| format!("removing {}", d.display()))?;
-        }
-    }
-    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    learner.save(&tmp)?;
-    let episodes: Vec<u64> = counts.iter().map(|c| c.episodes).collect();
-    let mut meta = serde_json::json!({
-        "algorithm": learner.algorithm().name(),
-        "seeds": seeds,
-        "episodes": if episodes.len() == 1 { serde_json::json!(episodes[0]) } else { serde_json::json!(episodes) },
-        "updates": counts[0].updates,
-        "transitions": counts[0].transitions,
-        "seconds": counts[0].seconds,
-    });
-    if let Some(batch) = exported_from {
-        meta["exported_from"] = serde_json::json!(batch.display().to_string());
-    }
-    std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
-    if target.exists() {
-        std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
-    }
-    std::fs::rename(&tmp, &target).context("moving the new checkpoint in place")?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old).context("removing the previous checkpoint")?;
-    }
-    Ok(())
 }
 
 /// How far a training has come (per seed of a batch: the seeds of one batch share updates,
@@ -118,68 +62,6 @@ impl Resume {
     pub fn fresh(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Self> {
         Ok(Self { learner: new_learner(cfg, seeds, device)?, counts: vec![Counts::default(); seeds.len()] })
     }
-}
-
-/// `dir/checkpoint/meta.json` (after [`recover_checkpoint`]) and its path; `missing` starts the
-/// error when there is none.
-fn read_meta(dir: &Path, missing: &str) -> Result<(serde_json::Value, std::path::PathBuf)> {
-    recover_checkpoint(dir)?;
-    let meta_path = dir.join("checkpoint/meta.json");
-    let text = std::fs::read_to_string(&meta_path)
-        .with_context(|| format!("{missing}: cannot read {}", meta_path.display()))?;
-    let meta =
-        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
-    Ok((meta, meta_path))
-}
-
-/// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
-/// before seeds were recorded).
-pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
-    let (meta, _) = read_meta(dir, "no checkpoint")?;
-    Ok(match meta["seeds"].as_array() {
-        Some(v) => v.iter().filter_map(serde_json::Value::as_u64).collect(),
-        None => vec![0],
-    })
-}
-
-/// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a training of `cfg` on `seeds`.
-pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device) -> Result<Resume> {
-    let (meta, meta_path) = read_meta(dir, "no checkpoint to resume from")?;
-    let ckpt = dir.join("checkpoint");
-    let corrupt = |key: &str| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display());
-    let algorithm = meta["algorithm"].as_str().unwrap_or("masac");
-    if algorithm != cfg.algorithm.name() {
-        bail!(
-            "the checkpoint in {} was trained with {algorithm}, but the config names {}",
-            ckpt.display(),
-            cfg.algorithm.name()
-        );
-    }
-    if let Some(saved) = meta["seeds"].as_array() {
-        let saved: Vec<u64> = saved.iter().filter_map(serde_json::Value::as_u64).collect();
-        if saved != seeds {
-            bail!("the checkpoint in {} trains seeds {saved:?}, not {seeds:?}", ckpt.display());
-        }
-    }
-    let episodes: Vec<u64> = match &meta["episodes"] {
-        serde_json::Value::Array(v) => {
-            v.iter().map(|e| e.as_u64().with_context(|| corrupt("episodes"))).collect::<Result<_>>()?
-        }
-        e => vec![e.as_u64().with_context(|| corrupt("episodes"))?],
-    };
-    anyhow::ensure!(episodes.len() == seeds.len(), "{}", corrupt("episodes"));
-    if let Some(batch) = meta["exported_from"].as_str() {
-        eprintln!(
-            "note: {} was exported from the batched training in {batch}; its optimizer states start afresh",
-            ckpt.display()
-        );
-    }
-    let learner = load_learner(cfg, seeds, device, &ckpt, false)?;
-    let updates = meta["updates"].as_u64().with_context(|| corrupt("updates"))?;
-    let transitions = meta["transitions"].as_u64().unwrap_or(0);
-    let seconds = meta["seconds"].as_f64().unwrap_or(0.0);
-    let counts = episodes.into_iter().map(|episodes| Counts { episodes, updates, transitions, seconds }).collect();
-    Ok(Resume { learner, counts })
 }
 
 /// What a training reports to, per seed of its batch. The learner passed is the whole batch's
@@ -268,6 +150,16 @@ pub fn train(
         .zip(&firsts)
         .map(|(&s, &f)| if f == 0 { s } else { crate::env::layout::SplitMix64::keyed(&[s, f]).next_u64() })
         .collect();
+    let on_policy = learner.on_policy();
+    let p = crate::env::EnvParams::from_config(cfg);
+    let replay_bytes = if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, ns, p.n_uavs, p.obs_dim()) };
+    crate::memory::ensure_fits(
+        &[
+            ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(ns), engine), "train.envs"),
+            ("the replay buffer", replay_bytes, "train.buffer_capacity"),
+        ],
+        crate::memory::available_bytes(),
+    )?;
     let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds, device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
     let se = ns * e;
@@ -275,7 +167,6 @@ pub fn train(
     learner.streams().restart(&firsts);
     let warmup_actions = SeedStreams::new(seeds, Purpose::Warmup);
     warmup_actions.restart(&firsts);
-    let on_policy = learner.on_policy();
     // Updates start once the buffer holds the warm-up transitions (Algorithm 1, line 11), which
     // random actions collect; after a resume the restored policy collects them (the buffer is
     // not saved). On-policy learners keep no buffer.

@@ -5,7 +5,7 @@ mod common;
 
 use std::process::Command;
 
-use common::tiny_config;
+use common::{check_marl_eval, tiny_config};
 
 use uav_marl::compare::{TABLE_HEADER, train_seconds};
 use uav_marl::eval::mean_ci95;
@@ -73,17 +73,22 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     assert!(oracle[2].parse::<f64>().unwrap() > 0.9, "{oracle:?}");
     let img = image::open(out.join("fig3.png")).unwrap();
     assert_eq!((img.width(), img.height()), (900, 520));
+    // marl-eval reads both files as they are: the trained algorithms with their steps, the
+    // references (no training) on their own, at the same step counts.
+    let algos = check_marl_eval(&out.join("results.json"));
+    assert_eq!(algos, ["COMA", "MA-SAC", "MADDPG", "VDN"]);
+    assert_eq!(check_marl_eval(&out.join("references.json")), ["Oracle", "Random"]);
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
-    let task = &doc["uav_marl"]["uavs2_tasks2_obstacles1"];
-    for name in ["MA-SAC", "MADDPG", "COMA", "VDN", "Oracle", "Random"] {
-        for run in ["run_0", "run_1"] {
-            let absolute = &task[name][run]["absolute_metrics"];
-            assert_eq!(absolute["completion_rate"].as_array().unwrap().len(), 20, "{name} {run}");
-            assert_eq!(absolute["return"].as_array().unwrap().len(), 20);
-        }
-    }
-    let step = &task["VDN"]["run_1"]["step_0"];
-    assert!(step["step_count"].as_u64().unwrap() >= 100 && step["return"].as_array().unwrap().len() == 1, "{step}");
+    let run = &doc["uav_marl"]["uavs2_tasks2_obstacles1"]["VDN"]["run_1"];
+    assert_eq!(run["absolute_metrics"]["completion_rate"].as_array().unwrap().len(), 20, "one value per test episode");
+    assert!(run["step_0"]["step_count"].as_u64().unwrap() >= 100, "{run}");
+    let refs: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("references.json")).unwrap()).unwrap();
+    let oracle = &refs["uav_marl"]["uavs2_tasks2_obstacles1"]["Oracle"]["run_1"];
+    let first = &doc["uav_marl"]["uavs2_tasks2_obstacles1"]["MA-SAC"]["run_0"];
+    assert_eq!(oracle["step_1"]["step_count"], first["step_1"]["step_count"], "the first algorithm's step counts");
+    let mean = |v: &serde_json::Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum::<f64>() / 20.0;
+    let flat = oracle["step_1"]["completion_rate"][0].as_f64().unwrap();
+    assert!((flat - mean(&oracle["absolute_metrics"]["completion_rate"])).abs() < 1e-12, "the test mean at every step");
     // A rerun trains nothing and writes the same table.
     let again = uav_marl(&args);
     assert!(again.status.success());

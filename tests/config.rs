@@ -59,6 +59,48 @@ fn bad_values_name_their_key() {
 }
 
 #[test]
+fn absurd_hyper_parameters_are_refused_with_their_reason() {
+    for (toml, key, reason) in [
+        ("[masac]\nlr = 1e30", "masac.lr = 1000000000000000000000000000000", "must be in (0, 1]: a learning rate"),
+        ("[masac]\ninit_alpha = 1e30", "masac.init_alpha", "must be in (0, 100]: the entropy temperature"),
+        ("[maddpg]\ngumbel_temperature = 1e30", "maddpg.gumbel_temperature", "must be in [0.01, 100]"),
+        ("[maddpg]\ngumbel_temperature = 0.001", "maddpg.gumbel_temperature", "blow up"),
+        ("[maddpg]\nlogit_reg = 1e30", "maddpg.logit_reg", "must be in [0, 1]"),
+        ("[coma]\nlr_actor = 1e30", "coma.lr_actor", "must be in (0, 1]"),
+        ("[coma]\nlr_critic = 0.0", "coma.lr_critic", "must be in (0, 1]"),
+        ("[coma]\nentropy_coef = 1e30", "coma.entropy_coef", "must be in [0, 10]: the entropy bonus"),
+        ("[coma]\ncritic_passes = 1000", "coma.critic_passes", "must be in 1..=100"),
+        ("[vdn]\nlr = 2.0", "vdn.lr", "must be in (0, 1]"),
+        ("[vdn]\nepsilon_decay_transitions = 0", "vdn.epsilon_decay_transitions", "a schedule length"),
+        ("[vdn]\nhidden = 100000", "vdn.hidden", "must be in 1..=4096"),
+        ("[masac]\ntau = 0.0", "masac.tau", "the share of the online weights"),
+        ("[masac]\ngrad_clip_norm = inf", "masac.grad_clip_norm", "must be in [0, inf)"),
+        ("[train]\nupdates_per_step = 0", "train.updates_per_step", "train nothing"),
+        (
+            "[train]\nbatch_size = 2000\nbuffer_capacity = 1000\nwarmup_transitions = 500",
+            "train.batch_size",
+            "buffer_capacity",
+        ),
+    ] {
+        let e = err_of(toml);
+        assert!(
+            e.contains(key) && e.contains(reason),
+            "error for {toml:?} should name {key:?} and say {reason:?}, got: {e}"
+        );
+    }
+    // The bounds themselves are allowed (an f32 meets its bound by its decimal value).
+    for toml in [
+        "[maddpg]\ngumbel_temperature = 0.01",
+        "[maddpg]\ngumbel_temperature = 100.0",
+        "[masac]\nlr = 1.0\ninit_alpha = 100.0",
+        "[coma]\nentropy_coef = 10.0\ncritic_passes = 100",
+        "[vdn]\nhidden = 4096\nepsilon_end = 0.0",
+    ] {
+        Config::from_toml_str(toml, "test.toml").unwrap_or_else(|e| panic!("{toml:?} is allowed: {e:#}"));
+    }
+}
+
+#[test]
 fn unknown_keys_and_bad_types_are_errors() {
     let e = err_of("[scenario]\nuav = 3");
     assert!(e.contains("unknown field `uav`"), "{e}");

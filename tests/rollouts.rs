@@ -92,6 +92,7 @@ fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
     let mut counts: BTreeMap<String, usize> = BTreeMap::new();
     let mut last_time: BTreeMap<String, u64> = BTreeMap::new();
     let mut uav0 = Vec::new();
+    let mut scenes = Vec::new();
     for m in mcap::MessageStream::new(&buf).unwrap() {
         let m = m.unwrap();
         let topic = m.channel.topic.clone();
@@ -114,6 +115,7 @@ fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
             uav0.push(v);
         } else if topic == "/scene" {
             assert!(v["entities"].as_array().unwrap().iter().all(|e| e["frame_id"] == "world"));
+            scenes.push(v);
         }
         *counts.entry(topic).or_default() += 1;
     }
@@ -128,6 +130,18 @@ fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
         assert_eq!(v["y"].as_f64().unwrap() as f32, f.pos[0][1]);
         assert_eq!(v["p_t_w"].as_f64().unwrap() as f32, f.power_w[0]);
     }
+    // The link to the base station is drawn exactly on the frames whose step was charged:
+    // never frame 0, and also the frame on which a UAV finishes its task.
+    let mut finishing = 0;
+    for (v, f) in scenes.iter().zip(&flat) {
+        for i in 0..p.n_uavs {
+            let uav = v["entities"].as_array().unwrap().iter().find(|e| e["id"] == format!("uav_{i}")).unwrap();
+            let link = uav["lines"].as_array().unwrap().len() == 2;
+            assert_eq!(link, f.power_w[i] > 0.0, "UAV {i} at step {}: link {link}, P_T {}", f.step, f.power_w[i]);
+            finishing += usize::from(link && !f.working[i]);
+        }
+    }
+    assert!(finishing > 0, "some UAV finishes in the recording");
     let info = mcap_log::inspect(&path).unwrap();
     assert_eq!(info.messages as usize, counts.values().sum::<usize>());
     let run = &info.metadata["run_config"];

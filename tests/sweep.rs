@@ -5,7 +5,7 @@ mod common;
 
 use std::process::Command;
 
-use common::tiny_config;
+use common::{check_marl_eval, tiny_config};
 use uav_marl::algo::Algorithm;
 use uav_marl::log::metrics::read_csv;
 use uav_marl::sweep::{MERGE_HEADER, Manifest, Shard, SlurmResources, slurm_script};
@@ -147,7 +147,9 @@ fn kill_rerun_merge(extra: &str, kill_at: &str, listed: impl Fn(&str)) -> String
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 2);
     assert!(rows.iter().all(|r| r[1] == "3" && r[2] == "3"), "every seed finished once: {rows:?}");
-    assert!(out.join("curves/algorithm=vdn.png").is_file() && out.join("results.json").is_file());
+    assert!(out.join("curves/algorithm=vdn.png").is_file());
+    assert_eq!(check_marl_eval(&out.join("results.json")).len(), 2, "both grid points");
+    assert!(!out.join("references.json").exists(), "a sweep has no reference rows");
     assert!(!std::fs::read_to_string(out.join("results.md")).unwrap().contains("Incomplete"));
     log
 }

@@ -102,7 +102,8 @@ fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
     cfg.train.buffer_capacity = 10_000;
     cfg.train.log_every_episodes = 100;
     cfg.train.checkpoint_every_episodes = 100;
-    cfg.masac.lr = 1e30; // blows the weights up to inf within a few updates
+    // Distance terms of 1e30 per step: the squared TD errors overflow f32 at the first update.
+    cfg.reward.distance_weight = 1e30;
     let device = cpu();
     device.seed(0);
     let dir = tempfile::tempdir().unwrap();
@@ -162,6 +163,6 @@ fn a_kill_mid_write_leaves_a_resumable_log_and_checkpoint() {
     // A kill between the two renames of a checkpoint swap leaves only checkpoint.old.
     std::fs::create_dir_all(dir.path().join("checkpoint.old")).unwrap();
     std::fs::write(dir.path().join("checkpoint.old/meta.json"), "{\"episodes\":100}").unwrap();
-    uav_marl::train::recover_checkpoint(dir.path()).unwrap();
+    uav_marl::checkpoint::recover_checkpoint(dir.path()).unwrap();
     assert!(dir.path().join("checkpoint/meta.json").is_file() && !dir.path().join("checkpoint.old").exists());
 }

@@ -182,5 +182,6 @@ pub fn load_learner(
     dir: &Path,
     policy_only: bool,
 ) -> Result<Box<dyn Learner>> {
+    crate::checkpoint::verify_or_warn(dir)?;
     build(cfg, seeds, device, |_| ())?.restore(dir, policy_only)
 }

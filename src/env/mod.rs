@@ -30,6 +30,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::config::Config;
 use crate::kernels::cpu_step::{self, HostStepOut, Scratch};
+use crate::memory::available_bytes;
 pub use layout::Layout;
 pub use params::{EnvParams, NUM_ACTIONS, NUM_INFO, NUM_TERMS};
 pub use state::HostState;
@@ -188,11 +189,13 @@ impl BatchedEnv {
         anyhow::ensure!(per_seed >= 1, "the number of environments must be at least 1 (got {per_seed})");
         anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
         let params = EnvParams::from_config(cfg);
+        let n_envs = per_seed.saturating_mul(seeds.len());
+        let bytes = Self::bytes_needed(&params, n_envs, engine);
+        crate::memory::ensure_fits(&[("the environments", bytes, "--envs or train.envs")], available_bytes())?;
         for &seed in seeds {
             Layout::check_sampling(&params, seed, 256)?;
         }
         let keys = LayoutKeys { seeds: seeds.to_vec(), per_seed };
-        let n_envs = per_seed * seeds.len();
         let mut failures = 0;
         let mut state = HostState::new(&params, n_envs);
         for e in 0..n_envs {
@@ -214,6 +217,23 @@ impl BatchedEnv {
             }
         };
         Ok(Self { params, device: device.clone(), keys, n_envs, layout_failures: failures, inner })
+    }
+
+    /// Bytes that `n_envs` environments of `p` take on `engine`: the state with its layout
+    /// rows, the step outputs and the observations acted on (host and device copies), so that
+    /// [`crate::memory::ensure_fits`] can refuse a batch before it is built.
+    pub fn bytes_needed(p: &EnvParams, n_envs: usize, engine: Engine) -> u64 {
+        let (n, m, k, d, l) = (p.n_uavs, p.n_tasks, p.n_obstacles, p.obs_dim(), p.layout_len());
+        let state = 4 * (7 * n + 3 * m + 3 * k + 5 + l) + 8;
+        let out = 4 * (2 * n * d + 5 * n + 2 + NUM_INFO);
+        let per_env = 4 * n * d
+            + match engine {
+                // The host step output and its tensor copies.
+                Engine::Fused => state + 2 * out,
+                // The host and device state, and both copies of the layout bank.
+                Engine::Tensor => 2 * state + out + 2 * 4 * LAYOUT_BANK_DEPTH * l,
+            };
+        (per_env as u64).saturating_mul(n_envs as u64)
     }
 
     /// The flattened scenario constants.

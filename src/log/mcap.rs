@@ -6,9 +6,10 @@
 //!   cylinders with their safety buffers, the base station as a cube). On their own topic, so that
 //!   after a seek Foxglove (which refills the latest message per topic) still shows them.
 //! - `/scene` (`foxglove.SceneUpdate`): per step each UAV as a sphere coloured by state (working
-//!   blue, done green, crashed red) with its trajectory so far, its link to the base station while
-//!   it transmits and a label, and each task point as a sphere (open orange, done green) with a
-//!   label; the same entity ids every step, so each message replaces the last.
+//!   blue, done green, crashed red) with its trajectory so far, its link to the base station on
+//!   the frames whose step it was charged for (it transmitted) and a label, and each task point
+//!   as a sphere (open orange, done green) with a label; the same entity ids every step, so each
+//!   message replaces the last.
 //! - `/uav/<i>` (`uav_marl.UavStep`, for the Plot panel): per step and UAV the action, position,
 //!   velocity, each reward term, the transmit power `P_T[n]` and the energy so far.
 //! - `/episode` (`uav_marl.EpisodeSummary`): per episode the completed tasks, crashes, return,
@@ -216,7 +217,9 @@ fn frame_scene(p: &EnvParams, ep: &Episode, step: usize, t: u64) -> Value {
                     "points": points, "color": color(c), "colors": [], "indices": [] })
         };
         let mut lines = vec![line(points, [c[0], c[1], c[2], 0.8])];
-        if f.working[i] {
+        // The link is drawn on the frames whose step was charged: eq. 6 bills a UAV for the
+        // step it starts while working (so not frame 0, and still the frame it finishes on).
+        if step > 0 && ep.frames[step - 1].working[i] {
             let link = vec![json!({ "x": x, "y": y, "z": h }), json!({ "x": bx, "y": by, "z": 0.0 })];
             lines.push(line(link, [0.5, 0.5, 0.8, 0.5]));
         }

@@ -95,3 +95,43 @@ pub fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
     std::fs::write(&path, format!("{smoke}\n{train}")).unwrap();
     path
 }
+
+/// Checks what marl-eval's `data_process_pipeline` relies on in a `results.json` or
+/// `references.json` written by `compare` or `sweep merge`, and returns the algorithm names:
+/// one environment and task; per run, steps `step_0..step_k` each with an integer
+/// `step_count` and exactly the metrics of `absolute_metrics` (lists of numbers), at least
+/// one step per run.
+pub fn check_marl_eval(path: &std::path::Path) -> Vec<String> {
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    let envs = doc.as_object().unwrap();
+    assert_eq!(envs.len(), 1, "one environment");
+    let tasks = envs["uav_marl"].as_object().unwrap();
+    assert_eq!(tasks.len(), 1, "one task");
+    let algos = tasks.values().next().unwrap().as_object().unwrap();
+    for (algo, runs) in algos {
+        for (run, body) in runs.as_object().unwrap() {
+            assert!(run.starts_with("run_"), "{algo} {run}");
+            let body = body.as_object().unwrap();
+            let absolute = body["absolute_metrics"].as_object().unwrap();
+            let names: Vec<&String> = absolute.keys().collect();
+            assert_eq!(names.len(), uav_marl::compare::MARL_EVAL_METRICS.len(), "{algo} {run}: {names:?}");
+            for (name, values) in absolute {
+                let values = values.as_array().unwrap();
+                assert!(!values.is_empty() && values.iter().all(|v| v.is_f64()), "{algo} {run} {name}");
+            }
+            let n_steps = body.len() - 1;
+            assert!(n_steps > 0, "{algo} {run}: no steps");
+            for k in 0..n_steps {
+                let step = body[&format!("step_{k}")].as_object().unwrap();
+                assert!(step["step_count"].is_u64(), "{algo} {run} step_{k}");
+                let mut metrics: Vec<&String> = step.keys().filter(|k| *k != "step_count").collect();
+                metrics.sort();
+                let mut want = names.clone();
+                want.sort();
+                assert_eq!(metrics, want, "{algo} {run} step_{k}: the same metrics as absolute_metrics");
+                assert!(step.values().all(|v| v.is_u64() || v.as_array().is_some_and(|a| a.len() == 1)));
+            }
+        }
+    }
+    algos.keys().cloned().collect()
+}

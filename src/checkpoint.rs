@@ -1,0 +1,222 @@
+//! Checkpoints of a training: written atomically beside the previous one, each file's
+//! checksum in `meta.json`, checked on every load (`eval`, `render`, `--resume`, sweeps), so
+//! that a damaged file is refused by name instead of evaluated as if sound.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::tensor::Device;
+
+use crate::algo::{Learner, load_learner};
+use crate::config::Config;
+use crate::train::{Counts, Resume};
+
+/// The key of `meta.json` that maps each file of the checkpoint to its checksum.
+const CHECKSUMS: &str = "checksums";
+
+/// Puts `dir/checkpoint.old` back as `dir/checkpoint` when a run was killed between the two
+/// renames of [`write_checkpoint`] (the old one moved aside, the new one not yet in place).
+pub fn recover_checkpoint(dir: &Path) -> Result<()> {
+    let (old, target) = (dir.join("checkpoint.old"), dir.join("checkpoint"));
+    if !target.exists() && old.join("meta.json").is_file() {
+        std::fs::rename(&old, &target).context("restoring the previous checkpoint")?;
+    }
+    Ok(())
+}
+
+/// Writes a checkpoint of `learner` (which trains `seeds`, with `counts` per seed) to
+/// `dir/checkpoint` atomically: into `checkpoint.tmp`, then swapped in, so that a killed run
+/// always leaves the last complete checkpoint (as `checkpoint`, or as `checkpoint.old` for
+/// [`recover_checkpoint`]); the one before stays as `checkpoint.old`, the fallback when the
+/// newest is damaged. `meta.json` holds the algorithm, the seeds, the counts (for one seed:
+/// `episodes` as a number, else one per seed) and the checksum of every other file (see
+/// [`verify`]); `exported_from` names the batch a single-seed learner was cut from (its
+/// optimizer states then start afresh).
+pub fn write_checkpoint(
+    learner: &dyn Learner,
+    dir: &Path,
+    seeds: &[u64],
+    counts: &[Counts],
+    exported_from: Option<&Path>,
+) -> Result<()> {
+    recover_checkpoint(dir)?;
+    let tmp = dir.join("checkpoint.tmp");
+    let old = dir.join("checkpoint.old");
+    let target = dir.join("checkpoint");
+    for d in [&tmp, &old] {
+        if d.exists() {
+            std::fs::remove_dir_all(d).with_context(|| format!("removing {}", d.display()))?;
+        }
+    }
+    std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    learner.save(&tmp)?;
+    let checksums = checksums(&tmp)?;
+    let episodes: Vec<u64> = counts.iter().map(|c| c.episodes).collect();
+    let mut meta = serde_json::json!({
+        "algorithm": learner.algorithm().name(),
+        "seeds": seeds,
+        "episodes": if episodes.len() == 1 { serde_json::json!(episodes[0]) } else { serde_json::json!(episodes) },
+        "updates": counts[0].updates,
+        "transitions": counts[0].transitions,
+        "seconds": counts[0].seconds,
+        CHECKSUMS: checksums,
+    });
+    if let Some(batch) = exported_from {
+        meta["exported_from"] = serde_json::json!(batch.display().to_string());
+    }
+    std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
+    if target.exists() {
+        std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
+    }
+    std::fs::rename(&tmp, &target).context("moving the new checkpoint in place")?;
+    Ok(())
+}
+
+/// `dir/checkpoint/meta.json` (after [`recover_checkpoint`]) and its path; `missing` starts the
+/// error when there is none.
+fn read_meta(dir: &Path, missing: &str) -> Result<(serde_json::Value, std::path::PathBuf)> {
+    recover_checkpoint(dir)?;
+    let meta_path = dir.join("checkpoint/meta.json");
+    let text = std::fs::read_to_string(&meta_path)
+        .with_context(|| format!("{missing}: cannot read {}", meta_path.display()))?;
+    let meta =
+        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
+    Ok((meta, meta_path))
+}
+
+/// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
+/// before seeds were recorded).
+pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
+    let (meta, _) = read_meta(dir, "no checkpoint")?;
+    Ok(match meta["seeds"].as_array() {
+        Some(v) => v.iter().filter_map(serde_json::Value::as_u64).collect(),
+        None => vec![0],
+    })
+}
+
+/// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a training of `cfg` on `seeds`.
+pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device) -> Result<Resume> {
+    let (meta, meta_path) = read_meta(dir, "no checkpoint to resume from")?;
+    let ckpt = dir.join("checkpoint");
+    let corrupt = |key: &str| format!("corrupt checkpoint metadata {}: no `{key}` count", meta_path.display());
+    let algorithm = meta["algorithm"].as_str().unwrap_or("masac");
+    if algorithm != cfg.algorithm.name() {
+        bail!(
+            "the checkpoint in {} was trained with {algorithm}, but the config names {}",
+            ckpt.display(),
+            cfg.algorithm.name()
+        );
+    }
+    if let Some(saved) = meta["seeds"].as_array() {
+        let saved: Vec<u64> = saved.iter().filter_map(serde_json::Value::as_u64).collect();
+        if saved != seeds {
+            bail!("the checkpoint in {} trains seeds {saved:?}, not {seeds:?}", ckpt.display());
+        }
+    }
+    let episodes: Vec<u64> = match &meta["episodes"] {
+        serde_json::Value::Array(v) => {
+            v.iter().map(|e| e.as_u64().with_context(|| corrupt("episodes"))).collect::<Result<_>>()?
+        }
+        e => vec![e.as_u64().with_context(|| corrupt("episodes"))?],
+    };
+    anyhow::ensure!(episodes.len() == seeds.len(), "{}", corrupt("episodes"));
+    if let Some(batch) = meta["exported_from"].as_str() {
+        eprintln!(
+            "note: {} was exported from the batched training in {batch}; its optimizer states start afresh",
+            ckpt.display()
+        );
+    }
+    let learner = load_learner(cfg, seeds, device, &ckpt, false).map_err(|e| match previous_sound(dir) {
+        Some(hint) => e.context(hint),
+        None => e,
+    })?;
+    let updates = meta["updates"].as_u64().with_context(|| corrupt("updates"))?;
+    let transitions = meta["transitions"].as_u64().unwrap_or(0);
+    let seconds = meta["seconds"].as_f64().unwrap_or(0.0);
+    let counts = episodes.into_iter().map(|episodes| Counts { episodes, updates, transitions, seconds }).collect();
+    Ok(Resume { learner, counts })
+}
+
+/// The checksum of one checkpoint file as `meta.json` records it: `xxh3:` and the 64-bit XXH3
+/// hash of its bytes in hex.
+fn checksum_of(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).with_context(|| format!("cannot read checkpoint file {}", path.display()))?;
+    Ok(format!("xxh3:{:016x}", xxhash_rust::xxh3::xxh3_64(&bytes)))
+}
+
+/// The checksum of every file in `dir` but `meta.json`, by file name.
+fn checksums(dir: &Path) -> Result<BTreeMap<String, String>> {
+    let mut sums = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
+        let path = entry?.path();
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if path.is_file() && name != "meta.json" {
+            sums.insert(name, checksum_of(&path)?);
+        }
+    }
+    Ok(sums)
+}
+
+/// What [`verify`] found in a checkpoint folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrity {
+    /// Every file that `meta.json` lists has its recorded checksum (this many files).
+    Sound(usize),
+    /// The checkpoint records no checksums (written before they were, or without `meta.json`):
+    /// nothing could be checked.
+    Unchecked,
+}
+
+/// Checks every file of the checkpoint folder `ckpt` (a `.../checkpoint`) against the checksum
+/// its `meta.json` records; a missing or changed file is an error that names it and says the
+/// checkpoint is damaged.
+pub fn verify(ckpt: &Path) -> Result<Integrity> {
+    let meta_path = ckpt.join("meta.json");
+    let Ok(text) = std::fs::read_to_string(&meta_path) else { return Ok(Integrity::Unchecked) };
+    let meta: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("corrupt checkpoint metadata {}", meta_path.display()))?;
+    let Some(sums) = meta.get(CHECKSUMS) else { return Ok(Integrity::Unchecked) };
+    let sums = sums.as_object().with_context(|| format!("corrupt checksums in {}", meta_path.display()))?;
+    for (name, want) in sums {
+        let path = ckpt.join(name);
+        anyhow::ensure!(path.is_file(), "the checkpoint in {} is damaged: its file {name} is missing", ckpt.display());
+        let got = checksum_of(&path)?;
+        if Some(got.as_str()) != want.as_str() {
+            bail!(
+                "the checkpoint in {} is damaged: {} has checksum {got}, not the {} recorded when it was written",
+                ckpt.display(),
+                path.display(),
+                want.as_str().unwrap_or("(unreadable)")
+            );
+        }
+    }
+    Ok(Integrity::Sound(sums.len()))
+}
+
+/// [`verify`], with a warning on stderr for a checkpoint without checksums.
+pub fn verify_or_warn(ckpt: &Path) -> Result<()> {
+    if verify(ckpt)? == Integrity::Unchecked {
+        eprintln!(
+            "warning: the checkpoint in {} records no checksums (written by an older uav-marl): its files cannot be checked for damage",
+            ckpt.display()
+        );
+    }
+    Ok(())
+}
+
+/// Where the run folder `dir` keeps a sound previous checkpoint (`checkpoint.old` with every
+/// checksum matching), the advice to resume from it.
+fn previous_sound(dir: &Path) -> Option<String> {
+    let old: PathBuf = dir.join("checkpoint.old");
+    let Ok(Integrity::Sound(_)) = verify(&old) else { return None };
+    let episodes = std::fs::read_to_string(old.join("meta.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .map_or_else(String::new, |m| format!(" (at {} episodes)", m["episodes"]));
+    Some(format!(
+        "the previous checkpoint {}{episodes} is sound: move it in place of {} to resume from it",
+        old.display(),
+        dir.join("checkpoint").display()
+    ))
+}

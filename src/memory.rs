@@ -1,0 +1,49 @@
+//! Memory asked for before it is taken: the environments and the replay buffer estimate their
+//! bytes from the config, and a training or evaluation that would not fit in the memory the
+//! machine has available is refused with the figures instead of aborting in the allocator.
+//!
+//! The check is against host memory (`MemAvailable` of `/proc/meminfo`), which is the device
+//! memory of the CPU backends; on a GPU the device's own limits apply on top of it.
+
+use anyhow::{Result, bail};
+
+/// Bytes the machine has available now, where the system says (Linux); `None` elsewhere, and
+/// then nothing is refused.
+pub fn available_bytes() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// `bytes` as gigabytes (or megabytes below 1 GB) for messages.
+pub fn human(bytes: u64) -> String {
+    match bytes {
+        b if b >= 1_000_000_000 => format!("{:.1} GB", b as f64 / 1e9),
+        b => format!("{:.1} MB", b as f64 / 1e6),
+    }
+}
+
+/// Refuses when the `parts` (what, bytes, the keys or flags that size it) need more together
+/// than `available` bytes; the error gives each figure and what to lower.
+pub fn ensure_fits(parts: &[(&str, u64, &str)], available: Option<u64>) -> Result<()> {
+    let need: u64 = parts.iter().map(|p| p.1).fold(0, u64::saturating_add);
+    let Some(have) = available else { return Ok(()) };
+    if need <= have {
+        return Ok(());
+    }
+    let parts: Vec<_> = parts.iter().filter(|p| p.1 > 0).collect();
+    let each: Vec<String> = parts
+        .iter()
+        .enumerate()
+        .map(|(i, (what, bytes, _))| format!("{what} {}{}", if i == 0 { "would take " } else { "" }, human(*bytes)))
+        .collect();
+    let total = if parts.len() > 1 { format!(", {} in all,", human(need)) } else { String::new() };
+    let knobs: Vec<&str> = parts.iter().map(|p| p.2).collect();
+    bail!(
+        "not enough memory: {}{total} but the machine has {} available; lower {}",
+        each.join(" and "),
+        human(have),
+        knobs.join(" or ")
+    )
+}
