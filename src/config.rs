@@ -570,8 +570,10 @@ impl Config {
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
         }
-        if errs.is_empty() {
-            return Ok(());
+        match errs.as_slice() {
+            [] => return Ok(()),
+            [one] => bail!("{one}"),
+            _ => {}
         }
         let mut msg = String::new();
         for e in &errs {
