@@ -29,8 +29,9 @@ fn same_seed_gives_identical_numbers() {
 #[test]
 fn fused_kernel_matches_tensor_reference() {
     // Random actions over several auto-resets (120 steps, episodes of at most 35) on the paper
-    // scenario, a larger one (5 UAVs, 4 tasks, 2 obstacles) and the smallest (1 UAV, 1 task,
-    // no obstacle).
+    // scenario, a larger one (5 UAVs, 4 tasks, 2 obstacles), the large team of
+    // `configs/large.toml` (10 UAVs, 10 tasks, 4 obstacles), two UAVs and the smallest (1 UAV,
+    // 1 task, no obstacle).
     let mut big = Config::paper();
     big.scenario.uavs = 5;
     big.scenario.tasks = 4;
@@ -39,7 +40,12 @@ fn fused_kernel_matches_tensor_reference() {
     lone.scenario.uavs = 1;
     lone.scenario.tasks = 1;
     lone.scenario.obstacles = 0;
-    for (name, cfg) in [("paper", Config::paper()), ("5x4x2", big), ("1x1x0", lone)] {
+    let mut pair = Config::paper();
+    pair.scenario.uavs = 2;
+    pair.scenario.tasks = 2;
+    for (name, cfg) in
+        [("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("2x2x1", pair), ("1x1x0", lone)]
+    {
         let fused = rollout(&cfg, Engine::Fused, 64, 9, 120);
         let tensor = rollout(&cfg, Engine::Tensor, 64, 9, 120);
         let mut dones = 0.0;
@@ -56,22 +62,23 @@ fn oracle_actions_agree_across_engines() {
     // The oracle drives UAVs into tasks, buffers and near each other: binding and penalties
     // are exercised far more than by random actions.
     use uav_marl::oracle::{OraclePolicy, Policy};
-    let cfg = Config::paper();
-    let mut fused = batch(&cfg, 32, 5, Engine::Fused);
-    let mut tensor = batch(&cfg, 32, 5, Engine::Tensor);
-    let mut oracle = OraclePolicy;
-    let mut obs = fused.observe();
-    let mut completed = 0.0;
-    for t in 0..100 {
-        let a = oracle.act(&fused, &obs);
-        let out_f = fused.step(a.clone());
-        let out_t = tensor.step(a);
-        let (x, y) = (flat(&out_f), flat(&out_t));
-        assert_close(&x, &y, 1e-4, &format!("oracle step {t}"));
-        completed += x[3].chunks(4).map(|c| c[0]).sum::<f32>() / 100.0;
-        obs = out_f.obs;
+    for (name, cfg) in [("paper", Config::paper()), ("large", large())] {
+        let mut fused = batch(&cfg, 32, 5, Engine::Fused);
+        let mut tensor = batch(&cfg, 32, 5, Engine::Tensor);
+        let mut oracle = OraclePolicy;
+        let mut obs = fused.observe();
+        let mut completed = 0.0;
+        for t in 0..100 {
+            let a = oracle.act(&fused, &obs);
+            let out_f = fused.step(a.clone());
+            let out_t = tensor.step(a);
+            let (x, y) = (flat(&out_f), flat(&out_t));
+            assert_close(&x, &y, 1e-4, &format!("{name}: oracle step {t}"));
+            completed += x[3].chunks(4).map(|c| c[0]).sum::<f32>() / 100.0;
+            obs = out_f.obs;
+        }
+        assert!(completed > 50.0, "{name}: the oracle completed {completed} tasks");
     }
-    assert!(completed > 50.0, "the oracle completed {completed} tasks");
 }
 
 #[cfg(feature = "flex")]

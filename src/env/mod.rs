@@ -104,8 +104,9 @@ struct LayoutBank {
     since_refill: usize,
 }
 
-/// The layout row of reset `k` of env `e`; reuses `current` (or the fixed scene) and counts a
-/// failure if sampling cannot place every object.
+/// The layout row of reset `k` of env `e`. If sampling cannot place every object it counts a
+/// failure and reuses `current` (the episode's own layout) or, without one, draws on from
+/// further streams of the same key until a layout fits: never a scene of another size.
 fn layout_row(
     p: &EnvParams,
     keys: &LayoutKeys,
@@ -118,7 +119,14 @@ fn layout_row(
         Some(l) => l.to_row(),
         None => {
             *failures += 1;
-            current.map(<[f32]>::to_vec).unwrap_or_else(|| p.fixed.to_row())
+            current.map(<[f32]>::to_vec).unwrap_or_else(|| {
+                let (seed, env) = (keys.seeds[e / keys.per_seed], (e % keys.per_seed) as u64);
+                // Start-up checks placed 256 layouts of this config, so a few draws suffice.
+                (1..=1024u64)
+                    .find_map(|attempt| Layout::sample(p, seed, env, k ^ (attempt << 40)))
+                    .expect("a config that passes Layout::check_sampling places a layout within 1024 draws")
+                    .to_row()
+            })
         }
     }
 }

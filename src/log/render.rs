@@ -8,10 +8,25 @@ use anyhow::{Context, Result, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::plot::{FONT, PALETTE, legend, plot_err, register_font};
+use super::plot::{FONT, legend, plot_err, register_font};
 use super::rollout::Episode;
 use crate::env::EnvParams;
 use crate::env::info;
+
+/// The UAVs' trajectory colours: ten that differ from the tasks' orange and green and the crash
+/// red; larger teams repeat them (and only the first ten are in the legend).
+const UAV_COLOURS: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(0, 0, 128),
+    RGBColor(0, 128, 128),
+    RGBColor(200, 0, 200),
+];
 
 /// Writes a square picture of `episode` (`size` x `size` pixels) to `path`, PNG or SVG by its
 /// extension, under the title `title`; written under a temporary name and renamed.
@@ -91,14 +106,15 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, p: &EnvParams, ep: &Ep
             .map_err(err)?;
     }
     for i in 0..p.n_uavs {
-        let c = PALETTE[i % PALETTE.len()];
+        let c = UAV_COLOURS[i % UAV_COLOURS.len()];
         let path: Vec<(f64, f64)> =
             ep.frames.iter().map(|f| (f64::from(f.pos[i][0]), f64::from(f.pos[i][1]))).collect();
-        chart
-            .draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2)))
-            .map_err(err)?
-            .label(format!("UAV {i}"))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        let series = chart.draw_series(LineSeries::new(path.iter().copied(), c.stroke_width(2))).map_err(err)?;
+        if i < UAV_COLOURS.len() {
+            series
+                .label(format!("UAV {i}"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
         chart.draw_series(path.iter().map(|&q| Circle::new(q, 2, c.filled()))).map_err(err)?;
         let start = path[0];
         chart.draw_series(std::iter::once(Circle::new(start, 6, c.stroke_width(2)))).map_err(err)?;

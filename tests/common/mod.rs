@@ -85,6 +85,11 @@ pub fn batch(cfg: &Config, e: usize, seed: u64, engine: Engine) -> BatchedEnv {
     BatchedEnv::new(cfg, e, seed, &cpu(), engine).expect("valid test config")
 }
 
+/// `configs/large.toml`: 10 UAVs, 10 tasks, 4 obstacles.
+pub fn large() -> Config {
+    Config::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large.toml"))).unwrap()
+}
+
 /// Writes the small scenario with a training schedule of seconds (16 envs, batch 64, 300
 /// warm-up transitions, a row and a checkpoint every 100 episodes) into `dir/tiny.toml`.
 pub fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
