@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 pub use crate::algo::Algorithm;
 pub use crate::algo::coma::ComaConfig;
+pub use crate::algo::critic_state::CriticState;
 pub use crate::algo::maddpg::MaddpgConfig;
 pub use crate::algo::masac::MasacConfig;
 pub use crate::algo::vdn::VdnConfig;
@@ -236,6 +237,10 @@ pub struct Train {
     pub log_every_episodes: usize,
     /// Episodes between two checkpoints (one is also written at the end).
     pub checkpoint_every_episodes: usize,
+    /// The global state of the centralized critics (MA-SAC, MADDPG, COMA): `observations`
+    /// (every UAV's observation concatenated, the paper's) or `entities` (each entity once,
+    /// see [`crate::algo::critic_state`]).
+    pub critic_state: CriticState,
 }
 
 impl Default for Train {
@@ -249,6 +254,7 @@ impl Default for Train {
             buffer_capacity: 1_000_000,
             log_every_episodes: 1000,
             checkpoint_every_episodes: 10_000,
+            critic_state: CriticState::Observations,
         }
     }
 }

@@ -24,6 +24,9 @@ pub struct Batch {
     pub next_obs: Tensor<3>,
     /// `[B]` 1 where the episode terminated (no bootstrap), 0 where it went on or was truncated.
     pub terminated: Tensor<1>,
+    /// `[B, L]` layout rows of the episodes the rows belong to (metres), where the critics build
+    /// their state from them (see [`crate::algo::critic_state`]); `None` otherwise.
+    pub layout: Option<Tensor<2>>,
 }
 
 impl Batch {
@@ -35,7 +38,13 @@ impl Batch {
             reward: out.reward.clone(),
             next_obs: out.next_obs.clone(),
             terminated: out.terminated.clone(),
+            layout: None,
         }
+    }
+
+    /// This batch with the episodes' layout rows `layout` `[B, L]` (when given).
+    pub fn with_layout(self, layout: Option<Tensor<2>>) -> Self {
+        Self { layout, ..self }
     }
 }
 
@@ -54,6 +63,8 @@ pub struct ReplayBuffer {
     next_obs: Tensor<3>,
     /// `[S, capacity, 1]`.
     terminated: Tensor<3>,
+    /// `[S, capacity, L]`, kept where the learner's critics need the layout rows.
+    layout: Option<Tensor<3>>,
     streams: SeedStreams,
     n: usize,
     d: usize,
@@ -68,9 +79,11 @@ pub fn bytes_per_transition(n: usize, d: usize) -> usize {
 }
 
 /// Bytes a buffer of `capacity` transitions for each of `seeds` seeds takes (see
-/// [`bytes_per_transition`]).
-pub fn bytes_needed(capacity: usize, seeds: usize, n: usize, d: usize) -> u64 {
-    (bytes_per_transition(n, d) as u64).saturating_mul(capacity as u64).saturating_mul(seeds as u64)
+/// [`bytes_per_transition`]), with `layout_len` more values per transition where it keeps the
+/// layout rows.
+pub fn bytes_needed(capacity: usize, seeds: usize, n: usize, d: usize, layout_len: Option<usize>) -> u64 {
+    let per = bytes_per_transition(n, d) + 4 * layout_len.unwrap_or(0);
+    (per as u64).saturating_mul(capacity as u64).saturating_mul(seeds as u64)
 }
 
 /// Moves a tensor out of a field so the write below can reuse its memory.
@@ -90,6 +103,7 @@ impl ReplayBuffer {
             reward: Tensor::zeros([s, capacity, n], device),
             next_obs: Tensor::zeros([s, capacity, n * d], device),
             terminated: Tensor::zeros([s, capacity, 1], device),
+            layout: None,
             streams,
             n,
             d,
@@ -97,6 +111,13 @@ impl ReplayBuffer {
             head: 0,
             len: 0,
         }
+    }
+
+    /// This (empty) buffer also keeping each transition's layout row of `len` values (for
+    /// critics that build their state from it).
+    pub fn keeping_layouts(self, len: usize) -> Self {
+        let (s, device) = (self.streams.len(), self.obs.device());
+        Self { layout: Some(Tensor::zeros([s, self.capacity, len], &device)), ..self }
     }
 
     /// Transitions stored per seed.
@@ -111,6 +132,9 @@ impl ReplayBuffer {
 
     /// Stores one lockstep step of S E transitions, seed-major (overwriting the oldest when
     /// full).
+    ///
+    /// # Panics
+    /// If the buffer keeps layout rows and `step` has none.
     pub fn push(&mut self, step: &Batch) {
         let (s, n, d) = (self.streams.len(), self.n, self.d);
         let e = step.obs.dims()[0] / s;
@@ -120,6 +144,10 @@ impl ReplayBuffer {
         let actions = per_seed(step.actions.clone().unsqueeze_dim(2), n);
         let reward = per_seed(step.reward.clone().unsqueeze_dim(2), n);
         let terminated = per_seed(step.terminated.clone().unsqueeze_dim::<2>(1).unsqueeze_dim(2), 1);
+        let layout = self.layout.as_ref().map(|l| {
+            let rows = step.layout.clone().expect("a buffer that keeps layout rows is given them");
+            per_seed(rows.unsqueeze_dim(2), l.dims()[2]).reshape([s, e, l.dims()[2]])
+        });
         let e_kept = e.min(self.capacity);
         // Only the newest `capacity` rows survive a step larger than the buffer.
         let skip = e - e_kept;
@@ -136,6 +164,11 @@ impl ReplayBuffer {
                 (&mut self.reward, &reward),
                 (&mut self.terminated, &terminated),
             ] {
+                let k = src.dims()[2];
+                *field =
+                    take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));
+            }
+            if let (Some(field), Some(src)) = (&mut self.layout, &layout) {
                 let k = src.dims()[2];
                 *field =
                     take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));
@@ -167,6 +200,7 @@ impl ReplayBuffer {
             reward: pick(&self.reward),
             next_obs: pick(&self.next_obs).reshape([s * batch, n, d]),
             terminated: pick(&self.terminated).reshape([s * batch]),
+            layout: self.layout.as_ref().map(|l| pick(l)),
         }
     }
 }

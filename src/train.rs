@@ -152,7 +152,9 @@ pub fn train(
         .collect();
     let on_policy = learner.on_policy();
     let p = crate::env::EnvParams::from_config(cfg);
-    let replay_bytes = if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, ns, p.n_uavs, p.obs_dim()) };
+    let layouts = learner.needs_layouts().then(|| p.layout_len());
+    let replay_bytes =
+        if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, ns, p.n_uavs, p.obs_dim(), layouts) };
     crate::memory::ensure_fits(
         &[
             ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(ns), engine), "train.envs"),
@@ -175,7 +177,11 @@ pub fn train(
     let mut buffer = (!on_policy).then(|| {
         let streams = SeedStreams::new(seeds, Purpose::Replay);
         streams.restart(&firsts);
-        ReplayBuffer::new(t.buffer_capacity, n, d, streams, device)
+        let buffer = ReplayBuffer::new(t.buffer_capacity, n, d, streams, device);
+        match layouts {
+            Some(len) => buffer.keeping_layouts(len),
+            None => buffer,
+        }
     });
     let bar = if progress { ProgressBar::new(target * ns as u64) } else { ProgressBar::hidden() };
     bar.set_position(firsts.iter().map(|&f| f.min(target)).sum());
@@ -215,9 +221,11 @@ pub fn train(
         } else {
             learner.act(obs.clone(), true)
         };
+        // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
+        let layout = layouts.map(|_| env.layouts());
         let out = env.step(actions.clone());
         transitions += e as u64;
-        let step = Batch::transition(obs, actions, &out);
+        let step = Batch::transition(obs, actions, &out).with_layout(layout);
         match &mut buffer {
             // On-policy: the learner collects its rollout and updates when it is complete.
             None => {

@@ -80,7 +80,9 @@ fn memory_is_estimated_by_hand_and_refused_with_the_figures() {
     let p = EnvParams::from_config(&Config::paper());
     assert_eq!(BatchedEnv::bytes_needed(&p, 1000, Engine::Fused), 2_024_000);
     // The replay buffer: 4 (2 N D + 2 N + 1) = 676 bytes per transition and seed.
-    assert_eq!(uav_marl::replay::bytes_needed(1_000_000, 2, 3, 27), 1_352_000_000);
+    assert_eq!(uav_marl::replay::bytes_needed(1_000_000, 2, 3, 27, None), 1_352_000_000);
+    // Critics on the entity state also keep each transition's layout row (17 values here).
+    assert_eq!(uav_marl::replay::bytes_needed(1_000_000, 1, 3, 27, Some(17)), 744_000_000);
 
     let parts = [("the environments", 3_000_000_000, "--envs"), ("the replay buffer", 2_000_000_000, "capacity")];
     assert!(ensure_fits(&parts, Some(6_000_000_000)).is_ok());

@@ -6,6 +6,7 @@ mod common;
 use burn::tensor::{Tensor, TensorData};
 use common::*;
 use uav_marl::algo::Learner;
+use uav_marl::algo::critic_state::StateView;
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::nets::sample;
 use uav_marl::algo::nets::{StackedLinear, one_hot};
@@ -23,6 +24,7 @@ fn step_batch(values: &[f32], n: usize, d: usize) -> Batch {
         reward: Tensor::from_data(TensorData::new(per_uav, [e, n]), &dev),
         next_obs: Tensor::from_data(TensorData::new(obs, [e, n, d]), &dev),
         terminated: Tensor::from_data(TensorData::new(values.to_vec(), [e]), &dev),
+        layout: None,
     }
 }
 
@@ -115,7 +117,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
         obs = out.obs;
     }
     let fixed = buf.sample(256);
-    let mut learner = Masac::new(MasacConfig::default(), n, d, 0, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev);
     let first = learner.update(&fixed).critic_loss.into_scalar::<f32>();
     let mut last = first;
     for _ in 0..60 {
@@ -138,16 +140,18 @@ fn checkpoint_round_trip_and_clear_errors() {
     let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
     let out = env.step(a.clone());
     let step = Batch::transition(obs.clone(), a, &out);
-    let mut learner = Masac::new(MasacConfig::default(), n, d, 0, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev);
     for _ in 0..3 {
         learner.update(&step);
     }
     let dir = tempfile::tempdir().unwrap();
     learner.save(dir.path()).unwrap();
-    let mut restored = Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), false).unwrap();
+    let mut restored =
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev).load(dir.path(), false).unwrap();
     let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
     assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
-    let policy_only = Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), true).unwrap();
+    let policy_only =
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev).load(dir.path(), true).unwrap();
     assert_eq!(p(&learner), p(&policy_only), "the policy alone loads for evaluation");
     // Both go on identically: the optimizer state came back too, and the restored learner trains.
     Learner::streams(&learner).restart(&[9]);
@@ -162,13 +166,19 @@ fn checkpoint_round_trip_and_clear_errors() {
     // Missing and corrupt files are clear errors.
     let e = format!(
         "{:#}",
-        Masac::new(MasacConfig::default(), n, d, 0, &dev)
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev)
             .load(std::path::Path::new("/no/such/ckpt"), false)
             .err()
             .unwrap()
     );
     assert!(e.contains("checkpoint file /no/such/ckpt/actor.bpk is missing"), "{e}");
     std::fs::write(dir.path().join("critic.bpk"), b"not a burnpack").unwrap();
-    let e = format!("{:#}", Masac::new(MasacConfig::default(), n, d, 0, &dev).load(dir.path(), false).err().unwrap());
+    let e = format!(
+        "{:#}",
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev)
+            .load(dir.path(), false)
+            .err()
+            .unwrap()
+    );
     assert!(e.contains("cannot load checkpoint file") && e.contains("critic.bpk"), "{e}");
 }

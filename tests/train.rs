@@ -79,8 +79,11 @@ fn short_trainings_beat_random() {
     // On-policy: many cheap updates on small rollouts (16 envs x 8 steps), no replay.
     let mut coma = short(Algorithm::Coma);
     coma.train.envs = 16;
+    // MA-SAC's critics on the entity state instead of the concatenated observations.
+    let mut entities = masac.clone();
+    entities.train.critic_state = uav_marl::config::CriticState::Entities;
     let mut failures = Vec::new();
-    for (cfg, episodes) in [(masac, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
+    for (cfg, episodes) in [(masac, 5000), (entities, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
         if !(completion >= random_completion + 0.1 && ret > random_ret) {
             failures.push(format!(

@@ -28,6 +28,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend_clipped, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
 };
@@ -120,6 +121,8 @@ impl Default for ComaConfig {
 pub struct Coma {
     cfg: ComaConfig,
     n: usize,
+    /// The critic's global state.
+    view: StateView,
     others: Tensor<1, Int>,
     /// `[N, 1, N]` one-hot UAV ids, appended to the critic input.
     ids: Tensor<3>,
@@ -144,15 +147,18 @@ pub fn counterfactual_advantage(q: Tensor<3>, probs: Tensor<3>, taken: Tensor<3,
 }
 
 impl Coma {
-    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: ComaConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
+    /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, the critic
+    /// seeing `view`'s global state.
+    pub fn new(cfg: ComaConfig, view: StateView, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
-        let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS + n;
+        let (n, obs_dim) = (view.n, view.d);
+        let critic_in = view.dim() + (n - 1) * NUM_ACTIONS + n;
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let critic = StackedMlp::new(1, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
         Self {
             n,
+            view,
             others: others_index(n, device),
             ids: Tensor::from_data(TensorData::new(eye, [n, 1, n]), device),
             target_critic: critic.valid(),
@@ -189,10 +195,11 @@ impl Coma {
         Ok(m)
     }
 
-    /// Critic input `[N, B, N D + (N - 1) 5 + N]`: state, the others' actions, the UAV id.
-    fn critic_input(&self, obs: &Tensor<3>, actions: Tensor<2>) -> Tensor<3> {
+    /// Critic input `[N, B, S_dim + (N - 1) 5 + N]`: the global state of observations `obs`
+    /// `[B, N, D]` in episodes of layout rows `layout`, the others' actions, the UAV id.
+    fn critic_input(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>, actions: Tensor<2>) -> Tensor<3> {
         let [b, n, _] = obs.dims();
-        let x = state_and_others(obs, actions, &self.others, 1);
+        let x = state_and_others(&self.view.of(obs, layout), actions, &self.others, 1);
         Tensor::cat(vec![x, self.ids.clone().expand([n, b, n])], 2)
     }
 
@@ -273,6 +280,8 @@ impl Coma {
         let cat2 = |f: fn(&Batch) -> Tensor<2>| Tensor::cat(rollout.iter().map(|(b, _)| f(b)).collect(), 0);
         let (obs, next_obs) = (cat3(|b| b.obs.clone()), cat3(|b| b.next_obs.clone())); // [T E, N, D]
         let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
+        let layout =
+            self.view.needs_layouts().then(|| cat2(|b| b.layout.clone().expect("the steps carry layout rows")));
         // The team reward (EPyMARL's common reward) or each UAV's own, standardised if asked.
         let reward = if self.cfg.common_reward {
             self.stabilizers.reward(reward.sum_dim(1)).expand([steps * e, n])
@@ -283,7 +292,7 @@ impl Coma {
         let next_p = self.policy(self.actor.valid().forward(next_obs.clone().swap_dims(0, 1)));
         let u = self.rng.uniform([n, steps * e, 1], &next_p.device());
         let next_a = sample(next_p.clone(), u).squeeze_dim::<2>(2).swap_dims(0, 1); // [T E, N]
-        let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, next_a));
+        let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, layout.as_ref(), next_a));
         let next_v = (next_p * next_q).sum_dim(2).reshape([n, steps, e]);
         let reward = reward.swap_dims(0, 1).reshape([n, steps, e]);
         // TD(lambda) returns, backwards through the rollout.
@@ -309,7 +318,7 @@ impl Coma {
         returns.reverse();
         let y = Tensor::stack::<3>(returns, 1).reshape([n, steps * e, 1]);
         let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
-        let x = self.critic_input(&obs, actions);
+        let x = self.critic_input(&obs, layout.as_ref(), actions);
         let (q_now, critic_loss) = self.fit_critic(&x, &own, &y, steps);
         // Actors: counterfactual advantages (constants) weight the log-probabilities.
         let p = self.policy(self.actor.forward(obs.swap_dims(0, 1).autodiff()));
@@ -353,6 +362,10 @@ impl Learner for Coma {
 
     fn on_policy(&self) -> bool {
         true
+    }
+
+    fn needs_layouts(&self) -> bool {
+        self.view.needs_layouts()
     }
 
     fn set_progress(&mut self, transitions: u64) {

@@ -19,6 +19,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend_clipped, global_state, gumbel_softmax_st, load_part, one_hot, policy_entropy, sample,
     save_part, soft_update_toward,
@@ -74,6 +75,8 @@ impl Default for MaddpgConfig {
 pub struct Maddpg {
     cfg: MaddpgConfig,
     n: usize,
+    /// The critics' global state.
+    view: StateView,
     /// `[N, 1, N, 1]` 1 where the joint-action slot is the critic's own UAV.
     own_slot: Tensor<4>,
     actor: StackedMlp,
@@ -87,14 +90,17 @@ pub struct Maddpg {
 }
 
 impl Maddpg {
-    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: MaddpgConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
+    /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, the
+    /// critics seeing `view`'s global state.
+    pub fn new(cfg: MaddpgConfig, view: StateView, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
+        let (n, obs_dim) = (view.n, view.d);
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
-        let critic = StackedMlp::new(n, n * obs_dim + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
+        let critic = StackedMlp::new(n, view.dim() + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
         let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
         Self {
             n,
+            view,
             own_slot: Tensor::from_data(TensorData::new(eye, [n, 1, n, 1]), device),
             target_actor: actor.valid(),
             target_critic: critic.valid(),
@@ -124,10 +130,10 @@ impl Maddpg {
         Ok(m)
     }
 
-    /// Critic input `[N, B, N D + N 5]`: the global state (observations `[B, N, D]`) and each
-    /// critic's joint one-hot action `[N, B, N 5]`.
-    fn critic_input(obs: Tensor<3>, joint: Tensor<3>) -> Tensor<3> {
-        Tensor::cat(vec![global_state(&obs, 1), joint], 2)
+    /// Critic input `[N, B, S_dim + N 5]`: the global state `[B, S_dim]` and each critic's
+    /// joint one-hot action `[N, B, N 5]`.
+    fn critic_input(&self, state: &Tensor<2>, joint: Tensor<3>) -> Tensor<3> {
+        Tensor::cat(vec![global_state(state, 1, self.n), joint], 2)
     }
 
     /// The same joint action `[B, N, 5]` for every critic: `[N, B, N 5]`.
@@ -144,6 +150,10 @@ impl Learner for Maddpg {
 
     /// Exploration samples the actor's softmax (the Gumbel-max trick's forward value); greedy
     /// takes its argmax.
+    fn needs_layouts(&self) -> bool {
+        self.view.needs_layouts()
+    }
+
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         let logits = self.actor.valid().forward(obs.swap_dims(0, 1)); // [N, E, 5]
         let a = if explore {
@@ -162,14 +172,15 @@ impl Learner for Maddpg {
         let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
         let u = self.rng.uniform(next_logits.dims(), &next_logits.device());
         let next_joint = gumbel_softmax_st(next_logits, u, t).swap_dims(0, 1); // [B, N, 5]
-        let next_x = Self::critic_input(batch.next_obs.clone(), Self::shared(next_joint));
+        let next_x = self.critic_input(&self.view.of(&batch.next_obs, batch.layout.as_ref()), Self::shared(next_joint));
         let next_q = self.target_critic.forward(next_x); // [N, B, 1]
         let reward = self.stabilizers.reward(batch.reward.clone()).swap_dims(0, 1).unsqueeze_dim::<3>(2);
         let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
         let y = reward + next_q * not_term * self.cfg.gamma;
         // Critics on the stored joint action.
         let joint = one_hot(batch.actions.clone().unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
-        let q = self.critic.forward(Self::critic_input(batch.obs.clone(), Self::shared(joint.clone())).autodiff());
+        let state = self.view.of(&batch.obs, batch.layout.as_ref());
+        let q = self.critic.forward(self.critic_input(&state, Self::shared(joint.clone())).autodiff());
         let critic_loss = (q - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone(), clip);
@@ -180,7 +191,7 @@ impl Learner for Maddpg {
         let mask = self.own_slot.clone().autodiff();
         let stored = joint.autodiff().reshape([1, b, n, NUM_ACTIONS]);
         let mixed = stored * (mask.clone().neg() + 1.0) + own * mask; // [N(critic), B, N(slot), 5]
-        let x = Self::critic_input(batch.obs.clone().autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
+        let x = self.critic_input(&state.autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
         let q_pi = self.critic.forward(x); // [N, B, 1]
         let entropy = policy_entropy(logits.clone().without_autodiff());
         let reg = logits.powi_scalar(2).mean_dim(2).mean_dim(1).sum() * self.cfg.logit_reg;

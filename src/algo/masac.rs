@@ -21,6 +21,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend, descend_clipped, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample,
     save_part, soft_update_toward, state_and_others, to_groups,
@@ -84,6 +85,8 @@ pub struct Temperature {
 pub struct Masac {
     cfg: MasacConfig,
     n: usize,
+    /// The critics' global state.
+    view: StateView,
     /// `[N (N - 1)]` the other UAVs of each UAV: `j` for each `i`, `j != i`.
     others: Tensor<1, Int>,
     actor: StackedMlp,
@@ -99,16 +102,19 @@ pub struct Masac {
 }
 
 impl Masac {
-    /// Fresh networks for `n` UAVs with `obs_dim` observation values each, on `device`
-    /// (autodiff is enabled on it for the online networks), sampling from `seed`'s stream.
-    pub fn new(cfg: MasacConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
+    /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, their
+    /// critics seeing `view`'s global state, on `device` (autodiff is enabled on it for the
+    /// online networks), sampling from `seed`'s stream.
+    pub fn new(cfg: MasacConfig, view: StateView, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
-        let critic_in = n * obs_dim + (n - 1) * NUM_ACTIONS;
+        let (n, obs_dim) = (view.n, view.d);
+        let critic_in = view.dim() + (n - 1) * NUM_ACTIONS;
         let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let critic = StackedMlp::new(2 * n, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
         Self {
             n,
+            view,
             others: others_index(n, device),
             target_actor: actor.valid(),
             target_critic: critic.valid(),
@@ -135,6 +141,7 @@ impl Masac {
         Self {
             cfg: first.cfg.clone(),
             n: first.n,
+            view: first.view,
             others: first.others.clone(),
             actor: cat(|p| &p.actor),
             critic: cat(|p| &p.critic),
@@ -157,6 +164,7 @@ impl Masac {
         Self {
             cfg: self.cfg.clone(),
             n,
+            view: self.view,
             others: self.others.clone(),
             actor: self.actor.narrow(s * n, n),
             critic: self.critic.narrow(2 * s * n, 2 * n),
@@ -217,14 +225,16 @@ impl Masac {
         let next_logp = log_softmax(next_logits, 2);
         let u = self.rng.uniform([g, b, 1], &next_p.device());
         let next_a = from_groups(sample(next_p.clone(), u), s).squeeze_dim::<2>(2); // [S B, N]
-        let next_x = state_and_others(&batch.next_obs, next_a, &self.others, s);
+        let next_state = self.view.of(&batch.next_obs, batch.layout.as_ref());
+        let next_x = state_and_others(&next_state, next_a, &self.others, s);
         let next_min = self.min_twin(self.target_critic.forward(self.twins(next_x)));
         let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [S N, B, 1]
         let reward = to_groups(self.stabilizers.reward(batch.reward.clone()).unsqueeze_dim::<3>(2), s);
         let not_term = rows_to_groups(batch.terminated.clone().neg() + 1.0, s, n);
         let y = reward + next_v * not_term * self.cfg.gamma;
         // Critics (eq. 14): twins stacked in the groups, one backward.
-        let x = state_and_others(&batch.obs, batch.actions.clone(), &self.others, s);
+        let state = self.view.of(&batch.obs, batch.layout.as_ref());
+        let x = state_and_others(&state, batch.actions.clone(), &self.others, s);
         let own = to_groups(batch.actions.clone().unsqueeze_dim::<3>(2), s); // [S N, B, 1]
         let q_all = self.critic.forward(self.twins(x).autodiff()); // [S 2N, B, 5]
         // The actors use these values (before this step's critic update) as constants: no
@@ -311,6 +321,10 @@ impl Learner for Masac {
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         Masac::act(self, obs, explore)
+    }
+
+    fn needs_layouts(&self) -> bool {
+        self.view.needs_layouts()
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {

@@ -2,6 +2,7 @@
 //! interface that the training loop, checkpoints and evaluation use.
 
 pub mod coma;
+pub mod critic_state;
 pub mod maddpg;
 pub mod masac;
 pub mod nets;
@@ -91,6 +92,12 @@ pub trait Learner {
     /// (evaluation).
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int>;
 
+    /// Whether its batches must carry the episodes' layout rows ([`crate::replay::Batch::layout`]:
+    /// critics that see the entity state, [`critic_state::CriticState::Entities`]).
+    fn needs_layouts(&self) -> bool {
+        false
+    }
+
     /// Whether the learner trains on its own fresh rollouts ([`Learner::update_on_policy`])
     /// instead of replay samples ([`Learner::update`]).
     fn on_policy(&self) -> bool {
@@ -146,6 +153,7 @@ fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Re
     check_seeds(cfg, seeds)?;
     let p = EnvParams::from_config(cfg);
     let (n, d) = (p.n_uavs, p.obs_dim());
+    let view = critic_state::StateView::new(cfg.train.critic_state, &p);
     let seed = |s: u64| {
         init(s);
         s
@@ -153,14 +161,14 @@ fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Re
     Ok(match (cfg.algorithm, seeds) {
         (Algorithm::Masac, _) => {
             let mut parts: Vec<masac::Masac> =
-                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), n, d, seed(s), device)).collect();
+                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), view, seed(s), device)).collect();
             match parts.len() {
                 1 => Box::new(parts.remove(0)),
                 _ => Box::new(masac::Masac::stack(parts)),
             }
         }
-        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), n, d, seed(s), device)),
-        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), n, d, seed(s), device)),
+        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, seed(s), device)),
+        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, seed(s), device)),
         (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, seed(s), device)),
         _ => unreachable!("checked by check_seeds"),
     })

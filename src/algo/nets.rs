@@ -147,26 +147,26 @@ pub fn others_index(n: usize, device: &Device) -> Tensor<1, Int> {
     Tensor::from_data(TensorData::new(others.clone(), [others.len()]), device)
 }
 
-/// The global state of each seed's rows (all observations `obs` `[S B, N, D]`) for each of its
-/// UAVs: `[S N, B, N D]`.
-pub fn global_state(obs: &Tensor<3>, seeds: usize) -> Tensor<3> {
-    let [sb, n, d] = obs.dims();
+/// The global state `state` `[S B, S_dim]` of each seed's rows (see
+/// [`super::critic_state::StateView::of`]) for each of its `n` UAVs: `[S N, B, S_dim]`.
+pub fn global_state(state: &Tensor<2>, seeds: usize, n: usize) -> Tensor<3> {
+    let [sb, dim] = state.dims();
     let b = sb / seeds;
-    obs.clone().reshape([seeds, 1, b, n * d]).expand([seeds, n, b, n * d]).reshape([seeds * n, b, n * d])
+    state.clone().reshape([seeds, 1, b, dim]).expand([seeds, n, b, dim]).reshape([seeds * n, b, dim])
 }
 
-/// Per-UAV input of a centralized critic `[S N, B, N D + (N - 1) 5]`: the global state (all
-/// observations `obs` `[S B, N, D]`) and the other UAVs' one-hot actions (`actions` `[S B, N]`,
-/// `others` from [`others_index`]), per seed.
-pub fn state_and_others(obs: &Tensor<3>, actions: Tensor<2>, others: &Tensor<1, Int>, seeds: usize) -> Tensor<3> {
-    let [sb, n, _] = obs.dims();
-    let state = global_state(obs, seeds);
+/// Per-UAV input of a centralized critic `[S N, B, S_dim + (N - 1) 5]`: the global state
+/// `state` `[S B, S_dim]` and the other UAVs' one-hot actions (`actions` `[S B, N]`, `others`
+/// from [`others_index`]), per seed.
+pub fn state_and_others(state: &Tensor<2>, actions: Tensor<2>, others: &Tensor<1, Int>, seeds: usize) -> Tensor<3> {
+    let [sb, n] = actions.dims();
+    let global = global_state(state, seeds, n);
     if n == 1 {
-        return state; // no other UAVs
+        return global; // no other UAVs
     }
     let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [S B, N, 5]
     let others = onehot.select(1, others.clone()).reshape([sb, n, (n - 1) * NUM_ACTIONS]);
-    Tensor::cat(vec![state, to_groups(others, seeds)], 2)
+    Tensor::cat(vec![global, to_groups(others, seeds)], 2)
 }
 
 /// Draws one action per row from probabilities `[G, B, 5]` on the device: `[G, B, 1]` indices

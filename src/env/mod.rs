@@ -273,6 +273,17 @@ impl BatchedEnv {
         self.layout_failures
     }
 
+    /// The layout rows of the current episodes `[E, L]` (metres, see [`Layout::to_row`]).
+    pub fn layouts(&self) -> Tensor<2> {
+        match &self.inner {
+            Inner::Fused { state, .. } => Tensor::from_data(
+                TensorData::new(state.layouts.clone(), [self.n_envs, self.params.layout_len()]),
+                &self.device,
+            ),
+            Inner::Tensor { state, .. } => state.layouts.clone(),
+        }
+    }
+
     /// Observations of the current state `[E, N, D]`.
     pub fn observe(&self) -> Tensor<3> {
         let p = &self.params;

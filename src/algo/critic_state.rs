@@ -1,0 +1,105 @@
+//! What a centralized critic sees as the global state (`train.critic_state`):
+//!
+//! - `observations`: every UAV's observation concatenated, `N D` values (the paper's CTDE
+//!   critics). `D` itself grows with N, so this grows with N^2 (810 values at N = 10);
+//! - `entities`: each entity of the scene once, `6N + 3M + 3K + 3` values (33 on the paper
+//!   scenario, 105 at N = 10): every UAV's position / L, velocity / v_max, working and crashed
+//!   flags; every task's position / L; every task's open flag; every obstacle's position / L and
+//!   (radius + buffer) / L; the base station's position / L; the step / T. It is built from the
+//!   observations (each UAV's own part, the task flags, the step) and the episode's layout row
+//!   (the static scene: tasks, obstacles, base station), so it holds what the environment's
+//!   state holds, sensed or not.
+
+use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
+
+use crate::env::EnvParams;
+
+/// Which global state the centralized critics see.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CriticState {
+    /// Every UAV's observation concatenated (`N D` values).
+    #[default]
+    Observations,
+    /// Each entity of the scene once (`6N + 3M + 3K + 3` values).
+    Entities,
+}
+
+/// How the global state is built for one scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateView {
+    /// The kind of state.
+    pub kind: CriticState,
+    /// UAVs N.
+    pub n: usize,
+    /// Observation values per UAV D.
+    pub d: usize,
+    m: usize,
+    k: usize,
+    inv_arena: f32,
+    buffer: f32,
+}
+
+impl StateView {
+    /// The view of `kind` on the scenario of `p`.
+    pub fn new(kind: CriticState, p: &EnvParams) -> Self {
+        Self {
+            kind,
+            n: p.n_uavs,
+            d: p.obs_dim(),
+            m: p.n_tasks,
+            k: p.n_obstacles,
+            inv_arena: 1.0 / p.arena,
+            buffer: p.buffer,
+        }
+    }
+
+    /// The concatenated observations of `n` UAVs with `d` values each (needs no scenario).
+    pub fn observations(n: usize, d: usize) -> Self {
+        Self { kind: CriticState::Observations, n, d, m: 0, k: 0, inv_arena: 1.0, buffer: 0.0 }
+    }
+
+    /// Values of the state.
+    pub fn dim(&self) -> usize {
+        match self.kind {
+            CriticState::Observations => self.n * self.d,
+            CriticState::Entities => 6 * self.n + 3 * self.m + 3 * self.k + 3,
+        }
+    }
+
+    /// Whether building the state needs the episodes' layout rows.
+    pub fn needs_layouts(&self) -> bool {
+        self.kind == CriticState::Entities
+    }
+
+    /// The state `[B, dim]` of each row of observations `obs` `[B, N, D]`, in episodes whose
+    /// layout rows (metres, see [`crate::env::Layout::to_row`]) are `layout` `[B, 2N + 2M + 3K +
+    /// 2]` (needed for `entities`).
+    ///
+    /// # Panics
+    /// For `entities` without `layout` (a learner that needs them asks for them, see
+    /// [`StateView::needs_layouts`]).
+    pub fn of(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>) -> Tensor<2> {
+        let [b, n, d] = obs.dims();
+        if self.kind == CriticState::Observations {
+            return obs.clone().reshape([b, n * d]);
+        }
+        let layout = layout.expect("the entity state needs the episodes' layout rows");
+        let (m, k, s) = (self.m, self.k, self.inv_arena);
+        let first = obs.clone().narrow(1, 0, 1).reshape([b, d]);
+        let mut parts = vec![
+            obs.clone().narrow(2, 0, 6).reshape([b, 6 * n]),
+            layout.clone().narrow(1, 2 * n, 2 * m) * s,
+            first.clone().narrow(1, 6, 3 * m).reshape([b, m, 3]).narrow(2, 2, 1).reshape([b, m]),
+        ];
+        if k > 0 {
+            let obstacles = layout.clone().narrow(1, 2 * n + 2 * m, 3 * k).reshape([b, k, 3]) * s;
+            let keep_out = obstacles.clone().narrow(2, 2, 1) + self.buffer * s;
+            parts.push(Tensor::cat(vec![obstacles.narrow(2, 0, 2), keep_out], 2).reshape([b, 3 * k]));
+        }
+        parts.push(layout.clone().narrow(1, 2 * n + 2 * m + 3 * k, 2) * s);
+        parts.push(first.narrow(1, d - 1, 1));
+        Tensor::cat(parts, 1)
+    }
+}
