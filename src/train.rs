@@ -10,10 +10,10 @@ use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::algo::{Learner, new_learner};
+use crate::algo::{Learner, UpdateStats, new_learner};
 use crate::checkpoint::write_checkpoint;
 use crate::config::Config;
-use crate::env::{BatchedEnv, Engine, NUM_ACTIONS, NUM_TERMS, info};
+use crate::env::{BatchedEnv, Engine, NUM_ACTIONS, NUM_TERMS, StepOutput, info};
 pub use crate::log::metrics::LogRow;
 use crate::oracle::Policy;
 use crate::replay::{self, Batch, ReplayBuffer};
@@ -117,6 +117,181 @@ struct SeedLog {
     active: bool,
 }
 
+impl SeedLog {
+    /// The bookkeeping of a seed that starts this part at `first` episodes, its first row due
+    /// at `next_row`, trained up to `target`.
+    fn new(first: u64, next_row: u64, target: u64) -> Self {
+        Self { first, now: vec![0.0; acc::LEN], last_row: vec![0.0; acc::LEN], next_row, active: first < target }
+    }
+
+    /// The log row of this seed (number `k` of the batch, `finished` episodes, `m` tasks per
+    /// episode) over the episodes since its last row.
+    fn row(&self, finished: u64, m: f64, losses: &Losses, k: usize, updates: u64, seconds: f64) -> LogRow {
+        let count = self.now[acc::EPISODES] - self.last_row[acc::EPISODES];
+        let mean = |i: usize| if count > 0.0 { (self.now[i] - self.last_row[i]) / count } else { f64::NAN };
+        LogRow {
+            episodes: finished,
+            row_episodes: count as u64,
+            mean_return: mean(acc::RETURN),
+            r_f: mean(acc::TERMS),
+            r_l: mean(acc::TERMS + 1),
+            r_c: mean(acc::TERMS + 2),
+            energy_j: mean(acc::ENERGY),
+            completion_rate: mean(acc::COMPLETED) / m,
+            crash_rate: mean(acc::CRASHED),
+            alpha: losses.alpha[k],
+            critic_loss: losses.critic[k],
+            actor_loss: losses.actor[k],
+            entropy: losses.entropy[k],
+            updates,
+            seconds,
+            epsilon: losses.epsilon[k],
+            q_mean: losses.q_mean[k],
+        }
+    }
+}
+
+/// The last update's statistics read back to the host, one value per seed (NaN where the
+/// algorithm has none).
+struct Losses {
+    critic: Vec<f64>,
+    actor: Vec<f64>,
+    alpha: Vec<f64>,
+    entropy: Vec<f64>,
+    epsilon: Vec<f64>,
+    q_mean: Vec<f64>,
+    has_actor: bool,
+}
+
+impl Losses {
+    /// Reads `stats` (of `seeds` seeds) back: one read-back per statistic.
+    fn read(stats: Option<&UpdateStats>, seeds: usize) -> Result<Self> {
+        let per_seed = |t: Option<&Tensor<1>>| -> Result<Vec<f64>> {
+            Ok(match t {
+                Some(t) => t.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect(),
+                None => vec![f64::NAN; seeds],
+            })
+        };
+        Ok(Self {
+            critic: per_seed(stats.map(|s| &s.critic_loss))?,
+            actor: per_seed(stats.and_then(|s| s.actor_loss.as_ref()))?,
+            alpha: per_seed(stats.and_then(|s| s.alpha.as_ref()))?,
+            entropy: per_seed(stats.and_then(|s| s.entropy.as_ref()))?,
+            epsilon: per_seed(stats.and_then(|s| s.epsilon.as_ref()))?,
+            q_mean: per_seed(stats.and_then(|s| s.q_mean.as_ref()))?,
+            has_actor: stats.is_some_and(|s| s.actor_loss.is_some()),
+        })
+    }
+
+    /// Stops a training whose losses turned non-finite for a seed still reported on.
+    fn ensure_finite(&self, logs: &[SeedLog], seeds: &[u64], updates: u64) -> Result<()> {
+        for (k, log) in logs.iter().enumerate() {
+            if log.active && !(self.critic[k].is_finite() && (self.actor[k].is_finite() || !self.has_actor)) {
+                let which = if seeds.len() > 1 { format!(" (seed {})", seeds[k]) } else { String::new() };
+                bail!(
+                    "training diverged{which} after {updates} updates: critic loss {}, actor loss {}; the last good checkpoint is kept",
+                    self.critic[k],
+                    self.actor[k]
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Episode statistics summed on the device between two read-backs: per environment the
+/// running team reward terms of its current episode, per seed the sums over the episodes that
+/// ended (see [`acc`]).
+struct EpisodeStats {
+    seeds: usize,
+    envs: usize,
+    /// `[S E, 3]` R_F, R_L, R_c so far in each environment's episode.
+    ep_terms: Tensor<2>,
+    /// `[S, ACC]` sums since the last read-back.
+    totals: Tensor<2>,
+}
+
+impl EpisodeStats {
+    /// Zero sums for `seeds` seeds of `envs` environments each.
+    fn new(seeds: usize, envs: usize, device: &Device) -> Self {
+        Self {
+            seeds,
+            envs,
+            ep_terms: Tensor::zeros([seeds * envs, 3], device),
+            totals: Tensor::zeros([seeds, acc::LEN], device),
+        }
+    }
+
+    /// Adds one lockstep step: its reward terms, and the episodes that ended in it.
+    fn add(&mut self, out: &StepOutput) {
+        let (ns, e) = (self.seeds, self.envs);
+        let se = ns * e;
+        let done = out.done.clone().reshape([se, 1]);
+        self.ep_terms = self.ep_terms.clone() + out.terms.clone().sum_dim(1).reshape([se, NUM_TERMS]).narrow(1, 0, 3);
+        let ep = out.episode.clone();
+        let col = |k: usize| ep.clone().narrow(1, k, 1);
+        let row = Tensor::cat(
+            vec![
+                done.clone(),
+                col(info::RETURN),
+                col(info::COMPLETED),
+                col(info::CRASHES).greater_elem(0.0).float(),
+                col(info::ENERGY),
+                self.ep_terms.clone(),
+            ],
+            1,
+        ) * done.clone();
+        self.totals = self.totals.clone() + row.reshape([ns, e, acc::LEN]).sum_dim(1).reshape([ns, acc::LEN]);
+        self.ep_terms = self.ep_terms.clone() * (done.neg() + 1.0);
+    }
+
+    /// The sums since the last read-back, `[S, ACC]` flat (one read-back), and zero sums.
+    fn read_back(&mut self) -> Result<Vec<f32>> {
+        let device = self.totals.device();
+        let totals = std::mem::replace(&mut self.totals, Tensor::zeros([self.seeds, acc::LEN], &device));
+        Ok(totals.try_into_vec_as::<f32>()?)
+    }
+}
+
+/// Refuses a training whose environments and replay buffer would not fit in memory.
+fn ensure_memory(
+    cfg: &Config,
+    p: &crate::env::EnvParams,
+    seeds: usize,
+    engine: Engine,
+    on_policy: bool,
+    layouts: Option<usize>,
+) -> Result<()> {
+    let t = &cfg.train;
+    let replay_bytes =
+        if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, seeds, p.n_uavs, p.obs_dim(), layouts) };
+    crate::memory::ensure_fits(
+        &[
+            ("the environments", BatchedEnv::bytes_needed(p, t.envs.saturating_mul(seeds), engine), "train.envs"),
+            ("the replay buffer", replay_bytes, "train.buffer_capacity"),
+        ],
+        crate::memory::available_bytes(),
+    )
+}
+
+/// The training's progress bar over `len` episodes (hidden unless `shown`), at `position`.
+fn progress_bar(shown: bool, len: u64, position: u64) -> ProgressBar {
+    let bar = if shown { ProgressBar::new(len) } else { ProgressBar::hidden() };
+    bar.set_position(position);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
+        )
+        .expect("valid template"),
+    );
+    bar
+}
+
+/// The first multiple of `every` after `first`.
+fn first_multiple_after(first: u64, every: usize) -> u64 {
+    (first / every as u64 + 1) * every as u64
+}
+
 /// Trains `cfg.algorithm` on `cfg` for each of `seeds` (one batch, see [`crate::rng`]) until
 /// each seed has finished `episodes` episodes, counting those of `resume`; reports rows,
 /// periodic checkpoints (every `train.checkpoint_every_episodes` episodes of the furthest
@@ -153,15 +328,7 @@ pub fn train(
     let on_policy = learner.on_policy();
     let p = crate::env::EnvParams::from_config(cfg);
     let layouts = learner.needs_layouts().then(|| p.layout_len());
-    let replay_bytes =
-        if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, ns, p.n_uavs, p.obs_dim(), layouts) };
-    crate::memory::ensure_fits(
-        &[
-            ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(ns), engine), "train.envs"),
-            ("the replay buffer", replay_bytes, "train.buffer_capacity"),
-        ],
-        crate::memory::available_bytes(),
-    )?;
+    ensure_memory(cfg, &p, ns, engine, on_policy, layouts)?;
     let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds, device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
     let se = ns * e;
@@ -183,34 +350,18 @@ pub fn train(
             None => buffer,
         }
     });
-    let bar = if progress { ProgressBar::new(target * ns as u64) } else { ProgressBar::hidden() };
-    bar.set_position(firsts.iter().map(|&f| f.min(target)).sum());
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
-        )
-        .expect("valid template"),
-    );
+    let bar = progress_bar(progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
     let start = Instant::now();
     let mut obs = env.observe();
-    // Per-env running sums of the team reward terms in the current episode [S E, 3].
-    let mut ep_terms = Tensor::<2>::zeros([se, 3], device);
-    // Per-seed episode sums on the device since the last read-back, added into f64 host sums
-    // there.
-    let mut totals = Tensor::<2>::zeros([ns, acc::LEN], device);
-    let after = |first: u64, every: usize| (first / every as u64 + 1) * every as u64;
+    let mut episodes_stats = EpisodeStats::new(ns, e, device);
     let mut logs: Vec<SeedLog> = firsts
         .iter()
-        .map(|&first| SeedLog {
-            first,
-            now: vec![0.0; acc::LEN],
-            last_row: vec![0.0; acc::LEN],
-            next_row: after(first, t.log_every_episodes),
-            active: first < target,
-        })
+        .map(|&first| SeedLog::new(first, first_multiple_after(first, t.log_every_episodes), target))
         .collect();
-    let mut next_checkpoint =
-        after(firsts.iter().copied().filter(|&f| f < target).max().unwrap_or(0), t.checkpoint_every_episodes);
+    let mut next_checkpoint = first_multiple_after(
+        firsts.iter().copied().filter(|&f| f < target).max().unwrap_or(0),
+        t.checkpoint_every_episodes,
+    );
     let mut stats = None;
     let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
     loop {
@@ -244,31 +395,13 @@ pub fn train(
                 }
             }
         }
-        // Episode statistics, on the device.
-        let done = out.done.clone().reshape([se, 1]);
-        ep_terms = ep_terms + out.terms.clone().sum_dim(1).reshape([se, NUM_TERMS]).narrow(1, 0, 3);
-        let ep = out.episode.clone();
-        let col = |k: usize| ep.clone().narrow(1, k, 1);
-        let row = Tensor::cat(
-            vec![
-                done.clone(),
-                col(info::RETURN),
-                col(info::COMPLETED),
-                col(info::CRASHES).greater_elem(0.0).float(),
-                col(info::ENERGY),
-                ep_terms.clone(),
-            ],
-            1,
-        ) * done.clone();
-        totals = totals + row.reshape([ns, e, acc::LEN]).sum_dim(1).reshape([ns, acc::LEN]);
-        ep_terms = ep_terms * (done.neg() + 1.0);
+        episodes_stats.add(&out);
         obs = out.obs;
         steps += 1;
         if steps % SYNC_STEPS != 0 {
             continue;
         }
-        let delta = totals.try_into_vec_as::<f32>()?;
-        totals = Tensor::<2>::zeros([ns, acc::LEN], device);
+        let delta = episodes_stats.read_back()?;
         for (log, delta) in logs.iter_mut().zip(delta.chunks(acc::LEN)) {
             log.now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(*d));
         }
@@ -288,58 +421,14 @@ pub fn train(
         }
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
         // the run before anything is logged or saved, so the last checkpoint stays good.
-        let per_seed = |t: Option<&Tensor<1>>| -> Result<Vec<f64>> {
-            Ok(match t {
-                Some(t) => t.clone().try_into_vec_as::<f32>()?.into_iter().map(f64::from).collect(),
-                None => vec![f64::NAN; ns],
-            })
-        };
-        let last = stats.as_ref();
-        let critic_loss = per_seed(last.map(|s| &s.critic_loss))?;
-        let actor_loss = per_seed(last.and_then(|s| s.actor_loss.as_ref()))?;
-        let alpha = per_seed(last.and_then(|s| s.alpha.as_ref()))?;
-        let entropy = per_seed(last.and_then(|s| s.entropy.as_ref()))?;
-        let epsilon = per_seed(last.and_then(|s| s.epsilon.as_ref()))?;
-        let q_mean = per_seed(last.and_then(|s| s.q_mean.as_ref()))?;
-        let has_actor = stats.as_ref().is_some_and(|s| s.actor_loss.is_some());
-        for k in 0..ns {
-            if stats.is_some()
-                && logs[k].active
-                && !(critic_loss[k].is_finite() && (actor_loss[k].is_finite() || !has_actor))
-            {
-                let which = if ns > 1 { format!(" (seed {})", seeds[k]) } else { String::new() };
-                bail!(
-                    "training diverged{which} after {updates} updates: critic loss {}, actor loss {}; the last good checkpoint is kept",
-                    critic_loss[k],
-                    actor_loss[k]
-                );
-            }
+        let losses = Losses::read(stats.as_ref(), ns)?;
+        if stats.is_some() {
+            losses.ensure_finite(&logs, seeds, updates)?;
         }
         let seconds = base.seconds + start.elapsed().as_secs_f64();
         let counts = |k: usize| Counts { episodes: finished[k], updates, transitions, seconds };
         for k in (0..ns).filter(|&k| rows_due[k]) {
-            let log = &mut logs[k];
-            let count = log.now[acc::EPISODES] - log.last_row[acc::EPISODES];
-            let mean = |i: usize| if count > 0.0 { (log.now[i] - log.last_row[i]) / count } else { f64::NAN };
-            let row = LogRow {
-                episodes: finished[k],
-                row_episodes: count as u64,
-                mean_return: mean(acc::RETURN),
-                r_f: mean(acc::TERMS),
-                r_l: mean(acc::TERMS + 1),
-                r_c: mean(acc::TERMS + 2),
-                energy_j: mean(acc::ENERGY),
-                completion_rate: mean(acc::COMPLETED) / m,
-                crash_rate: mean(acc::CRASHED),
-                alpha: alpha[k],
-                critic_loss: critic_loss[k],
-                actor_loss: actor_loss[k],
-                entropy: entropy[k],
-                updates,
-                seconds,
-                epsilon: epsilon[k],
-                q_mean: q_mean[k],
-            };
+            let row = logs[k].row(finished[k], m, &losses, k, updates, seconds);
             if ns == 1 {
                 bar.set_message(format!(
                     "return {:.1} completion {:.3}{}",
@@ -349,6 +438,7 @@ pub fn train(
                 ));
             }
             sink.row(k, &row, learner.as_ref())?;
+            let log = &mut logs[k];
             log.last_row.clone_from(&log.now);
             log.next_row = after_now(log.next_row, t.log_every_episodes, finished[k]);
         }

@@ -1,5 +1,6 @@
 //! The entity state of the centralized critics, by hand: each UAV, task, obstacle, the base
-//! station and the step once, from the observations and the layout rows, on both engines.
+//! station and the step once, from the observations and the layout rows, on both engines, and
+//! each UAV's own observation beside it.
 
 mod common;
 
@@ -14,7 +15,8 @@ fn entity_state_equals_the_scene_by_hand() {
     let cfg = hand_config(2, 2);
     let p = EnvParams::from_config(&cfg);
     let view = StateView::new(CriticState::Entities, &p);
-    assert_eq!(view.dim(), 6 * 2 + 3 * 2 + 3 + 3);
+    // The shared part, and each UAV's own observation beside it.
+    assert_eq!(view.dim(), 6 * 2 + 3 * 2 + 3 + 3 + p.obs_dim());
     assert_eq!(StateView::new(CriticState::Observations, &p).dim(), 2 * p.obs_dim());
     #[rustfmt::skip]
     let start = [
@@ -27,6 +29,15 @@ fn entity_state_equals_the_scene_by_hand() {
         let state = view.of(&env.observe(), Some(&env.layouts())).try_into_vec_as::<f32>().unwrap();
         let diff = state.iter().zip(&start).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
         assert!(diff < 1e-6, "{engine:?}: {state:?}");
+        let per_uav = view.per_uav(&env.observe(), Some(&env.layouts()), 1);
+        assert_eq!(per_uav.dims(), [2, 1, view.dim()]);
+        let per_uav = per_uav.try_into_vec_as::<f32>().unwrap();
+        let obs = env.observe().try_into_vec_as::<f32>().unwrap();
+        for i in 0..2 {
+            let row = &per_uav[i * view.dim()..(i + 1) * view.dim()];
+            assert_eq!(&row[..24], &state[..], "UAV {i}: the shared part");
+            assert_eq!(&row[24..], &obs[i * p.obs_dim()..(i + 1) * p.obs_dim()], "UAV {i}: its own observation");
+        }
         // After a step forward: positions, velocities and the step from the new state.
         let layout = env.layouts();
         let out = env.step(actions(&cpu(), 1, 2, &[0, 0]));

@@ -199,7 +199,7 @@ impl Coma {
     /// `[B, N, D]` in episodes of layout rows `layout`, the others' actions, the UAV id.
     fn critic_input(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>, actions: Tensor<2>) -> Tensor<3> {
         let [b, n, _] = obs.dims();
-        let x = state_and_others(&self.view.of(obs, layout), actions, &self.others, 1);
+        let x = state_and_others(self.view.per_uav(obs, layout, 1), actions, &self.others, 1);
         Tensor::cat(vec![x, self.ids.clone().expand([n, b, n])], 2)
     }
 

@@ -8,11 +8,15 @@
 //!   (radius + buffer) / L; the base station's position / L; the step / T. It is built from the
 //!   observations (each UAV's own part, the task flags, the step) and the episode's layout row
 //!   (the static scene: tasks, obstacles, base station), so it holds what the environment's
-//!   state holds, sensed or not.
+//!   state holds, sensed or not. Each UAV's critic also gets that UAV's own observation (MAPPO's
+//!   agent-specific global state), `D` values that grow with N, not N^2: the offsets to the
+//!   tasks and the others that the absolute positions would make it learn first (measured: a
+//!   short training without them stayed at 0.14 completion where the observations gave 0.26).
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
+use super::nets::{global_state, to_groups};
 use crate::env::EnvParams;
 
 /// Which global state the centralized critics see.
@@ -60,11 +64,21 @@ impl StateView {
         Self { kind: CriticState::Observations, n, d, m: 0, k: 0, inv_arena: 1.0, buffer: 0.0 }
     }
 
-    /// Values of the state.
+    /// Values of the state each UAV's critic sees.
     pub fn dim(&self) -> usize {
         match self.kind {
             CriticState::Observations => self.n * self.d,
-            CriticState::Entities => 6 * self.n + 3 * self.m + 3 * self.k + 3,
+            CriticState::Entities => 6 * self.n + 3 * self.m + 3 * self.k + 3 + self.d,
+        }
+    }
+
+    /// The state each UAV's critic sees, per seed of the rows (`obs` `[S B, N, D]`, `layout`
+    /// `[S B, L]` as in [`StateView::of`]): `[S N, B, dim]`, seed-major.
+    pub fn per_uav(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>, seeds: usize) -> Tensor<3> {
+        let shared = global_state(&self.of(obs, layout), seeds, self.n);
+        match self.kind {
+            CriticState::Observations => shared,
+            CriticState::Entities => Tensor::cat(vec![shared, to_groups(obs.clone(), seeds)], 2),
         }
     }
 
@@ -73,7 +87,8 @@ impl StateView {
         self.kind == CriticState::Entities
     }
 
-    /// The state `[B, dim]` of each row of observations `obs` `[B, N, D]`, in episodes whose
+    /// The state shared by the critics (without the own observation of `entities`), `[B,
+    /// S_shared]`, of each row of observations `obs` `[B, N, D]`, in episodes whose
     /// layout rows (metres, see [`crate::env::Layout::to_row`]) are `layout` `[B, 2N + 2M + 3K +
     /// 2]` (needed for `entities`).
     ///

@@ -21,8 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend_clipped, global_state, gumbel_softmax_st, load_part, one_hot, policy_entropy, sample,
-    save_part, soft_update_toward,
+    StackedMlp, descend_clipped, gumbel_softmax_st, load_part, one_hot, policy_entropy, sample, save_part,
+    soft_update_toward,
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
@@ -130,10 +130,10 @@ impl Maddpg {
         Ok(m)
     }
 
-    /// Critic input `[N, B, S_dim + N 5]`: the global state `[B, S_dim]` and each critic's
-    /// joint one-hot action `[N, B, N 5]`.
-    fn critic_input(&self, state: &Tensor<2>, joint: Tensor<3>) -> Tensor<3> {
-        Tensor::cat(vec![global_state(state, 1, self.n), joint], 2)
+    /// Critic input `[N, B, S_dim + N 5]`: each UAV's global state `[N, B, S_dim]` and each
+    /// critic's joint one-hot action `[N, B, N 5]`.
+    fn critic_input(state: Tensor<3>, joint: Tensor<3>) -> Tensor<3> {
+        Tensor::cat(vec![state, joint], 2)
     }
 
     /// The same joint action `[B, N, 5]` for every critic: `[N, B, N 5]`.
@@ -172,15 +172,16 @@ impl Learner for Maddpg {
         let next_logits = self.target_actor.forward(batch.next_obs.clone().swap_dims(0, 1)); // [N, B, 5]
         let u = self.rng.uniform(next_logits.dims(), &next_logits.device());
         let next_joint = gumbel_softmax_st(next_logits, u, t).swap_dims(0, 1); // [B, N, 5]
-        let next_x = self.critic_input(&self.view.of(&batch.next_obs, batch.layout.as_ref()), Self::shared(next_joint));
+        let next_x =
+            Self::critic_input(self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), 1), Self::shared(next_joint));
         let next_q = self.target_critic.forward(next_x); // [N, B, 1]
         let reward = self.stabilizers.reward(batch.reward.clone()).swap_dims(0, 1).unsqueeze_dim::<3>(2);
         let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, b, 1]);
         let y = reward + next_q * not_term * self.cfg.gamma;
         // Critics on the stored joint action.
         let joint = one_hot(batch.actions.clone().unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
-        let state = self.view.of(&batch.obs, batch.layout.as_ref());
-        let q = self.critic.forward(self.critic_input(&state, Self::shared(joint.clone())).autodiff());
+        let state = self.view.per_uav(&batch.obs, batch.layout.as_ref(), 1);
+        let q = self.critic.forward(Self::critic_input(state.clone(), Self::shared(joint.clone())).autodiff());
         let critic_loss = (q - y.autodiff()).powi_scalar(2).mean_dim(1).sum();
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss.clone(), clip);
@@ -191,7 +192,7 @@ impl Learner for Maddpg {
         let mask = self.own_slot.clone().autodiff();
         let stored = joint.autodiff().reshape([1, b, n, NUM_ACTIONS]);
         let mixed = stored * (mask.clone().neg() + 1.0) + own * mask; // [N(critic), B, N(slot), 5]
-        let x = self.critic_input(&state.autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
+        let x = Self::critic_input(state.autodiff(), mixed.reshape([n, b, n * NUM_ACTIONS]));
         let q_pi = self.critic.forward(x); // [N, B, 1]
         let entropy = policy_entropy(logits.clone().without_autodiff());
         let reg = logits.powi_scalar(2).mean_dim(2).mean_dim(1).sum() * self.cfg.logit_reg;

@@ -225,16 +225,16 @@ impl Masac {
         let next_logp = log_softmax(next_logits, 2);
         let u = self.rng.uniform([g, b, 1], &next_p.device());
         let next_a = from_groups(sample(next_p.clone(), u), s).squeeze_dim::<2>(2); // [S B, N]
-        let next_state = self.view.of(&batch.next_obs, batch.layout.as_ref());
-        let next_x = state_and_others(&next_state, next_a, &self.others, s);
+        let next_state = self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), s);
+        let next_x = state_and_others(next_state, next_a, &self.others, s);
         let next_min = self.min_twin(self.target_critic.forward(self.twins(next_x)));
         let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [S N, B, 1]
         let reward = to_groups(self.stabilizers.reward(batch.reward.clone()).unsqueeze_dim::<3>(2), s);
         let not_term = rows_to_groups(batch.terminated.clone().neg() + 1.0, s, n);
         let y = reward + next_v * not_term * self.cfg.gamma;
         // Critics (eq. 14): twins stacked in the groups, one backward.
-        let state = self.view.of(&batch.obs, batch.layout.as_ref());
-        let x = state_and_others(&state, batch.actions.clone(), &self.others, s);
+        let state = self.view.per_uav(&batch.obs, batch.layout.as_ref(), s);
+        let x = state_and_others(state, batch.actions.clone(), &self.others, s);
         let own = to_groups(batch.actions.clone().unsqueeze_dim::<3>(2), s); // [S N, B, 1]
         let q_all = self.critic.forward(self.twins(x).autodiff()); // [S 2N, B, 5]
         // The actors use these values (before this step's critic update) as constants: no

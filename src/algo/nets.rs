@@ -155,12 +155,12 @@ pub fn global_state(state: &Tensor<2>, seeds: usize, n: usize) -> Tensor<3> {
     state.clone().reshape([seeds, 1, b, dim]).expand([seeds, n, b, dim]).reshape([seeds * n, b, dim])
 }
 
-/// Per-UAV input of a centralized critic `[S N, B, S_dim + (N - 1) 5]`: the global state
-/// `state` `[S B, S_dim]` and the other UAVs' one-hot actions (`actions` `[S B, N]`, `others`
-/// from [`others_index`]), per seed.
-pub fn state_and_others(state: &Tensor<2>, actions: Tensor<2>, others: &Tensor<1, Int>, seeds: usize) -> Tensor<3> {
+/// Per-UAV input of a centralized critic `[S N, B, S_dim + (N - 1) 5]`: each UAV's global
+/// state `global` `[S N, B, S_dim]` (see [`super::critic_state::StateView::per_uav`]) and the
+/// other UAVs' one-hot actions (`actions` `[S B, N]`, `others` from [`others_index`]), per
+/// seed.
+pub fn state_and_others(global: Tensor<3>, actions: Tensor<2>, others: &Tensor<1, Int>, seeds: usize) -> Tensor<3> {
     let [sb, n] = actions.dims();
-    let global = global_state(state, seeds, n);
     if n == 1 {
         return global; // no other UAVs
     }
