@@ -92,8 +92,10 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
     // The base config is kept beside the runs; a rerun must use the same one.
     let base = o.out.join("config.toml");
     let text = o.cfg.to_toml();
+    // Compared as configs, so that keys added since (with their defaults) do not count.
+    let same = |old: &str| Config::from_toml_str(old, "the comparison's config").is_ok_and(|c| c == o.cfg);
     match std::fs::read_to_string(&base) {
-        Ok(old) if old != text => bail!(
+        Ok(old) if !same(&old) => bail!(
             "{} holds a comparison with another config ({}); use another --out or the same config",
             o.out.display(),
             base.display()

@@ -244,7 +244,11 @@ impl Manifest {
         let path = out.join("sweep.json");
         if let Ok(text) = std::fs::read_to_string(&path) {
             let old: Manifest = serde_json::from_str(&text).with_context(|| format!("corrupt {}", path.display()))?;
-            if &old != self {
+            // The base configs compare as configs, so that keys added since (with their
+            // defaults) do not count.
+            let parse = |t: &str| Config::from_toml_str(t, "the sweep's base config").ok();
+            let same_base = parse(&old.base_toml).is_some() && parse(&old.base_toml) == parse(&self.base_toml);
+            if !same_base || (Manifest { base_toml: self.base_toml.clone(), ..old }) != *self {
                 bail!("{} holds another sweep ({}); use another --out", out.display(), path.display());
             }
             return Ok(());

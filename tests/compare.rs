@@ -89,7 +89,12 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     let mean = |v: &serde_json::Value| v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).sum::<f64>() / 20.0;
     let flat = oracle["step_1"]["completion_rate"][0].as_f64().unwrap();
     assert!((flat - mean(&oracle["absolute_metrics"]["completion_rate"])).abs() < 1e-12, "the test mean at every step");
-    // A rerun trains nothing and writes the same table.
+    // A rerun trains nothing and writes the same table, also when the saved config predates a
+    // key (here `train.critic_state`, whose default it then has).
+    let saved = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    let older: String = saved.lines().filter(|l| !l.starts_with("critic_state")).map(|l| format!("{l}\n")).collect();
+    assert!(older.len() < saved.len());
+    std::fs::write(out.join("config.toml"), older).unwrap();
     let again = uav_marl(&args);
     assert!(again.status.success());
     let log = String::from_utf8_lossy(&again.stderr);
