@@ -673,6 +673,13 @@ fn inspect(args: InspectArgs) -> Result<()> {
 }
 
 fn main() -> ExitCode {
+    // End quietly when the reader of stdout goes away (`uav-marl inspect F | head`), as other
+    // command-line tools do, instead of panicking on the broken pipe.
+    #[cfg(unix)]
+    // SAFETY: sets the default action of one signal, before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval(args),
