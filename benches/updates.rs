@@ -1,5 +1,5 @@
 //! Gradient updates per second of every algorithm (3 UAVs, 128 units, batches drawn from a
-//! device replay buffer: MA-SAC at 256 and 1024, the baselines at 1024; COMA's update on 1024
+//! device replay buffer: MA-SAC at 128 (the default), 256 and 1024, the baselines at 1024; COMA's update on 1024
 //! transitions), per CPU backend. `cargo bench --bench updates`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
@@ -35,7 +35,7 @@ fn bench_update(c: &mut Criterion) {
             obs = out.obs;
         }
         for algo in Algorithm::ALL {
-            let batches: &[usize] = if algo == Algorithm::Masac { &[256, 1024] } else { &[1024] };
+            let batches: &[usize] = if algo == Algorithm::Masac { &[128, 256, 1024] } else { &[1024] };
             for &batch in batches {
                 let mut cfg = cfg.clone();
                 cfg.algorithm = algo;

@@ -317,6 +317,11 @@ struct TrainArgs {
     /// Episodes per recording with --mcap-every.
     #[arg(long, default_value_t = 5)]
     mcap_episodes: usize,
+    /// At the end of training, print where its wall time went: acting, environment step,
+    /// replay push, updates (sampling included) and bookkeeping, with the time per lockstep
+    /// step and per update.
+    #[arg(long)]
+    profile: bool,
 }
 
 /// The seeds of `train --seeds`.
@@ -407,6 +412,7 @@ fn train(args: TrainArgs) -> Result<()> {
         mcap_every: args.mcap_every,
         mcap_episodes: args.mcap_episodes,
         progress: true,
+        profile: args.profile,
     };
     let Some(seeds) = seeds else {
         let run = uav_marl::run::run(&options, &device)?;

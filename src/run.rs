@@ -17,7 +17,7 @@ use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::train::{Counts, Greedy, Resume, Sink, train};
+use crate::train::{Counts, Greedy, Phases, Resume, Sink, train};
 
 /// What one run does (see `uav-marl train --help` for each option).
 #[derive(Debug, Clone)]
@@ -44,6 +44,8 @@ pub struct RunOptions {
     pub mcap_episodes: usize,
     /// Progress bars and a line per log row on stderr.
     pub progress: bool,
+    /// Print where the training's time went at its end ([`crate::train::Phases`]).
+    pub profile: bool,
 }
 
 impl RunOptions {
@@ -72,6 +74,7 @@ impl RunOptions {
             mcap_every: None,
             mcap_episodes: 1,
             progress,
+            profile: false,
         }
     }
 }
@@ -155,6 +158,12 @@ impl FolderSink<'_> {
 }
 
 impl Sink for FolderSink<'_> {
+    fn phases(&mut self, phases: &Phases) {
+        if self.runs[0].o.profile {
+            eprint!("where the training's time went:\n{}", phases.table());
+        }
+    }
+
     fn row(&mut self, s: usize, row: &LogRow, learner: &dyn Learner) -> Result<()> {
         let r = &mut self.runs[s];
         let (o, out) = (r.o, r.o.out.as_path());

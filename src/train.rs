@@ -74,6 +74,59 @@ pub trait Sink {
     /// Seed number `s` reached its episode target (it is not reported on again; the batch may
     /// go on training the others).
     fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()>;
+    /// Where this part of the training spent its wall time (at its end).
+    fn phases(&mut self, _phases: &Phases) {}
+}
+
+/// Where the wall time of a training went, per phase of its lockstep steps (`train
+/// --profile`). On the CPU backends every op runs when it is called, so each phase's time is
+/// its own; on wgpu the device works behind the host, and its time shows up wherever the
+/// host next waits (the read-backs of the bookkeeping).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Phases {
+    /// Choosing the actions (the actors' forward pass, or the warm-up draws), s.
+    pub act: f64,
+    /// The environment step (and the layout rows for the entity state), s.
+    pub step: f64,
+    /// Storing the transitions in the replay ring, s.
+    pub store: f64,
+    /// Sampling the batches and the gradient updates (COMA: collecting its rollout and its
+    /// update), s.
+    pub update: f64,
+    /// Episode statistics, read-backs, log rows, curves, checkpoints, s.
+    pub bookkeeping: f64,
+    /// Lockstep steps.
+    pub steps: u64,
+    /// Gradient updates.
+    pub updates: u64,
+}
+
+impl Phases {
+    /// The split as a table: seconds, share of the total, milliseconds per lockstep step.
+    pub fn table(&self) -> String {
+        let total = self.act + self.step + self.store + self.update + self.bookkeeping;
+        let mut text = format!("{:<12} {:>10} {:>7} {:>14}\n", "phase", "seconds", "share", "ms per step");
+        for (name, v) in [
+            ("act", self.act),
+            ("env step", self.step),
+            ("replay push", self.store),
+            ("update", self.update),
+            ("bookkeeping", self.bookkeeping),
+            ("total", total),
+        ] {
+            text += &format!(
+                "{name:<12} {v:>10.2} {:>6.1}% {:>14.3}\n",
+                100.0 * v / total.max(1e-12),
+                1e3 * v / self.steps.max(1) as f64
+            );
+        }
+        text + &format!(
+            "{} lockstep steps, {} updates ({:.3} ms each, sampling included)\n",
+            self.steps,
+            self.updates,
+            1e3 * self.update / self.updates.max(1) as f64
+        )
+    }
 }
 
 /// A [`Sink`] for a training of one seed: rows to a closure, checkpoints (when `dir` is given)
@@ -364,7 +417,16 @@ pub fn train(
     );
     let mut stats = None;
     let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
+    let mut phases = Phases::default();
+    let mut mark = Instant::now();
+    let mut lap = move || {
+        let now = Instant::now();
+        let seconds = (now - mark).as_secs_f64();
+        mark = now;
+        seconds
+    };
     loop {
+        phases.bookkeeping += lap();
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
         let actions = if stored < random_warmup {
@@ -372,27 +434,35 @@ pub fn train(
         } else {
             learner.act(obs.clone(), true)
         };
+        phases.act += lap();
         // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
         let layout = layouts.map(|_| env.layouts());
         let out = env.step(actions.clone());
         transitions += e as u64;
         let step = Batch::transition(obs, actions, &out).with_layout(layout);
+        phases.step += lap();
+        phases.steps += 1;
         match &mut buffer {
             // On-policy: the learner collects its rollout and updates when it is complete.
             None => {
                 if let Some(s) = learner.update_on_policy(&step, &out.done) {
                     stats = Some(s);
                     updates += 1;
+                    phases.updates += 1;
                 }
+                phases.update += lap();
             }
             Some(buffer) => {
                 buffer.push(&step);
+                phases.store += lap();
                 if buffer.len() >= warmup.max(t.batch_size) {
                     for _ in 0..t.updates_per_step {
                         stats = Some(learner.update(&buffer.sample(t.batch_size)));
                         updates += 1;
+                        phases.updates += 1;
                     }
                 }
+                phases.update += lap();
             }
         }
         episodes_stats.add(&out);
@@ -454,6 +524,8 @@ pub fn train(
             break;
         }
     }
+    phases.bookkeeping += lap();
+    sink.phases(&phases);
     bar.finish_and_clear();
     Ok(learner)
 }

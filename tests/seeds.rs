@@ -25,6 +25,7 @@ fn options(cfg: &Config, out: &Path, seed: u64) -> RunOptions {
         mcap_every: None,
         mcap_episodes: 1,
         progress: false,
+        profile: false,
     }
 }
 
