@@ -221,3 +221,31 @@ fn pictures_decode_at_their_size() {
     std::fs::write(&csv, "episodes,oops\n1,2\n").unwrap();
     assert!(format!("{:#}", read_csv(&csv).unwrap_err()).contains("not a training log"));
 }
+
+#[test]
+fn the_large_team_records_and_renders() {
+    // Ten UAVs, ten tasks, four obstacles: every UAV and task is in each scene message, and the
+    // picture shows them all.
+    let cfg = large();
+    let p = EnvParams::from_config(&cfg);
+    let eps = recorded(&cfg, 2, 4);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("large.mcap");
+    mcap_log::write(&path, &p, &eps, &run_info(&cfg)).unwrap();
+    let buf = std::fs::read(&path).unwrap();
+    let mut scenes = 0;
+    for m in mcap::MessageStream::new(&buf).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == "/scene" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let ids: Vec<&str> = v["entities"].as_array().unwrap().iter().map(|e| e["id"].as_str().unwrap()).collect();
+            assert!((0..10).all(|i| ids.contains(&format!("uav_{i}").as_str())), "{ids:?}");
+            assert_eq!(ids.len(), 20, "ten UAVs and ten tasks: {ids:?}");
+            scenes += 1;
+        }
+    }
+    assert_eq!(scenes, eps.iter().map(|e| e.frames.len()).sum::<usize>());
+    let png = dir.path().join("large.png");
+    render::render(&png, &p, &eps[0], "oracle", 640).unwrap();
+    assert_eq!(image::open(&png).unwrap().width(), 640);
+}
