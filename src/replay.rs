@@ -146,7 +146,7 @@ impl ReplayBuffer {
         let terminated = per_seed(step.terminated.clone().unsqueeze_dim::<2>(1).unsqueeze_dim(2), 1);
         let layout = self.layout.as_ref().map(|l| {
             let rows = step.layout.clone().expect("a buffer that keeps layout rows is given them");
-            per_seed(rows.unsqueeze_dim(2), l.dims()[2]).reshape([s, e, l.dims()[2]])
+            per_seed(rows.unsqueeze_dim(2), l.dims()[2])
         });
         let e_kept = e.min(self.capacity);
         // Only the newest `capacity` rows survive a step larger than the buffer.
@@ -157,18 +157,15 @@ impl ReplayBuffer {
                 continue;
             }
             let dst = at..at + rows.len();
-            for (field, src) in [
+            let fields = [
                 (&mut self.obs, &obs),
                 (&mut self.next_obs, &next_obs),
                 (&mut self.actions, &actions),
                 (&mut self.reward, &reward),
                 (&mut self.terminated, &terminated),
-            ] {
-                let k = src.dims()[2];
-                *field =
-                    take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));
-            }
-            if let (Some(field), Some(src)) = (&mut self.layout, &layout) {
+            ];
+            let kept_layout = self.layout.as_mut().zip(layout.as_ref());
+            for (field, src) in fields.into_iter().chain(kept_layout) {
                 let k = src.dims()[2];
                 *field =
                     take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));

@@ -26,7 +26,8 @@ pub enum CriticState {
     /// Every UAV's observation concatenated (`N D` values).
     #[default]
     Observations,
-    /// Each entity of the scene once (`6N + 3M + 3K + 3` values).
+    /// Each entity of the scene once (`6N + 3M + 3K + 3` values), and each UAV's own
+    /// observation beside it for that UAV's critic.
     Entities,
 }
 
