@@ -5,6 +5,28 @@ use burn::tensor::Device;
 
 use crate::env::Engine;
 
+/// Whether `device` is a GPU device (wgpu, or any cubecl runtime; also lavapipe's Vulkan on the
+/// CPU), not one of the CPU backends.
+pub fn is_gpu(device: &Device) -> bool {
+    #[cfg(feature = "wgpu")]
+    return device.identity().is_some();
+    #[cfg(not(feature = "wgpu"))]
+    {
+        let _ = device;
+        false
+    }
+}
+
+/// The CPU device that initializes networks for a GPU run (flex where built in, else ndarray),
+/// so that a seed starts from the same weights on every backend; `None` for a CPU device
+/// (which initializes its own) or a build without a CPU backend.
+pub fn init_device(device: &Device) -> Option<Device> {
+    if !is_gpu(device) {
+        return None;
+    }
+    BackendKind::default_cpu().device().ok()
+}
+
 /// A burn backend this binary may run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

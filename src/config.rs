@@ -241,6 +241,10 @@ pub struct Train {
     /// (every UAV's observation concatenated, the paper's) or `entities` (each entity once,
     /// see [`crate::algo::critic_state`]).
     pub critic_state: CriticState,
+    /// Parameter sharing: one actor (and one critic, or one Q network) shared by all UAVs,
+    /// with a one-hot UAV id in its input, instead of one network per UAV (every algorithm;
+    /// COMA's critic is shared either way).
+    pub share_params: bool,
 }
 
 impl Default for Train {
@@ -255,6 +259,7 @@ impl Default for Train {
             log_every_episodes: 1000,
             checkpoint_every_episodes: 10_000,
             critic_state: CriticState::Observations,
+            share_params: false,
         }
     }
 }

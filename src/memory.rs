@@ -6,6 +6,18 @@
 //! memory of the CPU backends; on a GPU the device's own limits apply on top of it.
 
 use anyhow::{Result, bail};
+use burn::tensor::Device;
+
+/// The most bytes one tensor of the replay ring may take on a GPU: half of the smallest
+/// single-buffer limit a wgpu device may have (WebGPU's minimum `max_storage_buffer_binding_size`,
+/// 128 MiB; Mesa's lavapipe refuses a 168 MB buffer), so that the ring fits every device.
+pub const GPU_TENSOR_BYTES: u64 = 64 << 20;
+
+/// The most bytes one tensor may take on `device`: [`GPU_TENSOR_BYTES`] on a GPU device,
+/// unlimited on the CPU backends.
+pub fn max_tensor_bytes(device: &Device) -> u64 {
+    if crate::backend::is_gpu(device) { GPU_TENSOR_BYTES } else { u64::MAX }
+}
 
 /// Bytes the machine has available now, where the system says (Linux); `None` elsewhere, and
 /// then nothing is refused.

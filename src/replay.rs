@@ -48,27 +48,93 @@ impl Batch {
     }
 }
 
+/// One field of the ring, `[S, capacity, K]` as one logical tensor, held as segments along the
+/// capacity axis of `rows` transitions each (the last may hold fewer), so that no device tensor
+/// exceeds what the device allows in one buffer (see [`crate::memory::max_tensor_bytes`]).
+#[derive(Debug)]
+struct Field {
+    /// `[S, rows, K]` each, in ring order.
+    segments: Vec<Tensor<3>>,
+}
+
+impl Field {
+    /// Zeros for `capacity` transitions of `k` values per seed of `s`, in segments of `rows`.
+    fn zeros(s: usize, capacity: usize, k: usize, rows: usize, device: &Device) -> Self {
+        let segments =
+            (0..capacity).step_by(rows).map(|at| Tensor::zeros([s, rows.min(capacity - at), k], device)).collect();
+        Self { segments }
+    }
+
+    /// Writes `src` `[S, len, K]` at ring rows `at .. at + len` (within the capacity), across
+    /// segment boundaries where it spans them.
+    fn write(&mut self, at: usize, src: &Tensor<3>, rows: usize) {
+        let [s, len, k] = src.dims();
+        let mut done = 0;
+        while done < len {
+            let (seg, offset) = ((at + done) / rows, (at + done) % rows);
+            let piece = (len - done).min(self.segments[seg].dims()[1] - offset);
+            let part = src.clone().slice([0..s, done..done + piece, 0..k]);
+            let t = take(&mut self.segments[seg]);
+            self.segments[seg] = t.slice_assign([0..s, offset..offset + piece, 0..k], part);
+            done += piece;
+        }
+    }
+
+    /// The rows `idx` `[S, B]` (ring positions per seed) of every seed: `[S B, K]`, seed-major.
+    fn gather(&self, idx: &Tensor<2, Int>, rows: usize) -> Tensor<2> {
+        let [s, b] = idx.dims();
+        let device = idx.device();
+        let base = Tensor::<1, Int>::arange(0..s as i64, &device).reshape([s, 1]);
+        let pick = |t: &Tensor<3>, local: Tensor<2, Int>| {
+            let [_, r, k] = t.dims();
+            t.clone().reshape([s * r, k]).select(0, (local + base.clone() * r as i64).reshape([s * b]))
+        };
+        if self.segments.len() == 1 {
+            return pick(&self.segments[0], idx.clone());
+        }
+        let seg = idx.clone().div_scalar(rows as i64).reshape([s * b, 1]);
+        let local = idx.clone().remainder_scalar(rows as i64);
+        let mut out: Option<Tensor<2>> = None;
+        for (j, t) in self.segments.iter().enumerate() {
+            let [_, r, k] = t.dims();
+            let picked = pick(t, local.clone().clamp_max(r as i64 - 1));
+            out = Some(match out {
+                None => picked,
+                Some(o) => o.mask_where(seg.clone().equal_elem(j as i64).expand([s * b, k]), picked),
+            });
+        }
+        out.expect("a ring has at least one segment")
+    }
+}
+
 /// Ring buffers of transitions on one device, one slice per seed of a batched training: seed s
 /// stores only its own environments' transitions and samples only from them, with its own
-/// index stream, so that its batches equal those of a run of s alone.
+/// index stream, so that its batches equal those of a run of s alone. Each field is split into
+/// segments that the device can hold (one segment on the CPU backends), with the same samples
+/// either way.
 #[derive(Debug)]
 pub struct ReplayBuffer {
     /// `[S, capacity, N D]`.
-    obs: Tensor<3>,
+    obs: Field,
     /// `[S, capacity, N]`.
-    actions: Tensor<3>,
+    actions: Field,
     /// `[S, capacity, N]`.
-    reward: Tensor<3>,
+    reward: Field,
     /// `[S, capacity, N D]`.
-    next_obs: Tensor<3>,
+    next_obs: Field,
     /// `[S, capacity, 1]`.
-    terminated: Tensor<3>,
+    terminated: Field,
     /// `[S, capacity, L]`, kept where the learner's critics need the layout rows.
-    layout: Option<Tensor<3>>,
+    layout: Option<Field>,
     streams: SeedStreams,
+    device: Device,
     n: usize,
     d: usize,
     capacity: usize,
+    /// Transitions per segment.
+    rows: usize,
+    /// The most bytes one segment may take.
+    max_bytes: u64,
     head: usize,
     len: usize,
 }
@@ -86,7 +152,7 @@ pub fn bytes_needed(capacity: usize, seeds: usize, n: usize, d: usize, layout_le
     (per as u64).saturating_mul(capacity as u64).saturating_mul(seeds as u64)
 }
 
-/// Moves a tensor out of a field so the write below can reuse its memory.
+/// Moves a tensor out of a slot so the write below can reuse its memory.
 fn take(t: &mut Tensor<3>) -> Tensor<3> {
     let placeholder = Tensor::zeros([1; 3], &t.device());
     std::mem::replace(t, placeholder)
@@ -94,20 +160,42 @@ fn take(t: &mut Tensor<3>) -> Tensor<3> {
 
 impl ReplayBuffer {
     /// An empty buffer of `capacity` transitions per seed of `streams` (which also draws the
-    /// sample indices) for `n` UAVs with `d` observation values each.
+    /// sample indices) for `n` UAVs with `d` observation values each, in segments that
+    /// `device` can hold.
     pub fn new(capacity: usize, n: usize, d: usize, streams: SeedStreams, device: &Device) -> Self {
+        Self::alloc(capacity, n, d, None, streams, device, crate::memory::max_tensor_bytes(device))
+    }
+
+    /// The fields for `layout` layout values per transition (none when `None`), in segments of
+    /// at most `max_bytes` (at least one transition each).
+    fn alloc(
+        capacity: usize,
+        n: usize,
+        d: usize,
+        layout: Option<usize>,
+        streams: SeedStreams,
+        device: &Device,
+        max_bytes: u64,
+    ) -> Self {
         let s = streams.len();
+        let widest = (n * d).max(layout.unwrap_or(0)).max(n);
+        let per_row = 4 * (s * widest) as u64;
+        let rows = usize::try_from(max_bytes / per_row).unwrap_or(usize::MAX).clamp(1, capacity.max(1));
+        let field = |k: usize| Field::zeros(s, capacity, k, rows, device);
         Self {
-            obs: Tensor::zeros([s, capacity, n * d], device),
-            actions: Tensor::zeros([s, capacity, n], device),
-            reward: Tensor::zeros([s, capacity, n], device),
-            next_obs: Tensor::zeros([s, capacity, n * d], device),
-            terminated: Tensor::zeros([s, capacity, 1], device),
-            layout: None,
+            obs: field(n * d),
+            actions: field(n),
+            reward: field(n),
+            next_obs: field(n * d),
+            terminated: field(1),
+            layout: layout.map(field),
             streams,
+            device: device.clone(),
             n,
             d,
             capacity,
+            rows,
+            max_bytes,
             head: 0,
             len: 0,
         }
@@ -116,8 +204,19 @@ impl ReplayBuffer {
     /// This (empty) buffer also keeping each transition's layout row of `len` values (for
     /// critics that build their state from it).
     pub fn keeping_layouts(self, len: usize) -> Self {
-        let (s, device) = (self.streams.len(), self.obs.device());
-        Self { layout: Some(Tensor::zeros([s, self.capacity, len], &device)), ..self }
+        Self::alloc(self.capacity, self.n, self.d, Some(len), self.streams, &self.device, self.max_bytes)
+    }
+
+    /// This (empty) buffer with no segment larger than `max_bytes` (the device's limit is the
+    /// default; a smaller one splits the ring further).
+    pub fn with_segment_limit(self, max_bytes: u64) -> Self {
+        let layout = self.layout.as_ref().map(|l| l.segments[0].dims()[2]);
+        Self::alloc(self.capacity, self.n, self.d, layout, self.streams, &self.device, max_bytes)
+    }
+
+    /// Segments each field is split into.
+    pub fn segments(&self) -> usize {
+        self.obs.segments.len()
     }
 
     /// Transitions stored per seed.
@@ -146,7 +245,7 @@ impl ReplayBuffer {
         let terminated = per_seed(step.terminated.clone().unsqueeze_dim::<2>(1).unsqueeze_dim(2), 1);
         let layout = self.layout.as_ref().map(|l| {
             let rows = step.layout.clone().expect("a buffer that keeps layout rows is given them");
-            per_seed(rows.unsqueeze_dim(2), l.dims()[2])
+            per_seed(rows.unsqueeze_dim(2), l.segments[0].dims()[2])
         });
         let e_kept = e.min(self.capacity);
         // Only the newest `capacity` rows survive a step larger than the buffer.
@@ -156,7 +255,6 @@ impl ReplayBuffer {
             if rows.is_empty() {
                 continue;
             }
-            let dst = at..at + rows.len();
             let fields = [
                 (&mut self.obs, &obs),
                 (&mut self.next_obs, &next_obs),
@@ -167,8 +265,7 @@ impl ReplayBuffer {
             let kept_layout = self.layout.as_mut().zip(layout.as_ref());
             for (field, src) in fields.into_iter().chain(kept_layout) {
                 let k = src.dims()[2];
-                *field =
-                    take(field).slice_assign([0..s, dst.clone(), 0..k], src.clone().slice([0..s, rows.clone(), 0..k]));
+                field.write(at, &src.clone().slice([0..s, rows.clone(), 0..k]), self.rows);
             }
         }
         self.head = (self.head + e_kept) % self.capacity;
@@ -182,22 +279,16 @@ impl ReplayBuffer {
     /// If the buffer is empty.
     pub fn sample(&self, batch: usize) -> Batch {
         assert!(self.len > 0, "sampling an empty replay buffer");
-        let (s, n, d, cap) = (self.streams.len(), self.n, self.d, self.capacity);
-        let device = self.obs.device();
-        let idx = self.streams.below([s, batch], self.len as u32, &device);
-        let base = Tensor::<1, Int>::arange(0..s as i64, &device).reshape([s, 1]) * cap as i64;
-        let flat = (idx + base).reshape([s * batch]);
-        let pick = |t: &Tensor<3>| {
-            let k = t.dims()[2];
-            t.clone().reshape([s * cap, k]).select(0, flat.clone())
-        };
+        let (s, n, d) = (self.streams.len(), self.n, self.d);
+        let idx = self.streams.below([s, batch], self.len as u32, &self.device);
+        let pick = |f: &Field| f.gather(&idx, self.rows);
         Batch {
             obs: pick(&self.obs).reshape([s * batch, n, d]),
             actions: pick(&self.actions),
             reward: pick(&self.reward),
             next_obs: pick(&self.next_obs).reshape([s * batch, n, d]),
             terminated: pick(&self.terminated).reshape([s * batch]),
-            layout: self.layout.as_ref().map(|l| pick(l)),
+            layout: self.layout.as_ref().map(pick),
         }
     }
 }

@@ -50,6 +50,52 @@ fn replay_ring_overwrites_the_oldest_and_samples_what_it_holds() {
     }
 }
 
+/// A ring split into segments (as on a GPU, whose buffers are capped) holds and samples
+/// exactly what one tensor per field does: the same rows for the same seed, across segment
+/// boundaries, a short last segment, the wrap-around, two seeds and the layout rows.
+#[test]
+fn a_segmented_ring_samples_exactly_what_one_tensor_does() {
+    let (n, d, cap, e) = (2, 3, 10, 4);
+    let streams = || SeedStreams::new(&[3, 8], Purpose::Replay);
+    let whole = ReplayBuffer::new(cap, n, d, streams(), &cpu()).keeping_layouts(5);
+    assert_eq!(whole.segments(), 1, "no limit on the CPU");
+    // 3 transitions of the widest field (N D = 6 values, 2 seeds) per 144-byte segment: 3, 3, 3, 1.
+    let split = ReplayBuffer::new(cap, n, d, streams(), &cpu()).keeping_layouts(5).with_segment_limit(4 * 2 * 6 * 3);
+    assert_eq!(split.segments(), 4);
+    let (mut whole, mut split) = (whole, split);
+    for t in 0..7 {
+        let values: Vec<f32> = (0..2 * e).map(|k| (100 * t + k) as f32).collect();
+        let mut step = step_batch(&values, n, d);
+        let rows: Vec<f32> = values.iter().flat_map(|&v| (0..5).map(move |c| v + c as f32 / 10.0)).collect();
+        step.layout = Some(Tensor::from_data(TensorData::new(rows, [2 * e, 5]), &cpu()));
+        whole.push(&step);
+        split.push(&step);
+        let (a, b) = (whole.sample(64), split.sample(64));
+        let pairs = [
+            (a.obs.flatten::<1>(0, 2), b.obs.flatten::<1>(0, 2)),
+            (a.next_obs.flatten::<1>(0, 2), b.next_obs.flatten::<1>(0, 2)),
+            (a.actions.flatten::<1>(0, 1), b.actions.flatten::<1>(0, 1)),
+            (a.reward.flatten::<1>(0, 1), b.reward.flatten::<1>(0, 1)),
+            (a.terminated, b.terminated),
+            (a.layout.unwrap().flatten::<1>(0, 1), b.layout.unwrap().flatten::<1>(0, 1)),
+        ];
+        for (k, (x, y)) in pairs.into_iter().enumerate() {
+            let (x, y) = (x.try_into_vec_as::<f32>().unwrap(), y.try_into_vec_as::<f32>().unwrap());
+            assert_eq!(x, y, "step {t}, field {k}");
+        }
+        // Every stored row of seed 1 can come back (the batch is large): the wrap-around kept
+        // the newest 10 of that seed's transitions.
+        if t == 6 {
+            let rewards = split.sample(2000).reward.try_into_vec_as::<f32>().unwrap();
+            let seed1: Vec<f32> = rewards[2000 * n..].to_vec();
+            for v in [504.0, 507.0, 604.0, 607.0] {
+                assert!(seed1.contains(&v), "{v} never sampled");
+            }
+            assert!(seed1.iter().all(|&v| v >= 406.0 && (v as i64 % 100) >= 4), "only seed 1's newest 10 rows");
+        }
+    }
+}
+
 #[test]
 fn stacked_linear_is_one_linear_layer_per_group() {
     let dev = cpu();
@@ -117,7 +163,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
         obs = out.obs;
     }
     let fixed = buf.sample(256);
-    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev);
     let first = learner.update(&fixed).critic_loss.into_scalar::<f32>();
     let mut last = first;
     for _ in 0..60 {
@@ -140,18 +186,20 @@ fn checkpoint_round_trip_and_clear_errors() {
     let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
     let out = env.step(a.clone());
     let step = Batch::transition(obs.clone(), a, &out);
-    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev);
+    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev);
     for _ in 0..3 {
         learner.update(&step);
     }
     let dir = tempfile::tempdir().unwrap();
     learner.save(dir.path()).unwrap();
-    let mut restored =
-        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev).load(dir.path(), false).unwrap();
+    let mut restored = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev)
+        .load(dir.path(), false)
+        .unwrap();
     let p = |m: &Masac| m.probs(obs.clone()).try_into_vec_as::<f32>().unwrap();
     assert_eq!(p(&learner), p(&restored), "save -> load gives the same policy");
-    let policy_only =
-        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev).load(dir.path(), true).unwrap();
+    let policy_only = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev)
+        .load(dir.path(), true)
+        .unwrap();
     assert_eq!(p(&learner), p(&policy_only), "the policy alone loads for evaluation");
     // Both go on identically: the optimizer state came back too, and the restored learner trains.
     Learner::streams(&learner).restart(&[9]);
@@ -166,7 +214,7 @@ fn checkpoint_round_trip_and_clear_errors() {
     // Missing and corrupt files are clear errors.
     let e = format!(
         "{:#}",
-        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev)
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev)
             .load(std::path::Path::new("/no/such/ckpt"), false)
             .err()
             .unwrap()
@@ -175,7 +223,7 @@ fn checkpoint_round_trip_and_clear_errors() {
     std::fs::write(dir.path().join("critic.bpk"), b"not a burnpack").unwrap();
     let e = format!(
         "{:#}",
-        Masac::new(MasacConfig::default(), StateView::observations(n, d), 0, &dev)
+        Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev)
             .load(dir.path(), false)
             .err()
             .unwrap()

@@ -6,27 +6,14 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::{cpu, tiny_config};
+use common::{cpu, run_options, tiny_config};
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::log::metrics::{LogRow, read_csv};
 use uav_marl::run::{RunOptions, run, run_seeds};
 
 fn options(cfg: &Config, out: &Path, seed: u64) -> RunOptions {
-    RunOptions {
-        cfg: cfg.clone(),
-        out: out.to_path_buf(),
-        resume: false,
-        episodes: 400,
-        seed,
-        engine: Engine::Fused,
-        eval_episodes: 100,
-        render_at: vec![],
-        mcap_every: None,
-        mcap_episodes: 1,
-        progress: false,
-        profile: false,
-    }
+    run_options(cfg, out, seed, 400, 100, Engine::Fused)
 }
 
 fn eval(dir: &Path) -> serde_json::Value {

@@ -30,7 +30,8 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend_clipped, load_part, others_index, sample, save_part, soft_update_toward, state_and_others,
+    StackedMlp, descend_clipped, load_module, load_optimizer, others_index, sample, save_part, soft_update_toward,
+    state_and_others,
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
@@ -148,12 +149,13 @@ pub fn counterfactual_advantage(q: Tensor<3>, probs: Tensor<3>, taken: Tensor<3,
 
 impl Coma {
     /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, the critic
-    /// seeing `view`'s global state.
-    pub fn new(cfg: ComaConfig, view: StateView, seed: u64, device: &Device) -> Self {
+    /// seeing `view`'s global state; the actors are one per UAV or one shared by all UAVs when
+    /// `share` (the critic is shared either way, with the UAV id in its input).
+    pub fn new(cfg: ComaConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let (n, obs_dim) = (view.n, view.d);
         let critic_in = view.dim() + (n - 1) * NUM_ACTIONS + n;
-        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let actor = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let critic = StackedMlp::new(1, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
         Self {
@@ -184,12 +186,12 @@ impl Coma {
     /// `policy_only`).
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        m.actor = load_module(dir, "actor", m.actor)?;
         if !policy_only {
-            m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
-            m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
-            m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
-            m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+            m.critic = load_module(dir, "critic", m.critic)?;
+            m.target_critic = load_module(dir, "target_critic", m.target_critic)?;
+            m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
+            m.critic_opt = load_optimizer(dir, "critic_opt", m.critic_opt)?;
             m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)

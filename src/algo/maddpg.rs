@@ -21,8 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend_clipped, gumbel_softmax_st, load_part, one_hot, policy_entropy, sample, save_part,
-    soft_update_toward,
+    StackedMlp, descend_clipped, gumbel_softmax_st, load_module, load_optimizer, one_hot, policy_entropy, sample,
+    save_part, soft_update_toward,
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
@@ -91,12 +91,12 @@ pub struct Maddpg {
 
 impl Maddpg {
     /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, the
-    /// critics seeing `view`'s global state.
-    pub fn new(cfg: MaddpgConfig, view: StateView, seed: u64, device: &Device) -> Self {
+    /// critics seeing `view`'s global state, one per UAV or shared by all UAVs when `share`.
+    pub fn new(cfg: MaddpgConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let (n, obs_dim) = (view.n, view.d);
-        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
-        let critic = StackedMlp::new(n, view.dim() + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
+        let actor = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::per_agent(n, n, share, view.dim() + n * NUM_ACTIONS, cfg.hidden, 1, &ad);
         let eye: Vec<f32> = (0..n * n).map(|k| f32::from(k / n == k % n)).collect();
         Self {
             n,
@@ -118,13 +118,13 @@ impl Maddpg {
     /// `policy_only`).
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        m.actor = load_module(dir, "actor", m.actor)?;
         if !policy_only {
-            m.critic = load_part(dir, "critic", |p| m.critic.try_load_file(p))?;
-            m.target_actor = load_part(dir, "target_actor", |p| m.target_actor.try_load_file(p))?;
-            m.target_critic = load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?;
-            m.actor_opt = load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?;
-            m.critic_opt = load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?;
+            m.critic = load_module(dir, "critic", m.critic)?;
+            m.target_actor = load_module(dir, "target_actor", m.target_actor)?;
+            m.target_critic = load_module(dir, "target_critic", m.target_critic)?;
+            m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
+            m.critic_opt = load_optimizer(dir, "critic_opt", m.critic_opt)?;
             m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)

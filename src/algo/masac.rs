@@ -23,8 +23,8 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend, descend_clipped, from_groups, load_part, others_index, per_seed_sum, rows_to_groups, sample,
-    save_part, soft_update_toward, state_and_others, to_groups,
+    StackedMlp, descend, descend_clipped, from_groups, load_module, load_optimizer, others_index, per_seed_sum,
+    rows_to_groups, sample, save_part, soft_update_toward, state_and_others, to_groups,
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
@@ -103,14 +103,15 @@ pub struct Masac {
 
 impl Masac {
     /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, their
-    /// critics seeing `view`'s global state, on `device` (autodiff is enabled on it for the
-    /// online networks), sampling from `seed`'s stream.
-    pub fn new(cfg: MasacConfig, view: StateView, seed: u64, device: &Device) -> Self {
+    /// critics seeing `view`'s global state, one per UAV or shared by all UAVs when `share`, on
+    /// `device` (autodiff is enabled on it for the online networks), sampling from `seed`'s
+    /// stream.
+    pub fn new(cfg: MasacConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let (n, obs_dim) = (view.n, view.d);
         let critic_in = view.dim() + (n - 1) * NUM_ACTIONS;
-        let actor = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
-        let critic = StackedMlp::new(2 * n, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
+        let actor = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::per_agent(2 * n, n, share, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
         Self {
             n,
@@ -296,18 +297,18 @@ impl Masac {
     /// freshly initialized); a missing or unreadable part is an error that names the file.
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.actor = load_part(dir, "actor", |p| m.actor.try_load_file(p))?;
+        m.actor = load_module(dir, "actor", m.actor)?;
         if policy_only {
             return Ok(m);
         }
         Ok(Self {
-            critic: load_part(dir, "critic", |p| m.critic.try_load_file(p))?,
-            target_actor: load_part(dir, "target_actor", |p| m.target_actor.try_load_file(p))?,
-            target_critic: load_part(dir, "target_critic", |p| m.target_critic.try_load_file(p))?,
-            temperature: load_part(dir, "temperature", |p| m.temperature.try_load_file(p))?,
-            actor_opt: load_part(dir, "actor_opt", |p| m.actor_opt.load(p))?,
-            critic_opt: load_part(dir, "critic_opt", |p| m.critic_opt.load(p))?,
-            alpha_opt: load_part(dir, "alpha_opt", |p| m.alpha_opt.load(p))?,
+            critic: load_module(dir, "critic", m.critic)?,
+            target_actor: load_module(dir, "target_actor", m.target_actor)?,
+            target_critic: load_module(dir, "target_critic", m.target_critic)?,
+            temperature: load_module(dir, "temperature", m.temperature)?,
+            actor_opt: load_optimizer(dir, "actor_opt", m.actor_opt)?,
+            critic_opt: load_optimizer(dir, "critic_opt", m.critic_opt)?,
+            alpha_opt: load_optimizer(dir, "alpha_opt", m.alpha_opt)?,
             stabilizers: m.stabilizers.clone().load(dir)?,
             ..m
         })

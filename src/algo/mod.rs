@@ -11,7 +11,7 @@ pub mod vdn;
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -154,6 +154,7 @@ fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Re
     let p = EnvParams::from_config(cfg);
     let (n, d) = (p.n_uavs, p.obs_dim());
     let view = critic_state::StateView::new(cfg.train.critic_state, &p);
+    let share = cfg.train.share_params;
     let seed = |s: u64| {
         init(s);
         s
@@ -161,24 +162,36 @@ fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Re
     Ok(match (cfg.algorithm, seeds) {
         (Algorithm::Masac, _) => {
             let mut parts: Vec<masac::Masac> =
-                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), view, seed(s), device)).collect();
+                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), view, share, seed(s), device)).collect();
             match parts.len() {
                 1 => Box::new(parts.remove(0)),
                 _ => Box::new(masac::Masac::stack(parts)),
             }
         }
-        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, seed(s), device)),
-        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, seed(s), device)),
-        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, seed(s), device)),
+        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, share, seed(s), device)),
+        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, share, seed(s), device)),
+        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, share, seed(s), device)),
         _ => unreachable!("checked by check_seeds"),
     })
 }
 
 /// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
 /// Each seed's networks are initialized from the device generator seeded with that seed, so a
-/// seed starts from the same weights alone and in a batch.
+/// seed starts from the same weights alone and in a batch. On a GPU they are initialized on the
+/// CPU backend ([`crate::backend::init_device`]) and moved over through a checkpoint, so a seed
+/// starts from the same weights on every backend.
 pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
-    build(cfg, seeds, device, |s| device.seed(s))
+    let Some(cpu) = crate::backend::init_device(device) else {
+        return build(cfg, seeds, device, |s| device.seed(s));
+    };
+    let host = build(cfg, seeds, &cpu, |s| cpu.seed(s))?;
+    static MOVES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = MOVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("uav-marl-init-{}-{k}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let moved = host.save(&dir).and_then(|()| build(cfg, seeds, device, |_| ())?.restore(&dir, false));
+    let _ = std::fs::remove_dir_all(&dir);
+    moved
 }
 
 /// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to

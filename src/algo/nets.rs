@@ -1,15 +1,15 @@
 //! Network pieces shared by the algorithms: per-agent layers stacked along a leading group axis
 //! so that one batched matmul serves every agent (and every twin critic), and the soft update.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use burn::module::{Module, Param};
 use burn::nn::Initializer;
 use burn::optim::{GradientsParams, ModuleOptimizer};
-use burn::store::RecordError;
+use burn::store::{ModuleRecord, RecordError};
 use burn::tensor::activation::{log_softmax, relu, softmax};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 
 use crate::env::NUM_ACTIONS;
 
@@ -49,36 +49,95 @@ impl StackedLinear {
     }
 }
 
-/// G independent MLPs `in -> hidden -> hidden -> out` with ReLU, stacked.
+/// MLPs `in -> hidden -> hidden -> out` with ReLU for G groups (agents, or agents of several
+/// seeds and twins), stacked: one network per group, or one network shared by each run of
+/// `agents` consecutive groups (parameter sharing, `train.share_params`) that also sees the
+/// group's one-hot agent id (`g mod agents`) as `agents` extra inputs.
 ///
 /// # Shapes
-/// - input `[G, B, in]`, output `[G, B, out]`.
+/// - input `[G, B, in]`, output `[G, B, out]`; the networks' first weight is `[G / agents, in +
+///   agents, hidden]` when shared (the id inputs last), `[G, in, hidden]` otherwise.
 #[derive(Module, Debug)]
 pub struct StackedMlp {
-    /// The three layers.
+    /// The three layers, one stack entry per network.
     pub layers: Vec<StackedLinear>,
+    /// Consecutive groups that share one network (1: a network per group).
+    pub agents: usize,
 }
 
 impl StackedMlp {
-    /// G MLPs with two hidden layers of `hidden` units.
+    /// G MLPs with two hidden layers of `hidden` units, one per group.
     pub fn new(groups: usize, d_in: usize, hidden: usize, d_out: usize, device: &Device) -> Self {
-        let dims = [d_in, hidden, hidden, d_out];
-        Self { layers: dims.windows(2).map(|w| StackedLinear::new(groups, w[0], w[1], device)).collect() }
+        Self::sharing(groups, 1, d_in, hidden, d_out, device)
+    }
+
+    /// MLPs for G groups, one network per run of `agents` consecutive groups (which divides G),
+    /// each seeing the one-hot agent id beside its `d_in` inputs when `agents > 1`.
+    pub fn sharing(groups: usize, agents: usize, d_in: usize, hidden: usize, d_out: usize, device: &Device) -> Self {
+        assert!(
+            agents >= 1 && groups.is_multiple_of(agents),
+            "{agents} agents per network do not divide {groups} groups"
+        );
+        let ids = if agents > 1 { agents } else { 0 };
+        let dims = [d_in + ids, hidden, hidden, d_out];
+        let layers = dims.windows(2).map(|w| StackedLinear::new(groups / agents, w[0], w[1], device)).collect();
+        Self { layers, agents }
+    }
+
+    /// For `agents` agents per seed (groups `[S, agents]`, seed-major): one network per group,
+    /// or one per seed shared by its agents when `share`.
+    pub fn per_agent(
+        groups: usize,
+        agents: usize,
+        share: bool,
+        d_in: usize,
+        hidden: usize,
+        d_out: usize,
+        device: &Device,
+    ) -> Self {
+        Self::sharing(groups, if share { agents } else { 1 }, d_in, hidden, d_out, device)
     }
 
     /// Forward pass.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
         let last = self.layers.len() - 1;
-        self.layers.iter().enumerate().fold(x, |h, (i, l)| if i < last { relu(l.forward(h)) } else { l.forward(h) })
+        let layer = |i: usize, h: Tensor<3>| {
+            let y = if i == 0 { self.first_layer(h) } else { self.layers[i].forward(h) };
+            if i < last { relu(y) } else { y }
+        };
+        let [g, b, _] = x.dims();
+        let y = (0..=last).fold(x, |h, i| layer(i, h));
+        let out = y.dims()[2];
+        y.reshape([g, b, out])
+    }
+
+    /// The first layer on the groups' inputs `[G, B, in]`: `[G, B, hidden]` per network, or,
+    /// when shared, `[G / agents, agents B, hidden]` (each network's rows agent-major), where the
+    /// id inputs' weight rows enter as a per-agent bias (the product with the one-hot id).
+    fn first_layer(&self, x: Tensor<3>) -> Tensor<3> {
+        let first = &self.layers[0];
+        let a = self.agents;
+        if a == 1 {
+            return first.forward(x);
+        }
+        let [g, b, d] = x.dims();
+        let w = first.weight.val();
+        let hidden = w.dims()[2];
+        let nets = g / a;
+        let ids = w.clone().narrow(1, d, a).reshape([nets, a, 1, hidden]);
+        let bias = first.bias.val().reshape([nets, 1, 1, hidden]) + ids; // [nets, a, 1, hidden]
+        let h = x.reshape([nets, a * b, d]).matmul(w.narrow(1, 0, d)).reshape([nets, a, b, hidden]) + bias;
+        h.reshape([nets, a * b, hidden])
     }
 
     /// Soft update toward `online` (paper eqs. 16-17).
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
-        Self { layers: self.layers.into_iter().zip(&online.layers).map(|(t, o)| t.soft_update(o, tau)).collect() }
+        let layers = self.layers.into_iter().zip(&online.layers).map(|(t, o)| t.soft_update(o, tau)).collect();
+        Self { layers, agents: self.agents }
     }
 
-    /// The stacks of `parts` one after the other along the group axis (seed-major when each
-    /// part is one seed's networks), on the parts' device.
+    /// The stacks of `parts` (of one kind of sharing) one after the other along the group axis
+    /// (seed-major when each part is one seed's networks), on the parts' device.
     pub fn cat(parts: &[StackedMlp]) -> Self {
         let layers = (0..parts[0].layers.len())
             .map(|k| {
@@ -89,15 +148,16 @@ impl StackedMlp {
                 StackedLinear { weight: join(|l| l.weight.val()), bias: join(|l| l.bias.val()) }
             })
             .collect();
-        Self { layers }
+        Self { layers, agents: parts[0].agents }
     }
 
-    /// Groups `start .. start + len` as a stack of their own.
+    /// Groups `start .. start + len` (whole runs of shared groups) as a stack of their own.
     pub fn narrow(&self, start: usize, len: usize) -> Self {
-        let cut = |p: &Param<Tensor<3>>| Param::from_tensor(p.val().narrow(0, start, len).detach());
-        Self {
-            layers: self.layers.iter().map(|l| StackedLinear { weight: cut(&l.weight), bias: cut(&l.bias) }).collect(),
-        }
+        let a = self.agents;
+        assert!(start.is_multiple_of(a) && len.is_multiple_of(a), "groups {start}+{len} split a shared network");
+        let cut = |p: &Param<Tensor<3>>| Param::from_tensor(p.val().narrow(0, start / a, len / a).detach());
+        let layers = self.layers.iter().map(|l| StackedLinear { weight: cut(&l.weight), bias: cut(&l.bias) }).collect();
+        Self { layers, agents: a }
     }
 }
 
@@ -199,11 +259,30 @@ pub fn save_part(dir: &Path, name: &str, save: impl FnOnce(&Path) -> Result<(), 
     save(&path).map_err(|e| anyhow::anyhow!("{e:?}")).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Loads `dir/name.bpk` with `load`; a missing or unreadable file is an error naming it.
-pub fn load_part<T>(dir: &Path, name: &str, load: impl FnOnce(&Path) -> Result<T, RecordError>) -> Result<T> {
+/// The bytes of `dir/name.bpk`, read whole (burn's file loaders read tensor data lazily, from
+/// a file that a later checkpoint may replace); a missing or unreadable file is an error
+/// naming it.
+fn read_part(dir: &Path, name: &str) -> Result<(PathBuf, Bytes)> {
     let path = dir.join(format!("{name}.bpk"));
     anyhow::ensure!(path.is_file(), "checkpoint file {} is missing", path.display());
-    load(&path).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
+    let bytes = std::fs::read(&path).with_context(|| format!("reading checkpoint file {}", path.display()))?;
+    Ok((path, Bytes::from_bytes_vec(bytes)))
+}
+
+/// `module` with the parameters of `dir/name.bpk` (on `module`'s device); a missing,
+/// unreadable or mismatched file is an error naming it.
+pub fn load_module<M: Module>(dir: &Path, name: &str, module: M) -> Result<M> {
+    let (path, bytes) = read_part(dir, name)?;
+    ModuleRecord::from_bytes(bytes)
+        .and_then(|record| module.try_load_record(record))
+        .map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
+}
+
+/// `opt` with the optimizer state of `dir/name.bpk`; a missing or unreadable file is an error
+/// naming it.
+pub fn load_optimizer(dir: &Path, name: &str, opt: ModuleOptimizer) -> Result<ModuleOptimizer> {
+    let (path, bytes) = read_part(dir, name)?;
+    opt.from_bytes(bytes).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
 }
 
 /// One optimizer step of `module` down the gradient of `loss` (in place).

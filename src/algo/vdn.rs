@@ -15,7 +15,7 @@ use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::nets::{StackedMlp, descend_clipped, load_part, save_part, soft_update_toward};
+use super::nets::{StackedMlp, descend_clipped, load_module, load_optimizer, save_part, soft_update_toward};
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
@@ -77,9 +77,11 @@ pub struct Vdn {
 }
 
 impl Vdn {
-    /// Fresh networks for `n` UAVs with `obs_dim` observation values each.
-    pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, seed: u64, device: &Device) -> Self {
-        let q = StackedMlp::new(n, obs_dim, cfg.hidden, NUM_ACTIONS, &device.clone().autodiff());
+    /// Fresh Q networks for `n` UAVs with `obs_dim` observation values each, one per UAV or one
+    /// shared by all UAVs when `share`.
+    pub fn new(cfg: VdnConfig, n: usize, obs_dim: usize, share: bool, seed: u64, device: &Device) -> Self {
+        let ad = device.clone().autodiff();
+        let q = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let rng = SeedStreams::new(&[seed], Purpose::Learner);
         let stabilizers = Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, 1, device);
         Self {
@@ -97,10 +99,10 @@ impl Vdn {
     /// `policy_only`).
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.q = load_part(dir, "q", |p| m.q.try_load_file(p))?;
+        m.q = load_module(dir, "q", m.q)?;
         if !policy_only {
-            m.target_q = load_part(dir, "target_q", |p| m.target_q.try_load_file(p))?;
-            m.opt = load_part(dir, "q_opt", |p| m.opt.load(p))?;
+            m.target_q = load_module(dir, "target_q", m.target_q)?;
+            m.opt = load_optimizer(dir, "q_opt", m.opt)?;
             m.stabilizers = m.stabilizers.clone().load(dir)?;
         }
         Ok(m)

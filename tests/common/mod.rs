@@ -140,3 +140,29 @@ pub fn check_marl_eval(path: &std::path::Path) -> Vec<String> {
     }
     algos.keys().cloned().collect()
 }
+
+/// Options of a quiet run of `cfg` into `out`: `episodes` episodes of seed `seed` on `engine`,
+/// `eval_episodes` test episodes, no renderings or MCAP.
+pub fn run_options(
+    cfg: &Config,
+    out: &std::path::Path,
+    seed: u64,
+    episodes: usize,
+    eval_episodes: usize,
+    engine: Engine,
+) -> uav_marl::run::RunOptions {
+    uav_marl::run::RunOptions {
+        cfg: cfg.clone(),
+        out: out.to_path_buf(),
+        resume: false,
+        episodes,
+        seed,
+        engine,
+        eval_episodes,
+        render_at: vec![],
+        mcap_every: None,
+        mcap_episodes: 1,
+        progress: false,
+        profile: false,
+    }
+}
