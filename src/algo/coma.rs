@@ -23,7 +23,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -36,6 +36,7 @@ use super::nets::{
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_optim::adam;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -166,8 +167,8 @@ impl Coma {
             target_critic: critic.valid(),
             actor,
             critic,
-            actor_opt: AdamConfig::new().init(),
-            critic_opt: AdamConfig::new().init(),
+            actor_opt: adam(),
+            critic_opt: adam(),
             rollout: Vec::new(),
             epsilon: cfg.epsilon_start,
             stabilizers: Stabilizers::new(

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -27,6 +27,7 @@ use super::nets::{
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_optim::adam;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -106,8 +107,8 @@ impl Maddpg {
             target_critic: critic.valid(),
             actor,
             critic,
-            actor_opt: AdamConfig::new().init(),
-            critic_opt: AdamConfig::new().init(),
+            actor_opt: adam(),
+            critic_opt: adam(),
             stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,

@@ -16,7 +16,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::{Module, Param};
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
@@ -29,6 +29,7 @@ use super::nets::{
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_optim::adam;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -122,9 +123,9 @@ impl Masac {
             actor,
             critic,
             temperature: Temperature { log_alpha: Param::from_tensor(log_alpha) },
-            actor_opt: AdamConfig::new().init(),
-            critic_opt: AdamConfig::new().init(),
-            alpha_opt: AdamConfig::new().init(),
+            actor_opt: adam(),
+            critic_opt: adam(),
+            alpha_opt: adam(),
             stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             cfg,
@@ -149,9 +150,9 @@ impl Masac {
             temperature: Temperature { log_alpha: Param::from_tensor(log_alpha.detach()) },
             target_actor: cat(|p| &p.target_actor),
             target_critic: cat(|p| &p.target_critic),
-            actor_opt: AdamConfig::new().init(),
-            critic_opt: AdamConfig::new().init(),
-            alpha_opt: AdamConfig::new().init(),
+            actor_opt: adam(),
+            critic_opt: adam(),
+            alpha_opt: adam(),
             stabilizers: Stabilizers::cat(&parts.iter().map(|p| &p.stabilizers).collect::<Vec<_>>()),
             rng: SeedStreams::new(&seeds, Purpose::Learner),
         }
@@ -172,9 +173,9 @@ impl Masac {
             temperature: Temperature { log_alpha: Param::from_tensor(log_alpha) },
             target_actor: self.target_actor.narrow(s * n, n),
             target_critic: self.target_critic.narrow(2 * s * n, 2 * n),
-            actor_opt: AdamConfig::new().init(),
-            critic_opt: AdamConfig::new().init(),
-            alpha_opt: AdamConfig::new().init(),
+            actor_opt: adam(),
+            critic_opt: adam(),
+            alpha_opt: adam(),
             stabilizers: self.stabilizers.narrow(s, 1),
             rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
         }

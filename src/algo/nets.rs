@@ -43,7 +43,7 @@ impl StackedLinear {
 
     /// `tau * online + (1 - tau) * self` (paper eqs. 16-17), as a new module with self's ids.
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
-        let mix = |t: Tensor<3>, o: Tensor<3>| t * (1.0 - tau) + o.detach() * tau;
+        let mix = |t: Tensor<3>, o: Tensor<3>| crate::kernels::cpu_optim::soft_update(t, o, tau);
         let (w, b) = (online.weight.val(), online.bias.val());
         Self { weight: self.weight.map(|t| mix(t, w)), bias: self.bias.map(|t| mix(t, b)) }
     }

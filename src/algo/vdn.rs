@@ -11,7 +11,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +19,7 @@ use super::nets::{StackedMlp, descend_clipped, load_module, load_optimizer, save
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_optim::adam;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -84,15 +85,7 @@ impl Vdn {
         let q = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let rng = SeedStreams::new(&[seed], Purpose::Learner);
         let stabilizers = Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, 1, device);
-        Self {
-            epsilon: cfg.epsilon_start,
-            target_q: q.valid(),
-            q,
-            opt: AdamConfig::new().init(),
-            stabilizers,
-            rng,
-            cfg,
-        }
+        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: adam(), stabilizers, rng, cfg }
     }
 
     /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when

@@ -1,0 +1,123 @@
+//! Fused parameter passes for the CPU backends: the Adam step and the soft target update
+//! (paper eqs. 16-17), each one pass over host memory instead of a dozen tensor ops with a
+//! fresh output each. They compute what burn's `Adam` and the tensor-op mix compute, in the same
+//! float order, so the results are the same to the bit (tested against them in
+//! `tests/cpu_optim.rs`); on other backends, or for tensors that are not f32, burn's path runs.
+//!
+//! On burn-flex a tensor that nothing else holds hands its buffer over without a copy
+//! (`into_data`), and `from_data` takes it back the same way, so a step reads and writes each
+//! of the parameter, gradient and both moments once.
+
+use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
+use burn::tensor::{DType, Device, Tensor, TensorData};
+
+use crate::backend::is_gpu;
+
+/// burn's Adam defaults (`AdamConfig::new()`): beta_1 0.9, beta_2 0.999, epsilon 1e-5.
+const BETA_1: f32 = 0.9;
+const BETA_2: f32 = 0.999;
+const EPSILON: f32 = 1e-5;
+
+/// Adam with burn's defaults and state layout (`AdamState`, so optimizer checkpoints load either
+/// way), one fused pass per parameter tensor on the CPU backends.
+#[derive(Clone)]
+pub struct FusedAdam {
+    /// burn's Adam, for the tensors the fused pass does not take.
+    reference: Adam,
+}
+
+/// A module optimizer running [`FusedAdam`] on every parameter.
+pub fn adam() -> ModuleOptimizer {
+    ModuleOptimizer::from(FusedAdam { reference: AdamConfig::new().build() })
+}
+
+/// Whether the fused host passes serve tensors of `dtype` on `device`.
+fn fusable(device: &Device, dtype: DType) -> bool {
+    dtype == DType::F32 && !is_gpu(device)
+}
+
+impl Optimizer for FusedAdam {
+    type State<const D: usize> = AdamState<D>;
+
+    fn step<const D: usize>(
+        &self,
+        lr: LearningRate,
+        tensor: Tensor<D>,
+        grad: Tensor<D>,
+        state: Option<Self::State<D>>,
+    ) -> (Tensor<D>, Option<Self::State<D>>) {
+        let device = tensor.device();
+        if !fusable(&device, tensor.dtype()) || grad.dtype() != DType::F32 {
+            return self.reference.step(lr, tensor, grad, state);
+        }
+        let (time, m, v) = match state {
+            Some(s) if s.momentum.max_moment_2.is_none() => {
+                (s.momentum.time + 1, s.momentum.moment_1.into_data(), s.momentum.moment_2.into_data())
+            }
+            Some(s) => return self.reference.step(lr, tensor, grad, Some(s)),
+            // The first step starts from zero moments: `0 beta + (1 - beta) g` is burn's `(1 -
+            // beta) g` exactly.
+            None => {
+                let zeros = || TensorData::zeros::<f32, _>(tensor.shape());
+                (1, zeros(), zeros())
+            }
+        };
+        let (mut p, g, mut m, mut v) = (tensor.into_data(), grad.into_data(), m, v);
+        let t = time as i32;
+        let bias_correction2_sqrt = (1.0 - BETA_2.powi(t)).sqrt();
+        let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(t));
+        let eps = EPSILON * bias_correction2_sqrt;
+        adam_pass(
+            p.as_mut_slice::<f32>().expect("f32 parameter"),
+            g.as_slice::<f32>().expect("f32 gradient"),
+            m.as_mut_slice::<f32>().expect("f32 moment"),
+            v.as_mut_slice::<f32>().expect("f32 moment"),
+            AdamStep { lr: lr as f32, combined, eps },
+        );
+        let back = |data: TensorData| Tensor::<D>::from_data(data, &device);
+        let momentum = AdaptiveMomentumState::new(time, back(m), back(v));
+        (back(p), Some(AdamState::new(momentum)))
+    }
+
+    fn to_device<const D: usize>(state: Self::State<D>, device: &Device) -> Self::State<D> {
+        Adam::to_device(state, device)
+    }
+}
+
+/// The scalars of one Adam step: learning rate, `sqrt(1 - beta_2^t) / (1 - beta_1^t)` and
+/// `epsilon sqrt(1 - beta_2^t)`.
+#[derive(Debug, Clone, Copy)]
+struct AdamStep {
+    lr: f32,
+    combined: f32,
+    eps: f32,
+}
+
+/// One Adam step over parameters `p` with gradients `g` and moments `m`, `v`, in place, in
+/// burn's float order: `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`, `p = p - lr (m c /
+/// (sqrt(v) + eps'))`.
+fn adam_pass(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: AdamStep) {
+    let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
+    for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+        *m = *m * BETA_1 + g * f1;
+        *v = *v * BETA_2 + g * g * f2;
+        let update = *m * s.combined / (v.sqrt() + s.eps);
+        *p -= update * s.lr;
+    }
+}
+
+/// `target (1 - tau) + online tau` (paper eqs. 16-17), in one pass into the target's buffer on
+/// the CPU backends, as tensor ops elsewhere; `online` is read as a constant.
+pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
+    let device = target.device();
+    if !fusable(&device, target.dtype()) || online.dtype() != DType::F32 {
+        return target * (1.0 - tau) + online.detach() * tau;
+    }
+    let (mut t, o) = (target.into_data(), online.detach().into_data());
+    let keep = 1.0 - tau;
+    let slice = t.as_mut_slice::<f32>().expect("f32 target");
+    for (t, &o) in slice.iter_mut().zip(o.as_slice::<f32>().expect("f32 online")) {
+        *t = *t * keep + o * tau;
+    }
+    Tensor::<D>::from_data(t, &device)
+}
