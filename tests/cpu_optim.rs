@@ -4,10 +4,11 @@
 
 mod common;
 
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, AdamState, AdaptiveMomentumState, GradientsParams, ModuleOptimizer, Optimizer};
+use burn::tensor::TensorData;
 use burn::tensor::{Device, Distribution, Tensor};
 use uav_marl::algo::nets::StackedMlp;
-use uav_marl::kernels::cpu_optim::{adam, soft_update};
+use uav_marl::kernels::cpu_optim::{FusedAdam, adam, soft_update};
 
 fn devices() -> Vec<(&'static str, Device)> {
     vec![("flex", Device::flex()), ("ndarray", common::cpu())]
@@ -77,4 +78,36 @@ fn fused_soft_update_equals_the_tensor_mix_to_the_bit() {
         let _ = soft_update(target.clone(), online.clone().inner(), 0.5);
         assert_eq!(online.try_into_vec_as::<f32>().unwrap(), before, "{name}");
     }
+}
+
+/// Moments decaying through the subnormal range (a weight whose gradient stays zero) are
+/// flushed to zero by the fused pass, and the weights come out as burn's.
+#[test]
+fn subnormal_moments_flush_to_zero_and_leave_the_weights_as_burns() {
+    for (name, device) in devices() {
+        let t = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [4]), &device);
+        let tiny = 1e-39f32; // subnormal
+        assert!(tiny > 0.0 && tiny < f32::MIN_POSITIVE);
+        let state = || {
+            let momentum =
+                AdaptiveMomentumState::new(2000, t(vec![tiny, 0.01, tiny, 1e-3]), t(vec![tiny, 1e-4, tiny, 1e-6]));
+            Some(AdamState::new(momentum))
+        };
+        let (p, g) = (t(vec![0.3, -0.2, 1e-3, 0.05]), t(vec![0.0, 0.5, 0.0, -0.01]));
+        let (want, burn_state) = AdamConfig::new().build().step(1e-3, p.clone(), g.clone(), state());
+        let (got, fused_state) = FusedAdam::default().step(1e-3, p, g, state());
+        let vec = |x: Tensor<1>| x.try_into_vec_as::<f32>().unwrap();
+        assert_eq!(vec(got), vec(want), "{name}: the weights");
+        let (b, f) = (burn_state.unwrap().momentum, fused_state.unwrap().momentum);
+        assert_eq!(f.time, 2001);
+        let (bm, fm) = (vec(b.moment_1), vec(f.moment_1));
+        assert!(bm[0] > 0.0 && fm[0] == 0.0 && fm[2] == 0.0, "{name}: flushed: burn {bm:?} fused {fm:?}");
+        assert_eq!((fm[1], fm[3]), (bm[1], bm[3]), "{name}: normal moments as burn's");
+        let (bv, fv) = (vec(b.moment_2), vec(f.moment_2));
+        assert!(bv[0] > 0.0 && fv[0] == 0.0, "{name}: {bv:?} {fv:?}");
+        assert_eq!((fv[1], fv[3]), (bv[1], bv[3]), "{name}");
+    }
+    // The thread's float mode is restored: subnormals compute again afterwards.
+    let x = std::hint::black_box(1e-39f32);
+    assert!(x * 2.0 > 0.0, "subnormal arithmetic restored");
 }

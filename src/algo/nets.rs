@@ -285,10 +285,11 @@ pub fn load_optimizer(dir: &Path, name: &str, opt: ModuleOptimizer) -> Result<Mo
     opt.from_bytes(bytes).map_err(|e| anyhow::anyhow!("cannot load checkpoint file {}: {e:?}", path.display()))
 }
 
-/// One optimizer step of `module` down the gradient of `loss` (in place).
+/// One optimizer step of the small `module` down the gradient of `loss` (in place).
 pub fn descend<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, loss: Tensor<1>) {
     let grads = GradientsParams::from_grads(loss.backward(), module);
-    apply(opt, lr, module, grads);
+    let placeholder = module.clone();
+    apply(opt, lr, module, placeholder, grads);
 }
 
 /// One optimizer step of the stacked networks `net` down the gradient of `loss` (in place),
@@ -299,12 +300,14 @@ pub fn descend_clipped(opt: &mut ModuleOptimizer, lr: f64, net: &mut StackedMlp,
     if let Some(max_norm) = clip {
         super::stabilize::clip_grad_norm(&mut grads, net, max_norm);
     }
-    apply(opt, lr, net, grads);
+    // An empty stand-in while the optimizer holds the networks: a clone would share their
+    // buffers, and the fused step could not update them in place.
+    let placeholder = StackedMlp { layers: Vec::new(), agents: net.agents };
+    apply(opt, lr, net, placeholder, grads);
 }
 
-/// Applies `grads` to `module` with `opt` (in place).
-fn apply<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, grads: GradientsParams) {
-    let placeholder = module.clone();
+/// Applies `grads` to `module` with `opt` (in place), `placeholder` standing in meanwhile.
+fn apply<M: Module>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, placeholder: M, grads: GradientsParams) {
     let current = std::mem::replace(module, placeholder);
     *module = opt.step(lr, current, grads);
 }
