@@ -1,5 +1,6 @@
 //! Environment steps per second at E = 1, 64, 1024, 4096 with random actions, per backend and
-//! engine. `cargo bench --bench env_step` (add `--features wgpu` and/or `flex` for those backends).
+//! engine. `cargo bench --bench env_step`; `UAV_MARL_BENCH_BACKENDS=wgpu` (a comma list) picks the
+//! backends.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::backend::BackendKind;
@@ -15,7 +16,7 @@ fn bench_env(c: &mut Criterion) {
     let n = cfg.scenario.uavs;
     let mut group = c.benchmark_group("env_step");
     group.sample_size(20);
-    for kind in BackendKind::compiled() {
+    for kind in BackendKind::for_benches(BackendKind::compiled()) {
         let device = kind.device().expect("backend compiled in");
         let engines: &[Engine] = if kind.is_cpu() { &[Engine::Fused, Engine::Tensor] } else { &[Engine::Tensor] };
         for &engine in engines {

@@ -1,6 +1,7 @@
 //! Gradient updates per second of every algorithm (3 UAVs, 128 units, batches drawn from a
 //! device replay buffer: MA-SAC at 128 (the default), 256 and 1024, the baselines at 1024; COMA's update on 1024
-//! transitions), per CPU backend. `cargo bench --bench updates`.
+//! transitions), per CPU backend. `cargo bench --bench updates`; `UAV_MARL_BENCH_BACKENDS=wgpu`
+//! (a comma list) picks the backends.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::{Algorithm, new_learner};
@@ -16,7 +17,8 @@ fn bench_update(c: &mut Criterion) {
     let (n, e) = (cfg.scenario.uavs, 1024);
     let mut group = c.benchmark_group("updates");
     group.sample_size(10);
-    for kind in BackendKind::compiled().into_iter().filter(|k| k.is_cpu()) {
+    let cpu = BackendKind::compiled().into_iter().filter(|k| k.is_cpu()).collect();
+    for kind in BackendKind::for_benches(cpu) {
         let device = kind.device().expect("backend compiled in");
         device.seed(0);
         let mut env = BatchedEnv::new(&cfg, e, 0, &device, Engine::Fused).unwrap();

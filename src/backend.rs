@@ -58,6 +58,24 @@ impl BackendKind {
         .collect()
     }
 
+    /// The backends a bench measures: those named in `UAV_MARL_BENCH_BACKENDS` (a comma list,
+    /// `wgpu` or `flex,ndarray`; names not compiled in are skipped with a note), else `default`.
+    pub fn for_benches(default: Vec<Self>) -> Vec<Self> {
+        let Ok(list) = std::env::var("UAV_MARL_BENCH_BACKENDS") else { return default };
+        let compiled = Self::compiled();
+        list.split(',')
+            .map(str::trim)
+            .filter(|name| !name.is_empty())
+            .filter_map(|name| {
+                let kind = compiled.iter().copied().find(|k| k.name() == name);
+                if kind.is_none() {
+                    eprintln!("UAV_MARL_BENCH_BACKENDS: `{name}` is not a backend of this build, skipped");
+                }
+                kind
+            })
+            .collect()
+    }
+
     /// The backend's name as on the command line.
     pub fn name(self) -> &'static str {
         match self {

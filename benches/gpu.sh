@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# The GPU check in one go (issue 15): build with wgpu, run the wgpu tests, the env_step and
+# updates benches on the GPU, and the batched-seeds training throughput, then print one table.
+#
+#   benches/gpu.sh [OUT_DIR]        (default OUT_DIR: gpu-report; the table also goes to
+#                                    OUT_DIR/table.md, every step's log beside it)
+#
+# Needs cargo with the crates fetched (`cargo fetch` once where the network is reachable; a
+# machine without one needs CARGO_HOME from such a machine) and a Vulkan, Metal or DX12 device
+# (`vulkaninfo --summary` names it; Mesa's lavapipe also works, slowly). Sized for about 10
+# minutes on a 16-core machine with one GPU: the release build takes most of it from nothing.
+# Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out="${1:-gpu-report}"
+mkdir -p "$out"
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+seeds_list="${SEEDS_LIST:-1 8 32 64}"
+episodes="${EPISODES:-256}"
+table="$out/table.md"
+step() { # name, command...: runs the command with its log in $out/<name>.log, prints the time
+    local name="$1"
+    shift
+    local start=$SECONDS
+    if "$@" >"$out/$name.log" 2>&1; then
+        echo "| $name | ok | $((SECONDS - start)) s |" >>"$out/steps.md"
+    else
+        echo "| $name | FAILED (see $out/$name.log) | $((SECONDS - start)) s |" >>"$out/steps.md"
+        return 1
+    fi
+}
+: >"$out/steps.md"
+status=0
+step build cargo build --release --benches --tests || { cat "$out/steps.md"; exit 1; }
+bin=target/release/uav-marl
+step wgpu-tests cargo test --release --test wgpu_parity --test wgpu_train || status=1
+export UAV_MARL_BENCH_BACKENDS=wgpu
+step env-step-bench cargo bench --bench env_step -- --noplot || status=1
+step updates-bench cargo bench --bench updates -- --noplot masac || status=1
+unset UAV_MARL_BENCH_BACKENDS
+# Batched seeds on the GPU: S seeds of the paper config as one batch, EPISODES each, updates
+# from the 32nd lockstep step on (warm-up 2,048 transitions per seed).
+: >"$out/seeds.md"
+for s in $seeds_list; do
+    start=$(date +%s.%N)
+    if "$bin" train --backend wgpu --seeds "0..$s" --episodes "$episodes" --eval-episodes 10 \
+        --set train.warmup_transitions=2048 --set train.buffer_capacity=100000 \
+        --out "$out/seeds_$s" >"$out/seeds_$s.log" 2>&1; then
+        end=$(date +%s.%N)
+        awk -v s="$s" -v e="$episodes" -v a="$start" -v b="$end" \
+            'BEGIN { printf "| %d | %.0f s | %.1f |\n", s, b - a, s * e / (b - a) }' >>"$out/seeds.md"
+    else
+        echo "| $s | FAILED (see $out/seeds_$s.log) | |" >>"$out/seeds.md"
+        status=1
+    fi
+done
+# Criterion's medians, as throughput per second, from its estimates.
+medians() { # bench group: one row per benchmark id
+    find "target/criterion/$1" -path '*/new/estimates.json' 2>/dev/null | sort | while read -r f; do
+        id=${f#target/criterion/$1/}
+        id=${id%/new/estimates.json}
+        ns=$(sed -n 's/.*"median":{"confidence_interval":{[^}]*},"point_estimate":\([0-9.e+-]*\).*/\1/p' "$f")
+        echo "| $id | $ns |"
+    done | grep -i wgpu || true
+}
+{
+    echo "# GPU check ($(date -u +%F), $(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null || echo 'device: see wgpu-tests.log'))"
+    echo
+    echo "| step | result | time |"
+    echo "|---|---|---|"
+    cat "$out/steps.md"
+    echo
+    echo "Criterion medians on wgpu (ns per iteration; env_step iterates one lockstep step of E environments, updates one update):"
+    echo
+    echo "| bench / size | median ns |"
+    echo "|---|---|"
+    medians env_step
+    medians updates
+    echo
+    echo "Batched seeds on wgpu, paper config, $episodes episodes per seed:"
+    echo
+    echo "| seeds | wall | episodes/s (all seeds) |"
+    echo "|---|---|---|"
+    cat "$out/seeds.md"
+} >"$table"
+cat "$table"
+exit $status
