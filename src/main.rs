@@ -1,6 +1,6 @@
 //! `uav-marl`: the command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -83,15 +83,26 @@ struct PolicyArgs {
     #[arg(long, value_enum, default_value_t = PolicyKind::Oracle)]
     policy: PolicyKind,
     /// A `train --out` folder: run its checkpoint's greedy policy (with its config.toml unless
-    /// --config is given).
+    /// --config is given); or a checkpoint folder itself (a run's `checkpoint` or
+    /// `checkpoint.old`, with the run's config.toml).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
 }
 
 impl PolicyArgs {
+    /// The run folder and the checkpoint folder that --checkpoint names.
+    fn folders(&self) -> Option<(PathBuf, PathBuf)> {
+        let dir = self.checkpoint.as_ref()?;
+        if dir.join("meta.json").is_file() && !dir.join("checkpoint").exists() {
+            let run = dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+            return Some((run, dir.clone()));
+        }
+        Some((dir.clone(), dir.join("checkpoint")))
+    }
+
     /// The config: --config, else the checkpoint's, else the embedded paper config.
     fn config(&self, run: &RunArgs) -> Result<(Config, String)> {
-        let from_run = self.checkpoint.as_ref().map(|d| d.join("config.toml"));
+        let from_run = self.folders().map(|(d, _)| d.join("config.toml"));
         let path = run.config.clone().or(from_run);
         let mut name =
             path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
@@ -103,16 +114,16 @@ impl PolicyArgs {
 
     /// The checkpoint's learner, if any.
     fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
-        let Some(dir) = &self.checkpoint else { return Ok(None) };
+        let Some((dir, checkpoint)) = self.folders() else { return Ok(None) };
         // The seed only steers exploration, which evaluation does not use; without readable
         // metadata the learner files themselves tell what is missing.
-        let seeds = checkpoint_seeds(dir).unwrap_or_else(|_| vec![0]);
+        let seeds = checkpoint_seeds(&dir).unwrap_or_else(|_| vec![0]);
         anyhow::ensure!(
             seeds.len() == 1,
             "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
             dir.display()
         );
-        Ok(Some(load_learner(cfg, &seeds, device, &dir.join("checkpoint"), true)?))
+        Ok(Some(load_learner(cfg, &seeds, device, &checkpoint, true)?))
     }
 
     /// The policy's name in reports.

@@ -54,6 +54,13 @@ fn a_damaged_checkpoint_is_refused_by_name_everywhere_it_is_loaded() {
         e
     };
     damaged(&uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "5", "--backend", "ndarray"]));
+    // A checkpoint folder may be named itself: the damaged one is refused, the previous one runs.
+    let eval_of = |dir: &std::path::Path| {
+        uav_marl(&["eval", "--checkpoint", dir.to_str().unwrap(), "--episodes", "5", "--backend", "ndarray", "--json"])
+    };
+    damaged(&eval_of(&ckpt));
+    let res = eval_of(&out.join("checkpoint.old"));
+    assert!(res.status.success(), "{}", stderr(&res));
     let png = dir.path().join("x.png");
     damaged(&uav_marl(&["render", "--checkpoint", out_s, "--out", png.to_str().unwrap(), "--backend", "ndarray"]));
     let e = damaged(&uav_marl(&["train", "--resume", out_s, "--episodes", "400", "--backend", "ndarray"]));
@@ -70,6 +77,15 @@ fn a_damaged_checkpoint_is_refused_by_name_everywhere_it_is_loaded() {
     let res = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "5", "--backend", "ndarray"]);
     assert!(res.status.success(), "{}", stderr(&res));
     assert!(stderr(&res).contains("records no checksums"), "{}", stderr(&res));
+    // The run folder and its checkpoint folder run the same policy with the same config.
+    let json = |o: Output| -> serde_json::Value {
+        assert!(o.status.success(), "{}", stderr(&o));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let (a, b) = (json(eval_of(&out)), json(eval_of(&ckpt)));
+    for key in ["completion_rate", "mean_return", "crash_rate", "config"] {
+        assert_eq!(a[key], b[key], "{key}: {a} {b}");
+    }
 }
 
 #[test]
