@@ -1,8 +1,9 @@
 //! How the cost grows with the team: N = 3, 5, 10, 20 UAVs (tasks = N; 1, 2, 4, 8 obstacles in
 //! arenas of 1, 1.3, 2 and 2.8 km, about the paper scene's density). Per N: fused environment
 //! steps at E = 1024, and MA-SAC updates at the default batch (128) with the critics on the
-//! concatenated observations and on the entity state; the parameter count and replay bytes per
-//! transition are printed beside. `cargo bench --bench scale` (flex).
+//! concatenated observations and on the entity state, and on the entity state with shared
+//! networks (`train.share_params`); the parameter count and replay bytes per transition are
+//! printed beside. `cargo bench --bench scale` (flex).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::critic_state::{CriticState, StateView};
@@ -30,10 +31,12 @@ fn scenario(n: usize) -> Config {
     cfg
 }
 
-/// MA-SAC's parameters (actors and twin critics) with the critics on `view`.
-fn masac_params(view: &StateView, hidden: usize) -> usize {
+/// MA-SAC's parameters (actors and twin critics) with the critics on `view`, one network per
+/// UAV or shared by all UAVs (with `n` id inputs) when `share`.
+fn masac_params(view: &StateView, hidden: usize, share: bool) -> usize {
     let mlp = |d_in: usize, d_out: usize| d_in * hidden + hidden + hidden * hidden + hidden + hidden * d_out + d_out;
-    view.n * mlp(view.d, NUM_ACTIONS) + 2 * view.n * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS, NUM_ACTIONS)
+    let (nets, ids) = if share && view.n > 1 { (1, view.n) } else { (view.n, 0) };
+    nets * mlp(view.d + ids, NUM_ACTIONS) + 2 * nets * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS + ids, NUM_ACTIONS)
 }
 
 fn random_actions(
@@ -77,15 +80,22 @@ fn bench_scale(c: &mut Criterion) {
             buffer.push(&Batch::transition(obs, a, &out).with_layout(Some(layout)));
             obs = out.obs;
         }
-        for kind in [CriticState::Observations, CriticState::Entities] {
+        let variants =
+            [(CriticState::Observations, false), (CriticState::Entities, false), (CriticState::Entities, true)];
+        for (kind, share) in variants {
             let mut cfg = cfg.clone();
             cfg.train.critic_state = kind;
+            cfg.train.share_params = share;
             let view = StateView::new(kind, &p);
-            let name = if kind == CriticState::Entities { "entities" } else { "observations" };
+            let name = match (kind, share) {
+                (CriticState::Observations, _) => "observations",
+                (_, false) => "entities",
+                (_, true) => "entities_shared",
+            };
             eprintln!(
                 "N = {n}, critics on {name}: state {} values, MA-SAC parameters {}, replay {} bytes per transition",
                 view.dim(),
-                masac_params(&view, cfg.masac.hidden),
+                masac_params(&view, cfg.masac.hidden, share),
                 bytes_needed(1, 1, n, d, view.needs_layouts().then(|| p.layout_len()))
             );
             let mut learner = new_learner(&cfg, &[0], &device).expect("one seed");
