@@ -10,6 +10,7 @@ pub mod compare;
 pub mod config;
 pub mod env;
 pub mod eval;
+pub mod launches;
 pub mod log;
 pub mod memory;
 pub mod oracle;

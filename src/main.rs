@@ -330,7 +330,8 @@ struct TrainArgs {
     mcap_episodes: usize,
     /// At the end of training, print where its wall time went: acting, environment step,
     /// replay push, updates (sampling included) and bookkeeping, with the time per lockstep
-    /// step and per update.
+    /// step and per update; on a GPU also the kernel launches per step and per update (the
+    /// loop then waits for the device at each phase boundary).
     #[arg(long)]
     profile: bool,
 }
@@ -411,6 +412,9 @@ fn train(args: TrainArgs) -> Result<()> {
         _ => args.run.seed,
     };
     let device = args.run.backend.device()?;
+    if args.profile && uav_marl::backend::is_gpu(&device) && !uav_marl::launches::install() {
+        eprintln!("note: another logger is installed; --profile will not count kernel launches");
+    }
     let options = RunOptions {
         episodes: args.episodes.unwrap_or(cfg.train.episodes),
         cfg,

@@ -78,23 +78,43 @@ pub trait Sink {
     fn phases(&mut self, _phases: &Phases) {}
 }
 
+/// The phases of a lockstep step of the training loop, in [`Phases`]' order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Choosing the actions (the actors' forward pass, or the warm-up draws).
+    Act,
+    /// The environment step (and the layout rows for the entity state).
+    Step,
+    /// Storing the transitions in the replay ring.
+    Store,
+    /// Sampling the batches and the gradient updates (COMA: collecting its rollout and its
+    /// update).
+    Update,
+    /// Episode statistics, read-backs, log rows, curves, checkpoints.
+    Bookkeeping,
+}
+
+impl Phase {
+    /// Every phase, in order.
+    pub const ALL: [Phase; 5] = [Phase::Act, Phase::Step, Phase::Store, Phase::Update, Phase::Bookkeeping];
+
+    /// The phase's name in the table.
+    pub fn name(self) -> &'static str {
+        ["act", "env step", "replay push", "update", "bookkeeping"][self as usize]
+    }
+}
+
 /// Where the wall time of a training went, per phase of its lockstep steps (`train
 /// --profile`). On the CPU backends every op runs when it is called, so each phase's time is
-/// its own; on wgpu the device works behind the host, and its time shows up wherever the
-/// host next waits (the read-backs of the bookkeeping).
+/// its own. On a GPU the device works behind the host, so where launches are counted
+/// ([`crate::launches`], `train --profile` on wgpu) the loop waits for the device at every
+/// phase boundary, and each phase's time and launches are its own there too.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Phases {
-    /// Choosing the actions (the actors' forward pass, or the warm-up draws), s.
-    pub act: f64,
-    /// The environment step (and the layout rows for the entity state), s.
-    pub step: f64,
-    /// Storing the transitions in the replay ring, s.
-    pub store: f64,
-    /// Sampling the batches and the gradient updates (COMA: collecting its rollout and its
-    /// update), s.
-    pub update: f64,
-    /// Episode statistics, read-backs, log rows, curves, checkpoints, s.
-    pub bookkeeping: f64,
+    /// Seconds per phase, in [`Phase::ALL`] order.
+    pub seconds: [f64; 5],
+    /// GPU kernel launches per phase (zeros where they are not counted).
+    pub launches: [u64; 5],
     /// Lockstep steps.
     pub steps: u64,
     /// Gradient updates.
@@ -102,30 +122,37 @@ pub struct Phases {
 }
 
 impl Phases {
-    /// The split as a table: seconds, share of the total, milliseconds per lockstep step.
+    /// Adds a lap of `seconds` and `launches` to `phase`.
+    fn add(&mut self, phase: Phase, (seconds, launches): (f64, u64)) {
+        self.seconds[phase as usize] += seconds;
+        self.launches[phase as usize] += launches;
+    }
+
+    /// The split as a table: seconds, share of the total, milliseconds per lockstep step (and
+    /// launches per lockstep step, where counted).
     pub fn table(&self) -> String {
-        let total = self.act + self.step + self.store + self.update + self.bookkeeping;
-        let mut text = format!("{:<12} {:>10} {:>7} {:>14}\n", "phase", "seconds", "share", "ms per step");
-        for (name, v) in [
-            ("act", self.act),
-            ("env step", self.step),
-            ("replay push", self.store),
-            ("update", self.update),
-            ("bookkeeping", self.bookkeeping),
-            ("total", total),
-        ] {
-            text += &format!(
-                "{name:<12} {v:>10.2} {:>6.1}% {:>14.3}\n",
-                100.0 * v / total.max(1e-12),
-                1e3 * v / self.steps.max(1) as f64
-            );
+        let total: f64 = self.seconds.iter().sum();
+        let counted = self.launches.iter().any(|&l| l > 0);
+        let steps = self.steps.max(1) as f64;
+        let mut text = format!("{:<12} {:>10} {:>7} {:>14}", "phase", "seconds", "share", "ms per step");
+        text += if counted { "  launches per step\n" } else { "\n" };
+        let rows = Phase::ALL.iter().map(|&p| (p.name(), self.seconds[p as usize], self.launches[p as usize]));
+        for (name, v, l) in rows.chain([("total", total, self.launches.iter().sum())]) {
+            text += &format!("{name:<12} {v:>10.2} {:>6.1}% {:>14.3}", 100.0 * v / total.max(1e-12), 1e3 * v / steps);
+            text += &if counted { format!(" {:>18.1}\n", l as f64 / steps) } else { "\n".into() };
         }
-        text + &format!(
-            "{} lockstep steps, {} updates ({:.3} ms each, sampling included)\n",
+        let update = self.seconds[Phase::Update as usize];
+        text += &format!(
+            "{} lockstep steps, {} updates ({:.3} ms each, sampling included",
             self.steps,
             self.updates,
-            1e3 * self.update / self.updates.max(1) as f64
-        )
+            1e3 * update / self.updates.max(1) as f64
+        );
+        if counted {
+            let per = self.launches[Phase::Update as usize] as f64 / self.updates.max(1) as f64;
+            text += &format!("; {per:.0} launches each");
+        }
+        text + ")\n"
     }
 }
 
@@ -418,15 +445,20 @@ pub fn train(
     let mut stats = None;
     let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
     let mut phases = Phases::default();
-    let mut mark = Instant::now();
+    let counting = crate::launches::active();
+    let (mut mark, mut launched) = (Instant::now(), crate::launches::count());
     let mut lap = move || {
-        let now = Instant::now();
-        let seconds = (now - mark).as_secs_f64();
-        mark = now;
-        seconds
+        if counting {
+            // Each phase's device work finishes inside the phase.
+            let _ = device.sync();
+        }
+        let (now, total) = (Instant::now(), crate::launches::count());
+        let lapped = ((now - mark).as_secs_f64(), total - launched);
+        (mark, launched) = (now, total);
+        lapped
     };
     loop {
-        phases.bookkeeping += lap();
+        phases.add(Phase::Bookkeeping, lap());
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
         let actions = if stored < random_warmup {
@@ -434,13 +466,13 @@ pub fn train(
         } else {
             learner.act(obs.clone(), true)
         };
-        phases.act += lap();
+        phases.add(Phase::Act, lap());
         // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
         let layout = layouts.map(|_| env.layouts());
         let out = env.step(actions.clone());
         transitions += e as u64;
         let step = Batch::transition(obs, actions, &out).with_layout(layout);
-        phases.step += lap();
+        phases.add(Phase::Step, lap());
         phases.steps += 1;
         match &mut buffer {
             // On-policy: the learner collects its rollout and updates when it is complete.
@@ -450,11 +482,11 @@ pub fn train(
                     updates += 1;
                     phases.updates += 1;
                 }
-                phases.update += lap();
+                phases.add(Phase::Update, lap());
             }
             Some(buffer) => {
                 buffer.push(&step);
-                phases.store += lap();
+                phases.add(Phase::Store, lap());
                 if buffer.len() >= warmup.max(t.batch_size) {
                     for _ in 0..t.updates_per_step {
                         stats = Some(learner.update(&buffer.sample(t.batch_size)));
@@ -462,7 +494,7 @@ pub fn train(
                         phases.updates += 1;
                     }
                 }
-                phases.update += lap();
+                phases.add(Phase::Update, lap());
             }
         }
         episodes_stats.add(&out);
@@ -524,7 +556,7 @@ pub fn train(
             break;
         }
     }
-    phases.bookkeeping += lap();
+    phases.add(Phase::Bookkeeping, lap());
     sink.phases(&phases);
     bar.finish_and_clear();
     Ok(learner)
