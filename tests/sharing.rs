@@ -8,10 +8,15 @@ use uav_marl::algo::nets::{StackedLinear, StackedMlp};
 use uav_marl::algo::{Algorithm, new_learner};
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
-use uav_marl::run::run;
+use uav_marl::log::metrics::read_csv;
+use uav_marl::run::{run, run_seeds};
 
 use burn::module::{Module, Param};
 use burn::tensor::{Distribution, Tensor, TensorData};
+
+/// Network initialization draws from the process-wide device generator: the tests of this file
+/// take turns, so that parallel test threads do not disturb each other's draws.
+static GENERATOR: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// The networks `net .. net + 1` of a shared stack as a per-group stack (`agents = 1`) whose
 /// input carries the id explicitly.
@@ -23,6 +28,7 @@ fn one_network(shared: &StackedMlp, net: usize) -> StackedMlp {
 
 #[test]
 fn a_shared_network_is_one_mlp_with_the_agent_id_in_its_input() {
+    let _turn = GENERATOR.lock().unwrap_or_else(|e| e.into_inner());
     let device = cpu();
     device.seed(3);
     // Two networks (two seeds, or twins) each shared by 3 agents: groups 0-2 and 3-5.
@@ -55,6 +61,7 @@ fn a_shared_network_is_one_mlp_with_the_agent_id_in_its_input() {
 /// The per-UAV actors hold N networks, the shared one a single network with N more inputs.
 #[test]
 fn every_algorithm_shares_its_networks_and_trains_with_them() {
+    let _turn = GENERATOR.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let device = cpu();
     for algo in Algorithm::ALL {
@@ -83,4 +90,36 @@ fn every_algorithm_shares_its_networks_and_trains_with_them() {
         let err = uav_marl::algo::load_learner(&cfg, &[0], &device, &out.join("checkpoint"), true).err().unwrap();
         assert!(format!("{err:#}").contains(policy), "{}: {err:#}", algo.name());
     }
+}
+
+/// Shared networks in a batch of seeds: each seed's network is one group of the stack, and a
+/// batched seed gives the numbers of its solo run.
+#[test]
+fn a_batched_seed_with_shared_networks_gives_its_solo_numbers() {
+    let _turn = GENERATOR.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = Config::from_file(&tiny_config(dir.path())).unwrap();
+    cfg.train.share_params = true;
+    let device = cpu();
+    let batch = dir.path().join("batch");
+    let opts: Vec<_> = [4, 7]
+        .iter()
+        .map(|&s| run_options(&cfg, &batch.join(format!("seed_{s}")), s, 200, 20, Engine::Fused))
+        .collect();
+    let together = run_seeds(&opts, Some(&batch.join("batch")), &device).unwrap();
+    let alone = run(&run_options(&cfg, &dir.path().join("alone_7"), 7, 200, 20, Engine::Fused), &device).unwrap();
+    let (a, b) = (
+        read_csv(&batch.join("seed_7/metrics.csv")).unwrap(),
+        read_csv(&dir.path().join("alone_7/metrics.csv")).unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    assert!(a.last().unwrap().updates > 20, "the rows cover training: {:?}", a.last());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!((x.episodes, x.updates), (y.episodes, y.updates));
+        for (u, v) in [(x.mean_return, y.mean_return), (x.critic_loss, y.critic_loss), (x.alpha, y.alpha)] {
+            assert!((u - v).abs() <= 1e-3 * (1.0 + u.abs().max(v.abs())), "batched {u} alone {v}\n{x:?}\n{y:?}");
+        }
+    }
+    let (m1, m2) = (&together[1].metrics, &alone.metrics);
+    assert!((m1.mean_return - m2.mean_return).abs() < 1e-3 * (1.0 + m2.mean_return.abs()), "{m1:?}\n{m2:?}");
 }
