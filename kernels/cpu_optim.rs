@@ -1,8 +1,10 @@
 //! Fused parameter passes for the CPU backends: the Adam step and the soft target update
 //! (paper eqs. 16-17), each one pass over host memory instead of a dozen tensor ops with a
 //! fresh output each. They compute what burn's `Adam` and the tensor-op mix compute, in the same
-//! float order, so the results are the same to the bit (tested against them in
-//! `tests/cpu_optim.rs`); on other backends, or for tensors that are not f32, burn's path runs.
+//! float order, so the weights are the same to the bit (tested against them in
+//! `tests/cpu_optim.rs`); only Adam moments below the normal floats differ, flushed to zero
+//! (see [`FlushSubnormals`]). On other backends, or for tensors that are not f32, burn's path
+//! runs.
 //!
 //! On burn-flex a tensor that nothing else holds hands its buffer over without a copy
 //! (`into_data`), and `from_data` takes it back the same way, so a step reads and writes each
@@ -56,13 +58,17 @@ impl Optimizer for FusedAdam {
         if !fusable(&device, tensor.dtype()) || grad.dtype() != DType::F32 {
             return self.reference.step(lr, tensor, grad, state);
         }
+        let f32_moments = |s: &AdamState<D>| {
+            s.momentum.max_moment_2.is_none()
+                && s.momentum.moment_1.dtype() == DType::F32
+                && s.momentum.moment_2.dtype() == DType::F32
+        };
         let (time, m, v) = match state {
-            Some(s) if s.momentum.max_moment_2.is_none() => {
+            Some(s) if f32_moments(&s) => {
                 (s.momentum.time + 1, s.momentum.moment_1.into_data(), s.momentum.moment_2.into_data())
             }
             Some(s) => return self.reference.step(lr, tensor, grad, Some(s)),
-            // The first step starts from zero moments: `0 beta + (1 - beta) g` is burn's `(1 -
-            // beta) g` exactly.
+            // The first step writes the moments without reading these.
             None => {
                 let zeros = || TensorData::zeros::<f32, _>(tensor.shape());
                 (1, zeros(), zeros())
@@ -78,7 +84,7 @@ impl Optimizer for FusedAdam {
             g.as_slice::<f32>().expect("f32 gradient"),
             m.as_mut_slice::<f32>().expect("f32 moment"),
             v.as_mut_slice::<f32>().expect("f32 moment"),
-            AdamStep { lr: lr as f32, combined, eps },
+            AdamStep { lr: lr as f32, combined, eps, first: time == 1 },
         );
         let back = |data: TensorData| Tensor::<D>::from_data(data, &device);
         let momentum = AdaptiveMomentumState::new(time, back(m), back(v));
@@ -90,24 +96,32 @@ impl Optimizer for FusedAdam {
     }
 }
 
-/// The scalars of one Adam step: learning rate, `sqrt(1 - beta_2^t) / (1 - beta_1^t)` and
-/// `epsilon sqrt(1 - beta_2^t)`.
+/// The scalars of one Adam step: learning rate, `sqrt(1 - beta_2^t) / (1 - beta_1^t)`,
+/// `epsilon sqrt(1 - beta_2^t)`, and whether it is the first (the moments start from the
+/// gradient).
 #[derive(Debug, Clone, Copy)]
 struct AdamStep {
     lr: f32,
     combined: f32,
     eps: f32,
+    first: bool,
 }
 
 /// One Adam step over parameters `p` with gradients `g` and moments `m`, `v`, in place, in
-/// burn's float order: `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`, `p = p - lr (m c /
-/// (sqrt(v) + eps'))`, with subnormal values read and written as zero (see [`FlushSubnormals`]).
+/// burn's float order: `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2` (on the first step
+/// `m = (1 - b1) g`, `v = (1 - b2) g^2`), `p = p - lr (m c / (sqrt(v) + eps'))`, with subnormal
+/// values read and written as zero (see [`FlushSubnormals`]).
+///
+/// # Panics
+/// If the four slices differ in length.
 fn adam_pass(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: AdamStep) {
+    assert!(g.len() == p.len() && m.len() == p.len() && v.len() == p.len(), "one value each per parameter");
     let _flush = FlushSubnormals::new();
     let (f1, f2) = (1.0 - BETA_1, 1.0 - BETA_2);
     for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
-        *m = *m * BETA_1 + g * f1;
-        *v = *v * BETA_2 + g * g * f2;
+        // burn's first step has no `b m` term: `g f` alone keeps the sign of a zero.
+        *m = if s.first { g * f1 } else { *m * BETA_1 + g * f1 };
+        *v = if s.first { g * g * f2 } else { *v * BETA_2 + g * g * f2 };
         let update = *m * s.combined / (v.sqrt() + s.eps);
         *p -= update * s.lr;
     }
@@ -166,8 +180,9 @@ pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f3
     }
     let (mut t, o) = (target.into_data(), online.detach().into_data());
     let keep = 1.0 - tau;
-    let slice = t.as_mut_slice::<f32>().expect("f32 target");
-    for (t, &o) in slice.iter_mut().zip(o.as_slice::<f32>().expect("f32 online")) {
+    let (slice, online) = (t.as_mut_slice::<f32>().expect("f32 target"), o.as_slice::<f32>().expect("f32 online"));
+    assert_eq!(slice.len(), online.len(), "a target and its online network have one shape");
+    for (t, &o) in slice.iter_mut().zip(online) {
         *t = *t * keep + o * tau;
     }
     Tensor::<D>::from_data(t, &device)

@@ -77,7 +77,12 @@ pub fn write_checkpoint(
 /// error when there is none.
 fn read_meta(dir: &Path, missing: &str) -> Result<(serde_json::Value, std::path::PathBuf)> {
     recover_checkpoint(dir)?;
-    let meta_path = dir.join("checkpoint/meta.json");
+    read_meta_of(&dir.join("checkpoint"), missing)
+}
+
+/// `checkpoint/meta.json` of the checkpoint folder `checkpoint` itself, and its path.
+fn read_meta_of(checkpoint: &Path, missing: &str) -> Result<(serde_json::Value, std::path::PathBuf)> {
+    let meta_path = checkpoint.join("meta.json");
     let text = std::fs::read_to_string(&meta_path)
         .with_context(|| format!("{missing}: cannot read {}", meta_path.display()))?;
     let meta =
@@ -88,7 +93,14 @@ fn read_meta(dir: &Path, missing: &str) -> Result<(serde_json::Value, std::path:
 /// The seeds that the checkpoint in `dir/checkpoint` trains (seed 0 for a checkpoint from
 /// before seeds were recorded).
 pub fn checkpoint_seeds(dir: &Path) -> Result<Vec<u64>> {
-    let (meta, _) = read_meta(dir, "no checkpoint")?;
+    recover_checkpoint(dir)?;
+    seeds_in(&dir.join("checkpoint"))
+}
+
+/// The seeds that the checkpoint folder `checkpoint` itself trains (a run's `checkpoint` or
+/// `checkpoint.old`; nothing is moved).
+pub fn seeds_in(checkpoint: &Path) -> Result<Vec<u64>> {
+    let (meta, _) = read_meta_of(checkpoint, "no checkpoint")?;
     Ok(match meta["seeds"].as_array() {
         Some(v) => v.iter().filter_map(serde_json::Value::as_u64).collect(),
         None => vec![0],

@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use uav_marl::algo::{Algorithm, Learner, load_learner};
 use uav_marl::backend::BackendKind;
-use uav_marl::checkpoint::checkpoint_seeds;
+use uav_marl::checkpoint::{checkpoint_seeds, seeds_in};
 use uav_marl::compare::CompareOptions;
 use uav_marl::config::{Config, Setting};
 use uav_marl::env::{BatchedEnv, Engine};
@@ -90,19 +90,21 @@ struct PolicyArgs {
 }
 
 impl PolicyArgs {
-    /// The run folder and the checkpoint folder that --checkpoint names.
-    fn folders(&self) -> Option<(PathBuf, PathBuf)> {
+    /// The run folder and the checkpoint folder that --checkpoint names, and whether it named
+    /// the checkpoint folder itself.
+    fn folders(&self) -> Option<(PathBuf, PathBuf, bool)> {
         let dir = self.checkpoint.as_ref()?;
         if dir.join("meta.json").is_file() && !dir.join("checkpoint").exists() {
-            let run = dir.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-            return Some((run, dir.clone()));
+            let full = std::path::absolute(dir).unwrap_or_else(|_| dir.clone());
+            let run = full.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+            return Some((run, dir.clone(), true));
         }
-        Some((dir.clone(), dir.join("checkpoint")))
+        Some((dir.clone(), dir.join("checkpoint"), false))
     }
 
     /// The config: --config, else the checkpoint's, else the embedded paper config.
     fn config(&self, run: &RunArgs) -> Result<(Config, String)> {
-        let from_run = self.folders().map(|(d, _)| d.join("config.toml"));
+        let from_run = self.folders().map(|(d, _, _)| d.join("config.toml"));
         let path = run.config.clone().or(from_run);
         let mut name =
             path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
@@ -114,10 +116,10 @@ impl PolicyArgs {
 
     /// The checkpoint's learner, if any.
     fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
-        let Some((dir, checkpoint)) = self.folders() else { return Ok(None) };
+        let Some((dir, checkpoint, itself)) = self.folders() else { return Ok(None) };
         // The seed only steers exploration, which evaluation does not use; without readable
         // metadata the learner files themselves tell what is missing.
-        let seeds = checkpoint_seeds(&dir).unwrap_or_else(|_| vec![0]);
+        let seeds = if itself { seeds_in(&checkpoint) } else { checkpoint_seeds(&dir) }.unwrap_or_else(|_| vec![0]);
         anyhow::ensure!(
             seeds.len() == 1,
             "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",

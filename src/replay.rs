@@ -204,14 +204,25 @@ impl ReplayBuffer {
     /// This (empty) buffer also keeping each transition's layout row of `len` values (for
     /// critics that build their state from it).
     pub fn keeping_layouts(self, len: usize) -> Self {
-        Self::alloc(self.capacity, self.n, self.d, Some(len), self.streams, &self.device, self.max_bytes)
+        let max_bytes = self.max_bytes;
+        self.reallocated(Some(len), max_bytes)
     }
 
     /// This (empty) buffer with no segment larger than `max_bytes` (the device's limit is the
     /// default; a smaller one splits the ring further).
     pub fn with_segment_limit(self, max_bytes: u64) -> Self {
         let layout = self.layout.as_ref().map(|l| l.segments[0].dims()[2]);
-        Self::alloc(self.capacity, self.n, self.d, layout, self.streams, &self.device, max_bytes)
+        self.reallocated(layout, max_bytes)
+    }
+
+    /// This (empty) buffer allocated anew for `layout` layout values per transition in
+    /// segments of at most `max_bytes`, its present fields freed first (so that the ring is
+    /// never held twice).
+    fn reallocated(self, layout: Option<usize>, max_bytes: u64) -> Self {
+        let (capacity, n, d, streams, device) =
+            (self.capacity, self.n, self.d, self.streams.clone(), self.device.clone());
+        drop(self);
+        Self::alloc(capacity, n, d, layout, streams, &device, max_bytes)
     }
 
     /// Segments each field is split into.

@@ -81,8 +81,10 @@ fn fused_soft_update_equals_the_tensor_mix_to_the_bit() {
 }
 
 /// Moments decaying through the subnormal range (a weight whose gradient stays zero) are
-/// flushed to zero by the fused pass, and the weights come out as burn's.
+/// flushed to zero by the fused pass (on x86_64, where the flush is), and the weights come out
+/// as burn's.
 #[test]
+#[cfg(target_arch = "x86_64")]
 fn subnormal_moments_flush_to_zero_and_leave_the_weights_as_burns() {
     for (name, device) in devices() {
         let t = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [4]), &device);

@@ -86,6 +86,11 @@ fn a_damaged_checkpoint_is_refused_by_name_everywhere_it_is_loaded() {
     for key in ["completion_rate", "mean_return", "crash_rate", "config"] {
         assert_eq!(a[key], b[key], "{key}: {a} {b}");
     }
+    // The previous checkpoint runs where it is, even with the newest gone, and stays there.
+    std::fs::rename(&ckpt, dir.path().join("moved_away")).unwrap();
+    let previous = json(eval_of(&out.join("checkpoint.old")));
+    assert_eq!(previous["config"], a["config"], "{previous}");
+    assert!(out.join("checkpoint.old/meta.json").is_file() && !ckpt.exists(), "nothing was moved");
 }
 
 #[test]

@@ -139,6 +139,7 @@ impl StackedMlp {
     /// The stacks of `parts` (of one kind of sharing) one after the other along the group axis
     /// (seed-major when each part is one seed's networks), on the parts' device.
     pub fn cat(parts: &[StackedMlp]) -> Self {
+        assert!(parts.iter().all(|p| p.agents == parts[0].agents), "stacks of one kind of sharing");
         let layers = (0..parts[0].layers.len())
             .map(|k| {
                 let join = |f: fn(&StackedLinear) -> Tensor<3>| {

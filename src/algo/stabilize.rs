@@ -22,9 +22,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 
 use super::nets::StackedMlp;
 
-/// Scales the gradients of each network of `net` (each group) in `grads` so that their joint
-/// L2 norm (over all of that group's weights and biases) is at most `max_norm`; groups below
-/// the limit keep their gradients. Returns the norms `[G]` before clipping.
+/// Scales the gradients of each network of `net` (each group, or each shared network) in
+/// `grads` so that their joint L2 norm (over all of that network's weights and biases) is at
+/// most `max_norm`; networks below the limit keep their gradients. Returns the norms, one per
+/// network (`[G]`, or `[G / agents]` when shared), before clipping.
 pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f32) -> Tensor<1> {
     let ids: Vec<_> = net.layers.iter().flat_map(|l| [l.weight.id, l.bias.id]).collect();
     let taken: Vec<_> = ids.iter().filter_map(|&id| grads.remove::<3>(id).map(|g| (id, g))).collect();
