@@ -132,8 +132,8 @@ fn adam_pass(p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], s: AdamStep
 ///
 /// The moments of a weight whose gradient stays zero (a dead ReLU unit) decay geometrically
 /// through the subnormal range (`v` for about 16,000 steps at beta_2 = 0.999), and every
-/// operation on a subnormal takes a microcode assist: a pass over all-subnormal moments took 13 ms
-/// against 0.15 ms here (240,000 values, the paper's MA-SAC). A flushed moment is below 1.2e-38,
+/// operation on a subnormal takes a microcode assist: a pass over all-subnormal moments took 13.2
+/// ms against 0.14 ms here (240,000 values, the paper's MA-SAC). A flushed moment is below 1.2e-38,
 /// so its update `lr m c / (sqrt(v) + eps')` is far below the ulp of any weight it could move:
 /// the weights come out as without the flush.
 struct FlushSubnormals {

@@ -5,7 +5,7 @@
 //! actions, rewards and the terminated flag); 676 bytes for the paper scenario (N = 3, D = 27),
 //! so the paper's capacity of 1,000,000 takes 676 MB per seed.
 
-use burn::tensor::{Device, Int, Tensor};
+use burn::tensor::{Bool, Device, Int, Tensor};
 
 use crate::env::StepOutput;
 use crate::rng::SeedStreams;
@@ -80,31 +80,30 @@ impl Field {
         }
     }
 
-    /// The rows `idx` `[S, B]` (ring positions per seed) of every seed: `[S B, K]`, seed-major.
-    fn gather(&self, idx: &Tensor<2, Int>, rows: usize) -> Tensor<2> {
-        let [s, b] = idx.dims();
-        let device = idx.device();
-        let base = Tensor::<1, Int>::arange(0..s as i64, &device).reshape([s, 1]);
-        let pick = |t: &Tensor<3>, local: Tensor<2, Int>| {
-            let [_, r, k] = t.dims();
-            t.clone().reshape([s * r, k]).select(0, (local + base.clone() * r as i64).reshape([s * b]))
-        };
-        if self.segments.len() == 1 {
-            return pick(&self.segments[0], idx.clone());
-        }
-        let seg = idx.clone().div_scalar(rows as i64).reshape([s * b, 1]);
-        let local = idx.clone().remainder_scalar(rows as i64);
+    /// The sampled rows of every seed, `[S B, K]` seed-major, as located by `picks` (one entry
+    /// per segment, see [`ReplayBuffer::picks`]).
+    fn gather(&self, picks: &[Pick]) -> Tensor<2> {
         let mut out: Option<Tensor<2>> = None;
-        for (j, t) in self.segments.iter().enumerate() {
-            let [_, r, k] = t.dims();
-            let picked = pick(t, local.clone().clamp_max(r as i64 - 1));
-            out = Some(match out {
-                None => picked,
-                Some(o) => o.mask_where(seg.clone().equal_elem(j as i64).expand([s * b, k]), picked),
+        for (t, pick) in self.segments.iter().zip(picks) {
+            let [s, r, k] = t.dims();
+            let picked = t.clone().reshape([s * r, k]).select(0, pick.rows.clone());
+            out = Some(match (out, &pick.holds) {
+                (Some(o), Some(holds)) => o.mask_where(holds.clone().expand([pick.rows.dims()[0], k]), picked),
+                _ => picked,
             });
         }
         out.expect("a ring has at least one segment")
     }
+}
+
+/// Where a batch's samples sit in one segment of every field (the fields share their
+/// segmentation): each sample's row in the segment's `[S r, K]` view, and which samples the
+/// segment holds (`None` for the first, whose picks the others overwrite).
+struct Pick {
+    /// `[S B]` rows (clamped into the segment for the samples it does not hold).
+    rows: Tensor<1, Int>,
+    /// `[S B, 1]` whether the segment holds each sample.
+    holds: Option<Tensor<2, Bool>>,
 }
 
 /// Ring buffers of transitions on one device, one slice per seed of a batched training: seed s
@@ -283,6 +282,27 @@ impl ReplayBuffer {
         self.len = (self.len + e_kept).min(self.capacity);
     }
 
+    /// Where the ring positions `idx` `[S, B]` (per seed) sit in each segment, computed once
+    /// for all fields.
+    fn picks(&self, idx: Tensor<2, Int>) -> Vec<Pick> {
+        let [s, b] = idx.dims();
+        let base = Tensor::<1, Int>::arange(0..s as i64, &self.device).reshape([s, 1]);
+        let lengths: Vec<usize> = self.obs.segments.iter().map(|t| t.dims()[1]).collect();
+        if lengths.len() == 1 {
+            return vec![Pick { rows: (idx + base * self.capacity as i64).reshape([s * b]), holds: None }];
+        }
+        let segment = idx.clone().div_scalar(self.rows as i64).reshape([s * b, 1]);
+        let local = idx.remainder_scalar(self.rows as i64);
+        lengths
+            .iter()
+            .enumerate()
+            .map(|(j, &r)| Pick {
+                rows: (local.clone().clamp_max(r as i64 - 1) + base.clone() * r as i64).reshape([s * b]),
+                holds: (j > 0).then(|| segment.clone().equal_elem(j as i64)),
+            })
+            .collect()
+    }
+
     /// `batch` transitions per seed drawn uniformly (with replacement) from that seed's slice:
     /// `S batch` rows, seed-major.
     ///
@@ -291,8 +311,8 @@ impl ReplayBuffer {
     pub fn sample(&self, batch: usize) -> Batch {
         assert!(self.len > 0, "sampling an empty replay buffer");
         let (s, n, d) = (self.streams.len(), self.n, self.d);
-        let idx = self.streams.below([s, batch], self.len as u32, &self.device);
-        let pick = |f: &Field| f.gather(&idx, self.rows);
+        let picks = self.picks(self.streams.below([s, batch], self.len as u32, &self.device));
+        let pick = |f: &Field| f.gather(&picks);
         Batch {
             obs: pick(&self.obs).reshape([s * batch, n, d]),
             actions: pick(&self.actions),
