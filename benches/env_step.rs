@@ -18,7 +18,8 @@ fn bench_env(c: &mut Criterion) {
     group.sample_size(20);
     for kind in BackendKind::for_benches(BackendKind::compiled()) {
         let device = kind.device().expect("backend compiled in");
-        let engines: &[Engine] = if kind.is_cpu() { &[Engine::Fused, Engine::Tensor] } else { &[Engine::Tensor] };
+        let engines: &[Engine] =
+            if kind.is_cpu() { &[Engine::Fused, Engine::Tensor] } else { &[Engine::Tensor, Engine::Cube] };
         for &engine in engines {
             for e in [1usize, 64, 1024, 4096] {
                 let mut env = BatchedEnv::new(&cfg, e, 0, &device, engine).unwrap();

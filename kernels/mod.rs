@@ -5,3 +5,5 @@
 
 pub mod cpu_optim;
 pub mod cpu_step;
+#[cfg(feature = "wgpu")]
+pub mod wgpu_step;

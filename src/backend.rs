@@ -90,10 +90,10 @@ impl BackendKind {
         !matches!(self, Self::Wgpu)
     }
 
-    /// The environment engine that suits the backend: the fused kernel on CPU backends,
-    /// tensor ops on the GPU.
+    /// The environment engine that suits the backend: the fused kernel on CPU backends, the
+    /// fused CubeCL kernel on wgpu.
     pub fn default_engine(self) -> Engine {
-        if self.is_cpu() { Engine::Fused } else { Engine::Tensor }
+        if self.is_cpu() { Engine::Fused } else { Engine::Cube }
     }
 
     /// The device, or a clear error if this binary was built without the backend's feature.

@@ -67,7 +67,7 @@ struct RunArgs {
     /// Backend to run on (default: flex where built in, else ndarray).
     #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
     backend: BackendKind,
-    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    /// Environment engine (default: the fused kernel on CPU backends, the fused CubeCL kernel (cube) on wgpu).
     #[arg(long, value_enum)]
     engine: Option<Engine>,
     /// Override one config key (dotted, as in sweep grids), repeatable: `--set masac.tau=0.005
@@ -215,7 +215,7 @@ struct CompareArgs {
     /// Backend to run on (default: flex where built in, else ndarray).
     #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
     backend: BackendKind,
-    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    /// Environment engine (default: the fused kernel on CPU backends, the fused CubeCL kernel (cube) on wgpu).
     #[arg(long, value_enum)]
     engine: Option<Engine>,
     /// Override one config key of every algorithm's runs (dotted), repeatable, e.g. `--set
@@ -265,7 +265,7 @@ struct SweepArgs {
     /// Backend to run on (default: flex where built in, else ndarray).
     #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
     backend: BackendKind,
-    /// Environment engine (default: fused kernel on CPU backends, tensor ops on wgpu).
+    /// Environment engine (default: the fused kernel on CPU backends, the fused CubeCL kernel (cube) on wgpu).
     #[arg(long, value_enum)]
     engine: Option<Engine>,
 }

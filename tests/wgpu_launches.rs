@@ -1,5 +1,6 @@
 //! Kernel launches on wgpu are counted from wgpu's API log (`uav-marl train --profile`): an
-//! environment step of the tensor engine launches hundreds of kernels, a step on flex none.
+//! environment step of the tensor engine launches hundreds of kernels, one of the cube engine a
+//! few, a step on flex none.
 #![cfg(feature = "wgpu")]
 
 mod common;
@@ -26,6 +27,10 @@ fn launches_are_counted_on_wgpu_and_not_on_flex() {
     };
     let gpu = step_on(&Device::wgpu(DeviceKind::DefaultDevice), Engine::Tensor);
     assert!(gpu > 100, "a tensor-op step is one launch per op: {gpu}");
+    // The kernel, the actions' conversion to floats, and the reset counters' update (a
+    // conversion and an add); the outputs are views of one buffer.
+    let cube = step_on(&Device::wgpu(DeviceKind::DefaultDevice), Engine::Cube);
+    assert!((1..=4).contains(&cube), "a cube step is one kernel and three small ops: {cube}");
     assert_eq!(step_on(&Device::flex(), Engine::Fused), 0, "the CPU backends launch nothing");
     assert_eq!(step_on(&Device::flex(), Engine::Tensor), 0);
 }

@@ -32,3 +32,77 @@ fn wgpu_tensor_engine_matches_ndarray() {
     }
     assert!(dones >= 8.0, "the rollout must cover auto-resets ({dones} episode ends)");
 }
+
+/// The paper scenario and the shapes at the edges: more of everything, the large team of
+/// `configs/large.toml`, and one UAV with one task and no obstacle.
+fn parity_configs() -> Vec<(&'static str, Config)> {
+    let mut big = Config::paper();
+    big.scenario.uavs = 5;
+    big.scenario.tasks = 4;
+    big.scenario.obstacles = 2;
+    let mut lone = Config::paper();
+    lone.scenario.uavs = 1;
+    lone.scenario.tasks = 1;
+    lone.scenario.obstacles = 0;
+    vec![("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("1x1x0", lone)]
+}
+
+#[test]
+fn cube_kernel_matches_tensor_reference() {
+    // Random actions (and out-of-range values, which coast) over several auto-resets: 120 steps,
+    // past the layout bank's refill every 32 steps.
+    let gpu = Device::wgpu(DeviceKind::DefaultDevice);
+    for (name, cfg) in parity_configs() {
+        let (e, n) = (48, cfg.scenario.uavs);
+        let mut cube = BatchedEnv::new(&cfg, e, 9, &gpu, Engine::Cube).unwrap();
+        let mut reference = batch(&cfg, e, 9, Engine::Tensor);
+        let mut rng = SplitMix64::new(31);
+        let mut dones = 0.0;
+        for t in 0..120 {
+            let a = random_actions(&mut rng, &cpu(), e, n);
+            let a = if t % 10 == 7 { a.clone().mask_fill(a.equal_elem(4), 9) } else { a };
+            let g = flat(&cube.step(burn::tensor::Tensor::from_data(a.to_data(), &gpu)));
+            let r = flat(&reference.step(a));
+            assert_close(&g, &r, 1e-4, &format!("{name}: cube kernel vs tensor ops, step {t}"));
+            dones += r[4].iter().sum::<f32>();
+        }
+        assert!(dones >= e as f32, "{name}: the rollout must cover auto-resets ({dones} episode ends)");
+        let (s_cube, s_ref) = (cube.snapshot(), reference.snapshot());
+        assert_eq!(s_cube.resets, s_ref.resets, "{name}: reset counters");
+        assert_eq!(s_cube.layouts, s_ref.layouts, "{name}: layouts after 120 steps");
+        for (i, (u, v)) in s_cube.pos.iter().zip(&s_ref.pos).enumerate() {
+            assert!((u - v).abs() <= 1e-3 * u.abs().max(1.0), "{name}: position {i} after 120 steps: {u} vs {v}");
+        }
+    }
+}
+
+#[test]
+fn cube_kernel_follows_the_oracle_like_the_reference() {
+    // The oracle drives UAVs into tasks, buffers and near each other: binding and penalties are
+    // exercised far more than by random actions.
+    use uav_marl::oracle::{OraclePolicy, Policy};
+    let gpu = Device::wgpu(DeviceKind::DefaultDevice);
+    for (name, cfg) in [("paper", Config::paper()), ("large", large())] {
+        let mut cube = BatchedEnv::new(&cfg, 32, 5, &gpu, Engine::Cube).unwrap();
+        let mut reference = batch(&cfg, 32, 5, Engine::Tensor);
+        let mut oracle = OraclePolicy;
+        let mut obs = reference.observe();
+        let mut completed = 0.0;
+        for t in 0..100 {
+            let a = oracle.act(&reference, &obs);
+            let out_g = cube.step(burn::tensor::Tensor::from_data(a.to_data(), &gpu));
+            let out_r = reference.step(a);
+            let (g, r) = (flat(&out_g), flat(&out_r));
+            assert_close(&g, &r, 1e-4, &format!("{name}: oracle step {t}"));
+            completed += r[3].chunks(4).map(|c| c[0]).sum::<f32>() / 100.0;
+            obs = out_r.obs;
+        }
+        assert!(completed > 50.0, "{name}: the oracle completed {completed} tasks");
+    }
+}
+
+#[test]
+fn cube_engine_refuses_a_cpu_device() {
+    let err = BatchedEnv::new(&Config::paper(), 4, 0, &cpu(), Engine::Cube).err().expect("a CPU device is refused");
+    assert!(format!("{err:#}").contains("wgpu devices"), "{err:#}");
+}

@@ -49,7 +49,7 @@ fn wgpu_trains_at_the_paper_capacity_like_flex_and_its_checkpoint_moves_to_flex(
     assert_eq!(4 * n * d, 168);
     assert_eq!(ring.segments(), 3, "168 MB in segments of at most 64 MiB");
     drop(ring);
-    let on_gpu = run(&run_options(&cfg, &dir.path().join("wgpu"), 0, 100, 20, Engine::Tensor), &gpu).unwrap();
+    let on_gpu = run(&run_options(&cfg, &dir.path().join("wgpu"), 0, 100, 20, Engine::Cube), &gpu).unwrap();
     let on_cpu = run(&run_options(&cfg, &dir.path().join("flex"), 0, 100, 20, Engine::Fused), &flex).unwrap();
     let (g, f) = (
         read_csv(&dir.path().join("wgpu/metrics.csv")).unwrap(),

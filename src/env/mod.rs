@@ -20,6 +20,8 @@
 //! flag, zeros when its buffer edge is out of sensing range; 3D distance to the base station / L;
 //! step / T. The global state for centralized critics is all N observations, `[E, N * D]`.
 
+#[cfg(feature = "wgpu")]
+mod cube;
 pub mod layout;
 pub mod params;
 pub mod state;
@@ -57,6 +59,9 @@ pub enum Engine {
     Fused,
     /// Batched burn tensor ops on the device (`src/env/tensor_step.rs`): for any backend.
     Tensor,
+    /// The fused CubeCL kernel on the device (`kernels/wgpu_step.rs`), one launch per step:
+    /// for wgpu.
+    Cube,
 }
 
 /// Layouts kept on the device per environment by the tensor engine; the host tops the bank up
@@ -169,8 +174,18 @@ impl LayoutBank {
 }
 
 enum Inner {
-    Fused { state: HostState, out: HostStepOut, scratch: Scratch },
-    Tensor { state: TensorState, consts: StepConsts, bank: LayoutBank },
+    Fused {
+        state: HostState,
+        out: HostStepOut,
+        scratch: Scratch,
+    },
+    Tensor {
+        state: TensorState,
+        consts: StepConsts,
+        bank: LayoutBank,
+    },
+    #[cfg(feature = "wgpu")]
+    Cube(cube::CubeEnv),
 }
 
 /// E environments stepping in lockstep on one device.
@@ -223,6 +238,20 @@ impl BatchedEnv {
                     bank,
                 }
             }
+            #[cfg(feature = "wgpu")]
+            Engine::Cube => {
+                anyhow::ensure!(
+                    crate::backend::is_gpu(device),
+                    "the cube engine runs on wgpu devices; on CPU backends use the fused engine (--engine fused)"
+                );
+                let mut bank = LayoutBank::new(n_envs, params.layout_len(), device);
+                bank.refill(&params, &keys, &mut failures, &state.resets, device);
+                Inner::Cube(cube::CubeEnv::new(&params, &state, bank, device))
+            }
+            #[cfg(not(feature = "wgpu"))]
+            Engine::Cube => anyhow::bail!(
+                "the cube engine needs the `wgpu` feature: rebuild with `cargo build --release --features wgpu`"
+            ),
         };
         Ok(Self { params, device: device.clone(), keys, n_envs, layout_failures: failures, inner })
     }
@@ -239,7 +268,7 @@ impl BatchedEnv {
                 // The host step output and its tensor copies.
                 Engine::Fused => state + 2 * out,
                 // The host and device state, and both copies of the layout bank.
-                Engine::Tensor => 2 * state + out + 2 * 4 * LAYOUT_BANK_DEPTH * l,
+                Engine::Tensor | Engine::Cube => 2 * state + out + 2 * 4 * LAYOUT_BANK_DEPTH * l,
             };
         (per_env as u64).saturating_mul(n_envs as u64)
     }
@@ -264,6 +293,8 @@ impl BatchedEnv {
         match self.inner {
             Inner::Fused { .. } => Engine::Fused,
             Inner::Tensor { .. } => Engine::Tensor,
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(_) => Engine::Cube,
         }
     }
 
@@ -281,6 +312,8 @@ impl BatchedEnv {
                 &self.device,
             ),
             Inner::Tensor { state, .. } => state.layouts.clone(),
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(env) => env.layouts(),
         }
     }
 
@@ -297,6 +330,16 @@ impl BatchedEnv {
                 Tensor::from_data(TensorData::new(obs, [self.n_envs, n, d]), &self.device)
             }
             Inner::Tensor { state, consts, .. } => tensor_step::observe(p, consts, state),
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(env) => {
+                let state = env.snapshot();
+                let (n, d) = (p.n_uavs, p.obs_dim());
+                let mut obs = vec![0.0; self.n_envs * n * d];
+                for e in 0..self.n_envs {
+                    cpu_step::observe(p, &state, e, &mut obs[e * n * d..(e + 1) * n * d]);
+                }
+                Tensor::from_data(TensorData::new(obs, [self.n_envs, n, d]), &self.device)
+            }
         }
     }
 
@@ -323,6 +366,12 @@ impl BatchedEnv {
                 bank.refill(&self.params, &self.keys, &mut self.layout_failures, &host.resets, &self.device);
                 *state = TensorState::from_host(&self.params, &host, &self.device);
             }
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(env) => {
+                env.bank.filled.iter_mut().for_each(|f| *f = 0);
+                env.bank.refill(&self.params, &self.keys, &mut self.layout_failures, &host.resets, &self.device);
+                env.load(&host, &self.device);
+            }
         }
     }
 
@@ -331,6 +380,8 @@ impl BatchedEnv {
         match &self.inner {
             Inner::Fused { state, .. } => state.clone(),
             Inner::Tensor { state, .. } => state.to_host(),
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(env) => env.snapshot(),
         }
     }
 
@@ -371,6 +422,16 @@ impl BatchedEnv {
                         .map(|r| r as u64)
                         .collect();
                     bank.refill(p, keys, failures, &resets, dev);
+                }
+                out
+            }
+            #[cfg(feature = "wgpu")]
+            Inner::Cube(env) => {
+                let out = env.step(p, actions);
+                env.bank.since_refill += 1;
+                if env.bank.since_refill >= LAYOUT_BANK_DEPTH {
+                    let resets = env.resets();
+                    env.bank.refill(p, keys, failures, &resets, dev);
                 }
                 out
             }

@@ -1,0 +1,645 @@
+//! Fused environment step for wgpu (any CubeCL runtime): one kernel launch per step, one
+//! thread per environment.
+//!
+//! Computes what the tensor-op reference (`src/env/tensor_step.rs`) computes, with the formulas
+//! of the fused CPU kernel (`kernels/cpu_step.rs`) in its order, and is tested against the
+//! reference step for step (`tests/wgpu_parity.rs`). The state of E environments is one flat
+//! device buffer, field-major: each field of [`HostState`] over all environments in turn (see
+//! [`CubeLayout`]), plus each environment's slot in the layout bank. The step reads it and
+//! writes the next state into a fresh buffer; its outputs go to one more flat buffer, field
+//! by field ([`StepOutput`]'s fields in order), which the caller cuts into views without copies.
+//! Six storage buffers in all, under WebGPU's minimum of eight per shader stage.
+
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Backend, backend_extension};
+use burn::tensor::{DType, Shape};
+use burn_cubecl::cubecl::{self, prelude::*};
+use burn_cubecl::kernel::into_contiguous;
+use burn_cubecl::ops::numeric::empty_device_dtype;
+use burn_cubecl::{Cube, tensor::CubeTensor};
+
+use crate::env::params::{EnvParams, NUM_INFO, NUM_TERMS};
+use crate::env::state::HostState;
+
+/// Threads per workgroup.
+const CUBE_DIM: u32 = 64;
+
+/// Index of each constant in the parameter buffer (see [`step_params`]).
+mod pidx {
+    pub const DT: usize = 0;
+    pub const DV: usize = 1;
+    pub const MAX_SPEED: usize = 2;
+    pub const KEEP: usize = 3;
+    pub const KEEP_HOVER: usize = 4;
+    pub const ARENA: usize = 5;
+    pub const SENSING: usize = 6;
+    pub const TASK_RADIUS: usize = 7;
+    pub const BUFFER: usize = 8;
+    pub const UAV_SAFETY: usize = 9;
+    pub const UAV_CRASH: usize = 10;
+    pub const FRIIS: usize = 11;
+    pub const TASK_REWARD: usize = 12;
+    pub const DISTANCE_SCALE: usize = 13;
+    pub const BUFFER_PENALTY: usize = 14;
+    pub const SAFETY_PENALTY: usize = 15;
+    pub const CRASH_PENALTY: usize = 16;
+    pub const ENERGY_WEIGHT: usize = 17;
+    pub const ALTITUDE: usize = 18;
+    pub const MAX_STEPS: usize = 19;
+    pub const INV_ARENA: usize = 20;
+    pub const INV_SPEED: usize = 21;
+    pub const LEN: usize = 22;
+}
+
+/// The scenario constants as the kernel reads them, computed on the host as the CPU kernel
+/// computes them (so `1 / L` and `a dt` round alike).
+pub fn step_params(p: &EnvParams) -> Vec<f32> {
+    let mut v = vec![0.0; pidx::LEN];
+    v[pidx::DT] = p.dt;
+    v[pidx::DV] = p.accel * p.dt;
+    v[pidx::MAX_SPEED] = p.max_speed;
+    v[pidx::KEEP] = p.keep;
+    v[pidx::KEEP_HOVER] = p.keep_hover;
+    v[pidx::ARENA] = p.arena;
+    v[pidx::SENSING] = p.sensing;
+    v[pidx::TASK_RADIUS] = p.task_radius;
+    v[pidx::BUFFER] = p.buffer;
+    v[pidx::UAV_SAFETY] = p.uav_safety;
+    v[pidx::UAV_CRASH] = p.uav_crash;
+    v[pidx::FRIIS] = p.friis;
+    v[pidx::TASK_REWARD] = p.task_reward;
+    v[pidx::DISTANCE_SCALE] = p.distance_scale;
+    v[pidx::BUFFER_PENALTY] = p.buffer_penalty;
+    v[pidx::SAFETY_PENALTY] = p.safety_penalty;
+    v[pidx::CRASH_PENALTY] = p.crash_penalty;
+    v[pidx::ENERGY_WEIGHT] = p.energy_weight;
+    v[pidx::ALTITUDE] = p.altitude;
+    v[pidx::MAX_STEPS] = p.max_steps as f32;
+    v[pidx::INV_ARENA] = 1.0 / p.arena;
+    v[pidx::INV_SPEED] = 1.0 / p.max_speed;
+    v
+}
+
+/// Sizes of one batch: what the kernel is specialized on (sizes per environment) and its
+/// number of environments.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CubeLayout {
+    /// Environments E.
+    pub n_envs: usize,
+    /// UAVs N.
+    pub n: usize,
+    /// Tasks M.
+    pub m: usize,
+    /// Obstacles K.
+    pub k: usize,
+    /// Layout row length F.
+    pub f: usize,
+    /// Layouts per environment in the bank.
+    pub depth: usize,
+}
+
+impl CubeLayout {
+    /// The layout of `n_envs` environments of `p` with a bank `depth` deep.
+    pub fn new(p: &EnvParams, n_envs: usize, depth: usize) -> Self {
+        Self { n_envs, n: p.n_uavs, m: p.n_tasks, k: p.n_obstacles, f: p.layout_len(), depth }
+    }
+
+    /// Values per environment in the state buffer: `7 N + 3 M + 3 K + 6 + F`.
+    pub fn state_width(&self) -> usize {
+        7 * self.n + 3 * self.m + 3 * self.k + 6 + self.f
+    }
+
+    /// Values per environment in the output buffer: `2 N D + 5 N + 2 + 5`.
+    pub fn out_width(&self) -> usize {
+        let d = 8 + 3 * self.m + 3 * (self.n - 1) + 4 * self.k;
+        2 * self.n * d + (1 + NUM_TERMS) * self.n + 2 + NUM_INFO
+    }
+
+    /// Packs a host state (and each environment's bank slot, `resets mod depth`) into the
+    /// state buffer's order.
+    pub fn pack(&self, s: &HostState) -> Vec<f32> {
+        let mut v = Vec::with_capacity(self.state_width() * self.n_envs);
+        for field in [&s.pos, &s.vel, &s.free, &s.crashed, &s.bound_task, &s.task_pos, &s.task_open, &s.obstacles] {
+            v.extend_from_slice(field);
+        }
+        for field in [&s.base, &s.steps, &s.ep_return, &s.ep_energy] {
+            v.extend_from_slice(field);
+        }
+        v.extend(s.resets.iter().map(|&r| (r % self.depth as u64) as f32));
+        v.extend_from_slice(&s.layouts);
+        v
+    }
+
+    /// Unpacks a state buffer; the reset counters are the caller's (they are not in it).
+    pub fn unpack(&self, v: &[f32], resets: Vec<u64>) -> HostState {
+        let e = self.n_envs;
+        let mut rest = v;
+        let mut take = |width: usize| {
+            let (a, b) = rest.split_at(width * e);
+            rest = b;
+            a.to_vec()
+        };
+        let (n, m, k) = (self.n, self.m, self.k);
+        let (pos, vel, free, crashed, bound_task) = (take(2 * n), take(2 * n), take(n), take(n), take(n));
+        let (task_pos, task_open, obstacles, base) = (take(2 * m), take(m), take(3 * k), take(2));
+        let (steps, ep_return, ep_energy, _slot) = (take(1), take(1), take(1), take(1));
+        let layouts = take(self.f);
+        HostState {
+            n_envs: e,
+            pos,
+            vel,
+            free,
+            crashed,
+            bound_task,
+            task_pos,
+            task_open,
+            obstacles,
+            base,
+            steps,
+            ep_return,
+            ep_energy,
+            resets,
+            layouts,
+        }
+    }
+}
+
+/// Backends with the fused environment step: the CubeCL backend (wgpu and every other CubeCL
+/// runtime). CPU backends step with `kernels/cpu_step.rs` instead.
+#[backend_extension(Cube: cfg(feature = "wgpu"))]
+pub trait EnvStepBackend: Backend {
+    /// One step of every environment: the state buffer `[E W]`, actions `[E N]` (as floats),
+    /// the layout bank `[E depth F]` and the parameters ([`step_params`]) give the next state
+    /// buffer and the output buffer `[E O]` (both field-major, see [`CubeLayout`]).
+    fn env_step(
+        state: FloatTensor<Self>,
+        actions: FloatTensor<Self>,
+        bank: FloatTensor<Self>,
+        params: FloatTensor<Self>,
+        layout: CubeLayout,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
+}
+
+impl EnvStepBackend for Cube {
+    fn env_step(
+        state: CubeTensor,
+        actions: CubeTensor,
+        bank: CubeTensor,
+        params: CubeTensor,
+        l: CubeLayout,
+    ) -> (CubeTensor, CubeTensor) {
+        let (state, actions, bank, params) =
+            (into_contiguous(state), into_contiguous(actions), into_contiguous(bank), into_contiguous(params));
+        let (e, w, o) = (l.n_envs, l.state_width(), l.out_width());
+        let (client, device) = (state.client.clone(), state.device.clone());
+        let next = empty_device_dtype(client.clone(), device.clone(), Shape::new([e * w]), DType::F32);
+        let out = empty_device_dtype(client.clone(), device, Shape::new([e * o]), DType::F32);
+        let cubes = (e as u32).div_ceil(CUBE_DIM);
+        env_step_kernel::launch(
+            &client,
+            CubeCount::Static(cubes, 1, 1),
+            CubeDim::new_1d(CUBE_DIM),
+            state.into_buffer_arg(),
+            next.clone().into_buffer_arg(),
+            actions.into_buffer_arg(),
+            bank.into_buffer_arg(),
+            params.into_buffer_arg(),
+            out.clone().into_buffer_arg(),
+            e as u32,
+            l.n,
+            l.m,
+            l.k,
+            l.f,
+            l.depth,
+        );
+        (next, out)
+    }
+}
+
+/// Guards divisions by a squared length that may be zero (as `cpu_step::EPS`).
+const EPS: f32 = 1e-9;
+/// Stands for "no candidate" in minimum searches.
+const BIG: f32 = 1.0e30;
+
+/// Distance from `q` to the segment `a -> b` (as `cpu_step::segment_point_dist`).
+#[cube]
+fn segment_point_dist(ax: f32, ay: f32, bx: f32, by: f32, qx: f32, qy: f32) -> f32 {
+    let dx = bx - ax;
+    let dy = by - ay;
+    let wx = qx - ax;
+    let wy = qy - ay;
+    let t = f32::clamp((wx * dx + wy * dy) / (dx * dx + dy * dy + EPS), 0.0f32, 1.0f32);
+    let cx = ax + t * dx - qx;
+    let cy = ay + t * dy - qy;
+    f32::sqrt(cx * cx + cy * cy)
+}
+
+/// Writes the observations of environment `e` (state buffer `s` of `ne` environments) into
+/// `o` from `at` on (`[N, D]`, as `cpu_step::observe`).
+#[cube]
+#[allow(clippy::too_many_arguments)]
+fn observe(
+    s: &mut [f32],
+    o: &mut [f32],
+    params: &[f32],
+    e: usize,
+    ne: usize,
+    at: usize,
+    #[comptime] n: usize,
+    #[comptime] m: usize,
+    #[comptime] k: usize,
+) {
+    let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
+    let o_vel = ne * comptime!(2 * n);
+    let o_free = ne * comptime!(4 * n);
+    let o_crashed = ne * comptime!(5 * n);
+    let o_task = ne * comptime!(7 * n);
+    let o_open = ne * comptime!(7 * n + 2 * m);
+    let o_obst = ne * comptime!(7 * n + 3 * m);
+    let o_base = ne * comptime!(7 * n + 3 * m + 3 * k);
+    let o_steps = o_base + ne * 2;
+    let inv_l = params[pidx::INV_ARENA];
+    let inv_v = params[pidx::INV_SPEED];
+    let sensing = params[pidx::SENSING];
+    let buffer = params[pidx::BUFFER];
+    let altitude = params[pidx::ALTITUDE];
+    let bx0 = s[o_base + e * 2];
+    let by0 = s[o_base + e * 2 + 1];
+    for i in 0..n {
+        let u = e * n + i;
+        let x = s[u * 2];
+        let y = s[u * 2 + 1];
+        let mut c = at + i * d;
+        o[c] = x * inv_l;
+        o[c + 1] = y * inv_l;
+        o[c + 2] = s[o_vel + u * 2] * inv_v;
+        o[c + 3] = s[o_vel + u * 2 + 1] * inv_v;
+        o[c + 4] = s[o_free + u];
+        o[c + 5] = s[o_crashed + u];
+        c += 6;
+        for j in 0..m {
+            o[c] = (s[o_task + (e * m + j) * 2] - x) * inv_l;
+            o[c + 1] = (s[o_task + (e * m + j) * 2 + 1] - y) * inv_l;
+            o[c + 2] = s[o_open + e * m + j];
+            c += 3;
+        }
+        for j in 0..n {
+            if j != i {
+                let dx = s[(e * n + j) * 2] - x;
+                let dy = s[(e * n + j) * 2 + 1] - y;
+                let near = if f32::sqrt(dx * dx + dy * dy) <= sensing { 1.0f32 } else { 0.0f32 };
+                let sensed = (1.0f32 - s[o_crashed + e * n + j]) * near;
+                o[c] = dx * inv_l * sensed;
+                o[c + 1] = dy * inv_l * sensed;
+                o[c + 2] = sensed;
+                c += 3;
+            }
+        }
+        for q in 0..k {
+            let ob = o_obst + (e * k + q) * 3;
+            let dx = s[ob] - x;
+            let dy = s[ob + 1] - y;
+            let r = s[ob + 2];
+            let sensed = if f32::sqrt(dx * dx + dy * dy) - (r + buffer) <= sensing { 1.0f32 } else { 0.0f32 };
+            o[c] = dx * inv_l * sensed;
+            o[c + 1] = dy * inv_l * sensed;
+            o[c + 2] = (r + buffer) * inv_l * sensed;
+            o[c + 3] = sensed;
+            c += 4;
+        }
+        let bx = x - bx0;
+        let by = y - by0;
+        o[c] = f32::sqrt(bx * bx + by * by + altitude * altitude) * inv_l;
+        o[c + 1] = s[o_steps + e] / params[pidx::MAX_STEPS];
+    }
+}
+
+/// One step of environment `ABSOLUTE_POS` (as `cpu_step::step`, section by section).
+#[cube(launch)]
+#[allow(clippy::too_many_arguments)]
+fn env_step_kernel(
+    state: &[f32],
+    s: &mut [f32],
+    actions: &[f32],
+    bank: &[f32],
+    params: &[f32],
+    out: &mut [f32],
+    n_envs: u32,
+    #[comptime] n: usize,
+    #[comptime] m: usize,
+    #[comptime] k: usize,
+    #[comptime] f: usize,
+    #[comptime] depth: usize,
+) {
+    let ne = n_envs as usize;
+    let e = ABSOLUTE_POS;
+    if e >= ne {
+        terminate!();
+    }
+    let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
+    // Field offsets in the state buffer (field-major, see `CubeLayout`).
+    let o_vel = ne * comptime!(2 * n);
+    let o_free = ne * comptime!(4 * n);
+    let o_crashed = ne * comptime!(5 * n);
+    let o_bound = ne * comptime!(6 * n);
+    let o_task = ne * comptime!(7 * n);
+    let o_open = ne * comptime!(7 * n + 2 * m);
+    let o_obst = ne * comptime!(7 * n + 3 * m);
+    let o_base = ne * comptime!(7 * n + 3 * m + 3 * k);
+    let o_steps = o_base + ne * 2;
+    let o_return = o_steps + ne;
+    let o_energy = o_return + ne;
+    let o_slot = o_energy + ne;
+    let o_layout = o_slot + ne;
+    // Offsets in the output buffer (`StepOutput`'s fields in order).
+    let o_next_obs = ne * comptime!(n * d);
+    let o_reward = o_next_obs * 2;
+    let o_terms = o_reward + ne * n;
+    let o_done = o_terms + ne * comptime!(4 * n);
+    let o_terminated = o_done + ne;
+    let o_episode = o_terminated + ne;
+
+    // 0. This environment's state into the new buffer.
+    for c in 0..comptime!(2 * n) {
+        s[e * comptime!(2 * n) + c] = state[e * comptime!(2 * n) + c];
+        s[o_vel + e * comptime!(2 * n) + c] = state[o_vel + e * comptime!(2 * n) + c];
+    }
+    for c in 0..n {
+        s[o_free + e * n + c] = state[o_free + e * n + c];
+        s[o_crashed + e * n + c] = state[o_crashed + e * n + c];
+        s[o_bound + e * n + c] = state[o_bound + e * n + c];
+    }
+    for c in 0..m {
+        s[o_task + e * comptime!(2 * m) + c * 2] = state[o_task + e * comptime!(2 * m) + c * 2];
+        s[o_task + e * comptime!(2 * m) + c * 2 + 1] = state[o_task + e * comptime!(2 * m) + c * 2 + 1];
+        s[o_open + e * m + c] = state[o_open + e * m + c];
+    }
+    for c in 0..comptime!(3 * k) {
+        s[o_obst + e * comptime!(3 * k) + c] = state[o_obst + e * comptime!(3 * k) + c];
+    }
+    s[o_base + e * 2] = state[o_base + e * 2];
+    s[o_base + e * 2 + 1] = state[o_base + e * 2 + 1];
+    s[o_steps + e] = state[o_steps + e];
+    s[o_return + e] = state[o_return + e];
+    s[o_energy + e] = state[o_energy + e];
+    s[o_slot + e] = state[o_slot + e];
+    for c in 0..f {
+        s[o_layout + e * f + c] = state[o_layout + e * f + c];
+    }
+
+    let dt = params[pidx::DT];
+    let arena = params[pidx::ARENA];
+    let mut new_pos = Array::<f32>::new(comptime!(2 * n));
+    let mut crash_now = Array::<f32>::new(n);
+    let mut claim = Array::<u32>::new(n);
+    let mut has_claim = Array::<u32>::new(n);
+    let mut claim_dist = Array::<f32>::new(n);
+    let mut bound_now = Array::<f32>::new(n);
+    let mut free0 = Array::<f32>::new(n);
+
+    // 1. Dynamics of working UAVs.
+    for i in 0..n {
+        let u = e * n + i;
+        let a = actions[u];
+        let mut dir_x = 0.0f32.runtime();
+        let mut dir_y = 0.0f32.runtime();
+        let mut keep = params[pidx::KEEP];
+        if a == 0.0f32 {
+            dir_y = 1.0f32;
+        } else if a == 1.0f32 {
+            dir_y = -1.0f32;
+        } else if a == 2.0f32 {
+            dir_x = -1.0f32;
+        } else if a == 3.0f32 {
+            dir_x = 1.0f32;
+        } else if a == 4.0f32 {
+            keep = params[pidx::KEEP_HOVER];
+        }
+        let fr = s[o_free + u];
+        let vx = s[o_vel + u * 2] * keep + dir_x * params[pidx::DV];
+        let vy = s[o_vel + u * 2 + 1] * keep + dir_y * params[pidx::DV];
+        let speed = f32::sqrt(vx * vx + vy * vy);
+        let scale = f32::min(params[pidx::MAX_SPEED] / f32::max(speed, EPS), 1.0f32) * fr;
+        let vx = vx * scale;
+        let vy = vy * scale;
+        s[o_vel + u * 2] = vx;
+        s[o_vel + u * 2 + 1] = vy;
+        new_pos[i * 2] = f32::clamp(s[u * 2] + vx * dt, 0.0f32, arena);
+        new_pos[i * 2 + 1] = f32::clamp(s[u * 2 + 1] + vy * dt, 0.0f32, arena);
+    }
+    // 2. Crashes along each UAV's path: obstacles, then other alive UAVs.
+    for i in 0..n {
+        let u = e * n + i;
+        let alive = 1.0f32 - s[o_crashed + u];
+        let ax = s[u * 2];
+        let ay = s[u * 2 + 1];
+        let bx = new_pos[i * 2];
+        let by = new_pos[i * 2 + 1];
+        let mut hit = 0.0f32.runtime();
+        for q in 0..k {
+            let ob = o_obst + (e * k + q) * 3;
+            if segment_point_dist(ax, ay, bx, by, s[ob], s[ob + 1]) < s[ob + 2] {
+                hit = 1.0f32;
+            }
+        }
+        for j in 0..n {
+            if j != i {
+                let pjx = s[(e * n + j) * 2];
+                let pjy = s[(e * n + j) * 2 + 1];
+                let r0x = ax - pjx;
+                let r0y = ay - pjy;
+                let drx = (bx - ax) - (new_pos[j * 2] - pjx);
+                let dry = (by - ay) - (new_pos[j * 2 + 1] - pjy);
+                let t = f32::clamp(-(r0x * drx + r0y * dry) / (drx * drx + dry * dry + EPS), 0.0f32, 1.0f32);
+                let cx = r0x + t * drx;
+                let cy = r0y + t * dry;
+                if s[o_crashed + e * n + j] == 0.0f32 && f32::sqrt(cx * cx + cy * cy) < params[pidx::UAV_CRASH] {
+                    hit = 1.0f32;
+                }
+            }
+        }
+        crash_now[i] = alive * hit;
+    }
+    // 3. Task binding: each working UAV claims the nearest open task its path reached; each
+    //    claimed task goes to its nearest claimant (lowest index on ties).
+    for i in 0..n {
+        let u = e * n + i;
+        has_claim[i] = 0;
+        claim[i] = 0;
+        claim_dist[i] = BIG;
+        bound_now[i] = 0.0f32;
+        if s[o_free + u] != 0.0f32 && crash_now[i] == 0.0f32 {
+            for j in 0..m {
+                let t = o_task + (e * m + j) * 2;
+                let dist =
+                    segment_point_dist(s[u * 2], s[u * 2 + 1], new_pos[i * 2], new_pos[i * 2 + 1], s[t], s[t + 1]);
+                if s[o_open + e * m + j] != 0.0f32 && dist <= params[pidx::TASK_RADIUS] && dist < claim_dist[i] {
+                    has_claim[i] = 1;
+                    claim[i] = j as u32;
+                    claim_dist[i] = dist;
+                }
+            }
+        }
+    }
+    for j in 0..m {
+        let mut found = false.runtime();
+        let mut winner = 0usize.runtime();
+        let mut best = BIG.runtime();
+        for i in 0..n {
+            if has_claim[i] == 1 && claim[i] == j as u32 && (!found || claim_dist[i] < best) {
+                found = true;
+                winner = i;
+                best = claim_dist[i];
+            }
+        }
+        if found {
+            bound_now[winner] = 1.0f32;
+            s[o_bound + e * n + winner] = j as f32;
+            s[o_open + e * m + j] = 0.0f32;
+        }
+    }
+    // 4. Commit positions and statuses.
+    for i in 0..n {
+        let u = e * n + i;
+        free0[i] = s[o_free + u];
+        s[u * 2] = new_pos[i * 2];
+        s[u * 2 + 1] = new_pos[i * 2 + 1];
+        s[o_crashed + u] = f32::max(s[o_crashed + u], crash_now[i]);
+        s[o_free + u] = s[o_free + u] * ((1.0f32 - crash_now[i]) * (1.0f32 - bound_now[i]));
+        if s[o_free + u] == 0.0f32 {
+            s[o_vel + u * 2] = 0.0f32;
+            s[o_vel + u * 2 + 1] = 0.0f32;
+        }
+    }
+    // 5. Rewards (eq. 8) at the new positions.
+    let buffer = params[pidx::BUFFER];
+    let bsx = s[o_base + e * 2];
+    let bsy = s[o_base + e * 2 + 1];
+    let mut any_open = false.runtime();
+    for j in 0..m {
+        if s[o_open + e * m + j] != 0.0f32 {
+            any_open = true;
+        }
+    }
+    let mut team = 0.0f32.runtime();
+    let mut energy = 0.0f32.runtime();
+    for i in 0..n {
+        let u = e * n + i;
+        let x = s[u * 2];
+        let y = s[u * 2 + 1];
+        let r_f = params[pidx::TASK_REWARD] * bound_now[i];
+        let mut nearest = BIG.runtime();
+        for j in 0..m {
+            if s[o_open + e * m + j] != 0.0f32 {
+                let t = o_task + (e * m + j) * 2;
+                let dx = s[t] - x;
+                let dy = s[t + 1] - y;
+                nearest = f32::min(nearest, f32::sqrt(dx * dx + dy * dy));
+            }
+        }
+        let r_l = if any_open { -params[pidx::DISTANCE_SCALE] * nearest * s[o_free + u] } else { 0.0f32 };
+        let mut intrusion = 0.0f32.runtime();
+        if buffer > 0.0f32 {
+            for q in 0..k {
+                let ob = o_obst + (e * k + q) * 3;
+                let dx = s[ob] - x;
+                let dy = s[ob + 1] - y;
+                let dist = f32::sqrt(dx * dx + dy * dy);
+                intrusion += f32::clamp((s[ob + 2] + buffer - dist) / buffer, 0.0f32, 1.0f32);
+            }
+        }
+        let mut safety = 0.0f32.runtime();
+        for j in 0..n {
+            if j != i && s[o_crashed + e * n + j] == 0.0f32 {
+                let dx = s[(e * n + j) * 2] - x;
+                let dy = s[(e * n + j) * 2 + 1] - y;
+                let dist = f32::sqrt(dx * dx + dy * dy);
+                safety += f32::clamp(
+                    (params[pidx::UAV_SAFETY] - dist) / (params[pidx::UAV_SAFETY] - params[pidx::UAV_CRASH]),
+                    0.0f32,
+                    1.0f32,
+                );
+            }
+        }
+        let r_c = -free0[i] * (params[pidx::BUFFER_PENALTY] * intrusion + params[pidx::SAFETY_PENALTY] * safety)
+            - params[pidx::CRASH_PENALTY] * crash_now[i];
+        let dx = x - bsx;
+        let dy = y - bsy;
+        let h = params[pidx::ALTITUDE];
+        let e_com = free0[i] * (params[pidx::FRIIS] * (dx * dx + dy * dy + h * h)) * dt;
+        let total = r_f + r_l + r_c - params[pidx::ENERGY_WEIGHT] * e_com;
+        out[o_reward + u] = total;
+        out[o_terms + u * 4] = r_f;
+        out[o_terms + u * 4 + 1] = r_l;
+        out[o_terms + u * 4 + 2] = r_c;
+        out[o_terms + u * 4 + 3] = e_com;
+        team += total;
+        energy += e_com;
+    }
+    // 6. Episode bookkeeping, final observation, auto-reset from the bank.
+    let steps = s[o_steps + e] + 1.0f32;
+    s[o_steps + e] = steps;
+    s[o_return + e] = s[o_return + e] + team;
+    s[o_energy + e] = s[o_energy + e] + energy;
+    let mut any_free = false.runtime();
+    let mut crashes = 0.0f32.runtime();
+    for i in 0..n {
+        if s[o_free + e * n + i] != 0.0f32 {
+            any_free = true;
+        }
+        crashes += s[o_crashed + e * n + i];
+    }
+    let mut completed = 0.0f32.runtime();
+    for j in 0..m {
+        completed += 1.0f32 - s[o_open + e * m + j];
+    }
+    let terminated = !any_open || !any_free;
+    let done = terminated || steps >= params[pidx::MAX_STEPS];
+    out[o_done + e] = if done { 1.0f32 } else { 0.0f32 };
+    out[o_terminated + e] = if terminated { 1.0f32 } else { 0.0f32 };
+    out[o_episode + e * 5] = completed;
+    out[o_episode + e * 5 + 1] = crashes;
+    out[o_episode + e * 5 + 2] = s[o_energy + e];
+    out[o_episode + e * 5 + 3] = steps;
+    out[o_episode + e * 5 + 4] = s[o_return + e];
+    observe(s, out, params, e, ne, o_next_obs + e * comptime!(n * d), n, m, k);
+    if done {
+        let mut slot = s[o_slot + e] + 1.0f32;
+        if slot as usize >= depth {
+            slot = 0.0f32;
+        }
+        s[o_slot + e] = slot;
+        let row = (e * depth + slot as usize) * f;
+        for c in 0..comptime!(2 * n) {
+            s[e * comptime!(2 * n) + c] = bank[row + c];
+            s[o_vel + e * comptime!(2 * n) + c] = 0.0f32;
+        }
+        for i in 0..n {
+            s[o_free + e * n + i] = 1.0f32;
+            s[o_crashed + e * n + i] = 0.0f32;
+            s[o_bound + e * n + i] = -1.0f32;
+        }
+        for c in 0..comptime!(2 * m) {
+            s[o_task + e * comptime!(2 * m) + c] = bank[row + comptime!(2 * n) + c];
+        }
+        for j in 0..m {
+            s[o_open + e * m + j] = 1.0f32;
+        }
+        for c in 0..comptime!(3 * k) {
+            s[o_obst + e * comptime!(3 * k) + c] = bank[row + comptime!(2 * n + 2 * m) + c];
+        }
+        s[o_base + e * 2] = bank[row + comptime!(2 * n + 2 * m + 3 * k)];
+        s[o_base + e * 2 + 1] = bank[row + comptime!(2 * n + 2 * m + 3 * k + 1)];
+        s[o_steps + e] = 0.0f32;
+        s[o_return + e] = 0.0f32;
+        s[o_energy + e] = 0.0f32;
+        for c in 0..f {
+            s[o_layout + e * f + c] = bank[row + c];
+        }
+        observe(s, out, params, e, ne, e * comptime!(n * d), n, m, k);
+    } else {
+        for c in 0..comptime!(n * d) {
+            out[e * comptime!(n * d) + c] = out[o_next_obs + e * comptime!(n * d) + c];
+        }
+    }
+}
