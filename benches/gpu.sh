@@ -9,7 +9,9 @@
 # machine without one needs CARGO_HOME from such a machine) and a Vulkan, Metal or DX12 device
 # (`vulkaninfo --summary` names it; Mesa's lavapipe also works, slowly). Sized for about 10
 # minutes on a 16-core machine with one GPU: the release build takes most of it from nothing.
-# Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256).
+# Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256), CARGO_ARGS
+# (passed to every cargo command: `--no-default-features --features ndarray,flex,wgpu` measures
+# wgpu without burn's fusion; use another OUT_DIR for it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-gpu-report}"
@@ -17,6 +19,7 @@ mkdir -p "$out"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 seeds_list="${SEEDS_LIST:-1 8 32 64}"
 episodes="${EPISODES:-256}"
+read -r -a cargo_args <<<"${CARGO_ARGS:-}"
 table="$out/table.md"
 step() { # name, command...: runs the command with its log in $out/<name>.log, prints the time
     local name="$1"
@@ -31,12 +34,12 @@ step() { # name, command...: runs the command with its log in $out/<name>.log, p
 }
 : >"$out/steps.md"
 status=0
-step build cargo build --release --benches --tests || { cat "$out/steps.md"; exit 1; }
+step build cargo build --release "${cargo_args[@]}" --benches --tests || { cat "$out/steps.md"; exit 1; }
 bin=target/release/uav-marl
-step wgpu-tests cargo test --release --test wgpu_parity --test wgpu_train || status=1
+step wgpu-tests cargo test --release "${cargo_args[@]}" --test wgpu_parity --test wgpu_train || status=1
 export UAV_MARL_BENCH_BACKENDS=wgpu
-step env-step-bench cargo bench --bench env_step -- --noplot || status=1
-step updates-bench cargo bench --bench updates -- --noplot masac || status=1
+step env-step-bench cargo bench "${cargo_args[@]}" --bench env_step -- --noplot || status=1
+step updates-bench cargo bench "${cargo_args[@]}" --bench updates -- --noplot masac || status=1
 unset UAV_MARL_BENCH_BACKENDS
 # Batched seeds on the GPU: S seeds of the paper config as one batch, EPISODES each, updates
 # from the 32nd lockstep step on (warm-up 2,048 transitions per seed).

@@ -172,18 +172,51 @@ impl FlushSubnormals {
 }
 
 /// `target (1 - tau) + online tau` (paper eqs. 16-17), in one pass into the target's buffer on
-/// the CPU backends, as tensor ops elsewhere; `online` is read as a constant.
+/// the CPU backends, as tensor ops elsewhere; `online` is read as a constant. On flex the online
+/// parameters are read where they lie and a target that nothing else holds is written in place:
+/// no copy of either (on ndarray both pass through host copies).
 pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
     let device = target.device();
     if !fusable(&device, target.dtype()) || online.dtype() != DType::F32 {
         return target * (1.0 - tau) + online.detach() * tau;
     }
+    #[cfg(feature = "flex")]
+    if matches!(device.as_dispatch(), burn::backend::DispatchDevice::Flex(_)) {
+        return soft_update_flex(target, online, tau);
+    }
     let (mut t, o) = (target.into_data(), online.detach().into_data());
-    let keep = 1.0 - tau;
     let (slice, online) = (t.as_mut_slice::<f32>().expect("f32 target"), o.as_slice::<f32>().expect("f32 online"));
-    assert_eq!(slice.len(), online.len(), "a target and its online network have one shape");
-    for (t, &o) in slice.iter_mut().zip(online) {
+    polyak(slice, online, tau);
+    Tensor::<D>::from_data(t, &device)
+}
+
+/// [`soft_update`] on flex tensors, on their buffers.
+#[cfg(feature = "flex")]
+fn soft_update_flex<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
+    use burn::backend::Flex;
+    let flex = "a tensor on a flex device is a flex tensor";
+    let mut t = target.try_into_primitive::<Flex>().expect(flex);
+    let o = online.without_autodiff().try_into_primitive::<Flex>().expect(flex);
+    // A target that is a view (not the whole of its buffer) is made whole first.
+    let whole =
+        |t: &burn::backend::flex::FlexTensor| t.layout().contiguous_offsets() == Some((0, t.storage::<f32>().len()));
+    if !whole(&t) {
+        t = t.to_contiguous();
+    }
+    let online = o
+        .as_slice::<f32>()
+        .map(std::borrow::Cow::Borrowed)
+        .unwrap_or_else(|| std::borrow::Cow::Owned(o.to_contiguous().storage::<f32>().to_vec()));
+    // Copies the buffer first only if something else holds it.
+    polyak(t.storage_mut::<f32>(), &online, tau);
+    Tensor::from_primitive::<Flex>(t)
+}
+
+/// `target = target (1 - tau) + online tau`, element by element.
+fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
+    assert_eq!(target.len(), online.len(), "a target and its online network have one shape");
+    let keep = 1.0 - tau;
+    for (t, &o) in target.iter_mut().zip(online) {
         *t = *t * keep + o * tau;
     }
-    Tensor::<D>::from_data(t, &device)
 }

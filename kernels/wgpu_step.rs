@@ -10,13 +10,15 @@
 //! by field ([`StepOutput`]'s fields in order), which the caller cuts into views without copies.
 //! Six storage buffers in all, under WebGPU's minimum of eight per shader stage.
 
+#[cfg(feature = "fusion")]
+use burn::backend::fusion::custom::TensorSpec;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, backend_extension};
 use burn::tensor::{DType, Shape};
 use burn_cubecl::cubecl::{self, prelude::*};
 use burn_cubecl::kernel::into_contiguous;
 use burn_cubecl::ops::numeric::empty_device_dtype;
-use burn_cubecl::{Cube, tensor::CubeTensor};
+use burn_cubecl::{CubeBackend, tensor::CubeTensor};
 
 use crate::env::params::{EnvParams, NUM_INFO, NUM_TERMS};
 use crate::env::state::HostState;
@@ -165,12 +167,14 @@ impl CubeLayout {
 }
 
 /// Backends with the fused environment step: the CubeCL backend (wgpu and every other CubeCL
-/// runtime). CPU backends step with `kernels/cpu_step.rs` instead.
-#[backend_extension(Cube: cfg(feature = "wgpu"))]
+/// runtime), also under burn's operation fusion (feature `fusion`), where the step is one
+/// opaque operation of the fused stream. CPU backends step with `kernels/cpu_step.rs` instead.
+#[backend_extension(Cube: cfg(feature = "wgpu"), Fusion: cfg(feature = "fusion"))]
 pub trait EnvStepBackend: Backend {
     /// One step of every environment: the state buffer `[E W]`, actions `[E N]` (as floats),
     /// the layout bank `[E depth F]` and the parameters ([`step_params`]) give the next state
     /// buffer and the output buffer `[E O]` (both field-major, see [`CubeLayout`]).
+    #[fusion(meta = step_specs)]
     fn env_step(
         state: FloatTensor<Self>,
         actions: FloatTensor<Self>,
@@ -180,7 +184,20 @@ pub trait EnvStepBackend: Backend {
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
 }
 
-impl EnvStepBackend for Cube {
+/// The shapes of [`EnvStepBackend::env_step`]'s outputs, for burn's fusion.
+#[cfg(feature = "fusion")]
+fn step_specs(
+    _state: &TensorSpec,
+    _actions: &TensorSpec,
+    _bank: &TensorSpec,
+    _params: &TensorSpec,
+    l: &CubeLayout,
+) -> (TensorSpec, TensorSpec) {
+    let spec = |width: usize| TensorSpec::new(Shape::new([l.n_envs * width]), DType::F32);
+    (spec(l.state_width()), spec(l.out_width()))
+}
+
+impl EnvStepBackend for CubeBackend {
     fn env_step(
         state: CubeTensor,
         actions: CubeTensor,
