@@ -325,11 +325,16 @@ impl EpisodeStats {
         self.ep_terms = self.ep_terms.clone() * (done.neg() + 1.0);
     }
 
-    /// The sums since the last read-back, `[S, ACC]` flat (one read-back), and zero sums.
-    fn read_back(&mut self) -> Result<Vec<f32>> {
+    /// Adds the sums since the last read-back (one read-back of `[S, ACC]`) to each seed's
+    /// log, and starts the sums afresh.
+    fn read_into(&mut self, logs: &mut [SeedLog]) -> Result<()> {
         let device = self.totals.device();
         let totals = std::mem::replace(&mut self.totals, Tensor::zeros([self.seeds, acc::LEN], &device));
-        Ok(totals.try_into_vec_as::<f32>()?)
+        let delta = totals.try_into_vec_as::<f32>()?;
+        for (log, delta) in logs.iter_mut().zip(delta.chunks(acc::LEN)) {
+            log.now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(*d));
+        }
+        Ok(())
     }
 }
 
@@ -372,6 +377,100 @@ fn first_multiple_after(first: u64, every: usize) -> u64 {
     (first / every as u64 + 1) * every as u64
 }
 
+/// The layout seeds of a part's environments: a seed that starts afresh keeps its own, a resumed
+/// one goes on with fresh layouts and random numbers, not those its first part already saw.
+fn env_seeds(seeds: &[u64], firsts: &[u64]) -> Vec<u64> {
+    seeds
+        .iter()
+        .zip(firsts)
+        .map(|(&s, &f)| if f == 0 { s } else { crate::env::layout::SplitMix64::keyed(&[s, f]).next_u64() })
+        .collect()
+}
+
+/// The replay buffer of `seeds` (resumed at `firsts` episodes) for `n` UAVs with `d`
+/// observation values, keeping the layout rows of length `layouts` where the critics need them.
+fn replay_buffer(
+    cfg: &Config,
+    seeds: &[u64],
+    firsts: &[u64],
+    (n, d): (usize, usize),
+    layouts: Option<usize>,
+    device: &Device,
+) -> ReplayBuffer {
+    let streams = SeedStreams::new(seeds, Purpose::Replay);
+    streams.restart(firsts);
+    let buffer = ReplayBuffer::new(cfg.train.buffer_capacity, n, d, streams, device);
+    match layouts {
+        Some(len) => buffer.keeping_layouts(len),
+        None => buffer,
+    }
+}
+
+/// The clock of the phase split (`--profile`): the time and kernel launches since the last
+/// lap. Where launches are counted it waits for the device first, so that each phase's device
+/// work finishes inside the phase.
+struct PhaseClock<'a> {
+    device: &'a Device,
+    counting: bool,
+    mark: Instant,
+    launched: u64,
+}
+
+impl<'a> PhaseClock<'a> {
+    /// Starts the clock now.
+    fn new(device: &'a Device) -> Self {
+        Self { device, counting: crate::launches::active(), mark: Instant::now(), launched: crate::launches::count() }
+    }
+
+    /// Seconds and launches since the last lap.
+    fn lap(&mut self) -> (f64, u64) {
+        if self.counting {
+            let _ = self.device.sync();
+        }
+        let (now, total) = (Instant::now(), crate::launches::count());
+        let lapped = ((now - self.mark).as_secs_f64(), total - self.launched);
+        (self.mark, self.launched) = (now, total);
+        lapped
+    }
+}
+
+/// What falls due at a read-back of the episode statistics.
+struct Due {
+    /// Episodes finished per seed.
+    finished: Vec<u64>,
+    /// Seeds that reached the target in this read-back (they end).
+    stops: Vec<bool>,
+    /// Seeds whose row is due (every `train.log_every_episodes`, and at their end).
+    rows: Vec<bool>,
+    /// Episodes of the furthest seed still trained.
+    furthest: u64,
+    /// Whether the periodic checkpoint is due (never together with an end: the end writes its own).
+    checkpoint: bool,
+}
+
+impl Due {
+    /// What is due for `logs`, trained to `target` episodes, with the next periodic checkpoint
+    /// at `next_checkpoint` episodes of the furthest seed.
+    fn of(logs: &[SeedLog], target: u64, next_checkpoint: u64) -> Self {
+        let finished: Vec<u64> = logs.iter().map(|l| l.first + l.now[acc::EPISODES] as u64).collect();
+        let stops: Vec<bool> = logs.iter().zip(&finished).map(|(l, &f)| l.active && f >= target).collect();
+        let rows = logs
+            .iter()
+            .zip(&finished)
+            .zip(&stops)
+            .map(|((l, &f), &stop)| l.active && (f >= l.next_row || stop))
+            .collect();
+        let furthest = logs.iter().zip(&finished).filter(|(l, _)| l.active).map(|(_, &f)| f).max().unwrap_or(0);
+        let checkpoint = furthest >= next_checkpoint && stops.iter().all(|s| !s);
+        Self { finished, stops, rows, furthest, checkpoint }
+    }
+
+    /// Whether anything is due.
+    fn any(&self) -> bool {
+        self.rows.contains(&true) || self.checkpoint || self.stops.contains(&true)
+    }
+}
+
 /// Trains `cfg.algorithm` on `cfg` for each of `seeds` (one batch, see [`crate::rng`]) until
 /// each seed has finished `episodes` episodes, counting those of `resume`; reports rows,
 /// periodic checkpoints (every `train.checkpoint_every_episodes` episodes of the furthest
@@ -398,18 +497,11 @@ pub fn train(
     if firsts.iter().all(|&f| f >= target) {
         return Ok(learner);
     }
-    // A resumed seed goes on with fresh layouts and random numbers, not those its first part
-    // already saw.
-    let env_seeds: Vec<u64> = seeds
-        .iter()
-        .zip(&firsts)
-        .map(|(&s, &f)| if f == 0 { s } else { crate::env::layout::SplitMix64::keyed(&[s, f]).next_u64() })
-        .collect();
     let on_policy = learner.on_policy();
     let p = crate::env::EnvParams::from_config(cfg);
     let layouts = learner.needs_layouts().then(|| p.layout_len());
     ensure_memory(cfg, &p, ns, engine, on_policy, layouts)?;
-    let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds, device, engine)?;
+    let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds(seeds, &firsts), device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
     let se = ns * e;
     let m = env.params().n_tasks as f64;
@@ -421,15 +513,7 @@ pub fn train(
     // not saved). On-policy learners keep no buffer.
     let warmup = if on_policy { 0 } else { t.warmup_transitions };
     let random_warmup = if firsts[0] == 0 { warmup } else { 0 };
-    let mut buffer = (!on_policy).then(|| {
-        let streams = SeedStreams::new(seeds, Purpose::Replay);
-        streams.restart(&firsts);
-        let buffer = ReplayBuffer::new(t.buffer_capacity, n, d, streams, device);
-        match layouts {
-            Some(len) => buffer.keeping_layouts(len),
-            None => buffer,
-        }
-    });
+    let mut buffer = (!on_policy).then(|| replay_buffer(cfg, seeds, &firsts, (n, d), layouts, device));
     let bar = progress_bar(progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
     let start = Instant::now();
     let mut obs = env.observe();
@@ -445,20 +529,9 @@ pub fn train(
     let mut stats = None;
     let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
     let mut phases = Phases::default();
-    let counting = crate::launches::active();
-    let (mut mark, mut launched) = (Instant::now(), crate::launches::count());
-    let mut lap = move || {
-        if counting {
-            // Each phase's device work finishes inside the phase.
-            let _ = device.sync();
-        }
-        let (now, total) = (Instant::now(), crate::launches::count());
-        let lapped = ((now - mark).as_secs_f64(), total - launched);
-        (mark, launched) = (now, total);
-        lapped
-    };
+    let mut clock = PhaseClock::new(device);
     loop {
-        phases.add(Phase::Bookkeeping, lap());
+        phases.add(Phase::Bookkeeping, clock.lap());
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
         let actions = if stored < random_warmup {
@@ -466,13 +539,13 @@ pub fn train(
         } else {
             learner.act(obs.clone(), true)
         };
-        phases.add(Phase::Act, lap());
+        phases.add(Phase::Act, clock.lap());
         // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
         let layout = layouts.map(|_| env.layouts());
         let out = env.step(actions.clone());
         transitions += e as u64;
         let step = Batch::transition(obs, actions, &out).with_layout(layout);
-        phases.add(Phase::Step, lap());
+        phases.add(Phase::Step, clock.lap());
         phases.steps += 1;
         match &mut buffer {
             // On-policy: the learner collects its rollout and updates when it is complete.
@@ -482,11 +555,11 @@ pub fn train(
                     updates += 1;
                     phases.updates += 1;
                 }
-                phases.add(Phase::Update, lap());
+                phases.add(Phase::Update, clock.lap());
             }
             Some(buffer) => {
                 buffer.push(&step);
-                phases.add(Phase::Store, lap());
+                phases.add(Phase::Store, clock.lap());
                 if buffer.len() >= warmup.max(t.batch_size) {
                     for _ in 0..t.updates_per_step {
                         stats = Some(learner.update(&buffer.sample(t.batch_size)));
@@ -494,7 +567,7 @@ pub fn train(
                         phases.updates += 1;
                     }
                 }
-                phases.add(Phase::Update, lap());
+                phases.add(Phase::Update, clock.lap());
             }
         }
         episodes_stats.add(&out);
@@ -503,22 +576,10 @@ pub fn train(
         if steps % SYNC_STEPS != 0 {
             continue;
         }
-        let delta = episodes_stats.read_back()?;
-        for (log, delta) in logs.iter_mut().zip(delta.chunks(acc::LEN)) {
-            log.now.iter_mut().zip(delta).for_each(|(a, d)| *a += f64::from(*d));
-        }
-        let finished: Vec<u64> = logs.iter().map(|l| l.first + l.now[acc::EPISODES] as u64).collect();
-        bar.set_position(finished.iter().map(|&f| f.min(target)).sum());
-        let stops: Vec<bool> = logs.iter().zip(&finished).map(|(l, &f)| l.active && f >= target).collect();
-        let rows_due: Vec<bool> = logs
-            .iter()
-            .zip(&finished)
-            .zip(&stops)
-            .map(|((l, &f), &stop)| l.active && (f >= l.next_row || stop))
-            .collect();
-        let furthest = logs.iter().zip(&finished).filter(|(l, _)| l.active).map(|(_, &f)| f).max().unwrap_or(0);
-        let checkpoint_due = furthest >= next_checkpoint && stops.iter().all(|s| !s);
-        if !(rows_due.contains(&true) || checkpoint_due || stops.contains(&true)) {
+        episodes_stats.read_into(&mut logs)?;
+        let due = Due::of(&logs, target, next_checkpoint);
+        bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());
+        if !due.any() {
             continue;
         }
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
@@ -528,9 +589,9 @@ pub fn train(
             losses.ensure_finite(&logs, seeds, updates)?;
         }
         let seconds = base.seconds + start.elapsed().as_secs_f64();
-        let counts = |k: usize| Counts { episodes: finished[k], updates, transitions, seconds };
-        for k in (0..ns).filter(|&k| rows_due[k]) {
-            let row = logs[k].row(finished[k], m, &losses, k, updates, seconds);
+        let counts = |k: usize| Counts { episodes: due.finished[k], updates, transitions, seconds };
+        for k in (0..ns).filter(|&k| due.rows[k]) {
+            let row = logs[k].row(due.finished[k], m, &losses, k, updates, seconds);
             if ns == 1 {
                 bar.set_message(format!(
                     "return {:.1} completion {:.3}{}",
@@ -542,21 +603,21 @@ pub fn train(
             sink.row(k, &row, learner.as_ref())?;
             let log = &mut logs[k];
             log.last_row.clone_from(&log.now);
-            log.next_row = after_now(log.next_row, t.log_every_episodes, finished[k]);
+            log.next_row = after_now(log.next_row, t.log_every_episodes, due.finished[k]);
         }
-        for k in (0..ns).filter(|&k| stops[k]) {
+        for k in (0..ns).filter(|&k| due.stops[k]) {
             sink.finished(k, learner.as_ref(), counts(k))?;
             logs[k].active = false;
         }
-        if checkpoint_due {
+        if due.checkpoint {
             sink.checkpoint(learner.as_ref(), &(0..ns).map(counts).collect::<Vec<_>>())?;
-            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, furthest);
+            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, due.furthest);
         }
         if logs.iter().all(|l| !l.active) {
             break;
         }
     }
-    phases.add(Phase::Bookkeeping, lap());
+    phases.add(Phase::Bookkeeping, clock.lap());
     sink.phases(&phases);
     bar.finish_and_clear();
     Ok(learner)
