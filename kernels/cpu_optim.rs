@@ -181,7 +181,7 @@ pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f3
         return target * (1.0 - tau) + online.detach() * tau;
     }
     #[cfg(feature = "flex")]
-    if matches!(device.as_dispatch(), burn::backend::DispatchDevice::Flex(_)) {
+    if matches!(device.as_dispatch(), burn::backend::DispatchDevice::Flex(_)) && !target.is_autodiff() {
         return soft_update_flex(target, online, tau);
     }
     let (mut t, o) = (target.into_data(), online.detach().into_data());

@@ -20,6 +20,7 @@ use burn_cubecl::kernel::into_contiguous;
 use burn_cubecl::ops::numeric::empty_device_dtype;
 use burn_cubecl::{CubeBackend, tensor::CubeTensor};
 
+use crate::env::info;
 use crate::env::params::{EnvParams, NUM_INFO, NUM_TERMS};
 use crate::env::state::HostState;
 
@@ -111,7 +112,7 @@ impl CubeLayout {
         7 * self.n + 3 * self.m + 3 * self.k + 6 + self.f
     }
 
-    /// Values per environment in the output buffer: `2 N D + 5 N + 2 + 5`.
+    /// Values per environment in the output buffer: `2 N D + (1 + NUM_TERMS) N + 2 + NUM_INFO`.
     pub fn out_width(&self) -> usize {
         let d = 8 + 3 * self.m + 3 * (self.n - 1) + 4 * self.k;
         2 * self.n * d + (1 + NUM_TERMS) * self.n + 2 + NUM_INFO
@@ -372,7 +373,7 @@ fn env_step_kernel(
     let o_next_obs = ne * comptime!(n * d);
     let o_reward = o_next_obs * 2;
     let o_terms = o_reward + ne * n;
-    let o_done = o_terms + ne * comptime!(4 * n);
+    let o_done = o_terms + ne * comptime!(NUM_TERMS * n);
     let o_terminated = o_done + ne;
     let o_episode = o_terminated + ne;
 
@@ -586,10 +587,10 @@ fn env_step_kernel(
         let e_com = free0[i] * (params[pidx::FRIIS] * (dx * dx + dy * dy + h * h)) * dt;
         let total = r_f + r_l + r_c - params[pidx::ENERGY_WEIGHT] * e_com;
         out[o_reward + u] = total;
-        out[o_terms + u * 4] = r_f;
-        out[o_terms + u * 4 + 1] = r_l;
-        out[o_terms + u * 4 + 2] = r_c;
-        out[o_terms + u * 4 + 3] = e_com;
+        out[o_terms + u * NUM_TERMS] = r_f;
+        out[o_terms + u * NUM_TERMS + 1] = r_l;
+        out[o_terms + u * NUM_TERMS + 2] = r_c;
+        out[o_terms + u * NUM_TERMS + 3] = e_com;
         team += total;
         energy += e_com;
     }
@@ -614,11 +615,11 @@ fn env_step_kernel(
     let done = terminated || steps >= params[pidx::MAX_STEPS];
     out[o_done + e] = if done { 1.0f32 } else { 0.0f32 };
     out[o_terminated + e] = if terminated { 1.0f32 } else { 0.0f32 };
-    out[o_episode + e * 5] = completed;
-    out[o_episode + e * 5 + 1] = crashes;
-    out[o_episode + e * 5 + 2] = s[o_energy + e];
-    out[o_episode + e * 5 + 3] = steps;
-    out[o_episode + e * 5 + 4] = s[o_return + e];
+    out[o_episode + e * NUM_INFO + info::COMPLETED] = completed;
+    out[o_episode + e * NUM_INFO + info::CRASHES] = crashes;
+    out[o_episode + e * NUM_INFO + info::ENERGY] = s[o_energy + e];
+    out[o_episode + e * NUM_INFO + info::STEPS] = steps;
+    out[o_episode + e * NUM_INFO + info::RETURN] = s[o_return + e];
     observe(s, out, params, e, ne, o_next_obs + e * comptime!(n * d), n, m, k);
     if done {
         let mut slot = s[o_slot + e] + 1.0f32;

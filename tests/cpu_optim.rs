@@ -73,10 +73,24 @@ fn fused_soft_update_equals_the_tensor_mix_to_the_bit() {
                 "{name}: tau {tau}"
             );
         }
-        // The online values are only read.
-        let before = online.clone().try_into_vec_as::<f32>().unwrap();
+        // The online values are only read, and a target that something else holds is not
+        // written in place.
+        let vec = |t: &Tensor<3>| t.clone().try_into_vec_as::<f32>().unwrap();
+        let (online_before, target_before) = (vec(&online), vec(&target));
         let _ = soft_update(target.clone(), online.clone().inner(), 0.5);
-        assert_eq!(online.try_into_vec_as::<f32>().unwrap(), before, "{name}");
+        assert_eq!(vec(&online), online_before, "{name}: the online values");
+        assert_eq!(vec(&target), target_before, "{name}: a shared target");
+        // A target that is a view of a larger buffer (a seed's slice of a stack), and online
+        // values that are not contiguous.
+        let view = target.clone().narrow(0, 1, 2);
+        let want = view.clone() * 0.75 + online.clone().inner().narrow(0, 1, 2) * 0.25;
+        let got = soft_update(view, online.clone().inner().narrow(0, 1, 2), 0.25);
+        assert_eq!(vec(&got), vec(&want), "{name}: a view");
+        assert_eq!(vec(&target), target_before, "{name}: the viewed buffer");
+        let swapped = online.clone().inner().swap_dims(1, 2); // [4, 5, 6], strided
+        let target_t = Tensor::<3>::random([4, 5, 6], Distribution::Uniform(-1.0, 1.0), &device);
+        let want = target_t.clone() * 0.5 + swapped.clone() * 0.5;
+        assert_eq!(vec(&soft_update(target_t, swapped, 0.5)), vec(&want), "{name}: strided online values");
     }
 }
 

@@ -64,7 +64,7 @@ pub enum Engine {
     Cube,
 }
 
-/// Layouts kept on the device per environment by the tensor engine; the host tops the bank up
+/// Layouts kept on the device per environment by the tensor and cube engines; the host tops the bank up
 /// every `LAYOUT_BANK_DEPTH` steps (one read-back of the reset counters).
 pub const LAYOUT_BANK_DEPTH: usize = 32;
 
@@ -96,7 +96,7 @@ impl StepOutput {
     }
 }
 
-/// Device-side ring of upcoming layouts for the tensor engine: env `e` finds the layout of its
+/// Device-side ring of upcoming layouts for the tensor and cube engines: env `e` finds the layout of its
 /// reset `k` at slot `k mod LAYOUT_BANK_DEPTH`.
 struct LayoutBank {
     /// `[E, depth, F]` on the device.
@@ -268,7 +268,9 @@ impl BatchedEnv {
                 // The host step output and its tensor copies.
                 Engine::Fused => state + 2 * out,
                 // The host and device state, and both copies of the layout bank.
-                Engine::Tensor | Engine::Cube => 2 * state + out + 2 * 4 * LAYOUT_BANK_DEPTH * l,
+                Engine::Tensor => 2 * state + out + 2 * 4 * LAYOUT_BANK_DEPTH * l,
+                // The same, the bank slot in both state buffers of a step, and the action floats.
+                Engine::Cube => 2 * (state + 4) + out + 2 * 4 * LAYOUT_BANK_DEPTH * l + 4 * n,
             };
         (per_env as u64).saturating_mul(n_envs as u64)
     }
