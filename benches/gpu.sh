@@ -10,8 +10,8 @@
 # (`vulkaninfo --summary` names it; Mesa's lavapipe also works, slowly). Sized for about 10
 # minutes on a 16-core machine with one GPU: the release build takes most of it from nothing.
 # Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256), CARGO_ARGS
-# (passed to every cargo command: `--no-default-features --features ndarray,flex,wgpu` measures
-# wgpu without burn's fusion; use another OUT_DIR for it).
+# (passed to every cargo command: `--features fusion` measures wgpu with burn's operation
+# fusion; use another OUT_DIR for it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-gpu-report}"
