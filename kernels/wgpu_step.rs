@@ -252,53 +252,85 @@ fn segment_point_dist(ax: f32, ay: f32, bx: f32, by: f32, qx: f32, qy: f32) -> f
     f32::sqrt(cx * cx + cy * cy)
 }
 
-/// Writes the observations of environment `e` (state buffer `s` of `ne` environments) into
-/// `o` from `at` on (`[N, D]`, as `cpu_step::observe`).
+/// Where each field of the state buffer starts (field-major, see [`CubeLayout`]): UAV positions
+/// at 0, then the fields below in this order.
+#[derive(CubeType)]
+struct Fields {
+    vel: usize,
+    free: usize,
+    crashed: usize,
+    bound: usize,
+    task: usize,
+    open: usize,
+    obst: usize,
+    base: usize,
+    steps: usize,
+    ret: usize,
+    energy: usize,
+    slot: usize,
+    layout: usize,
+}
+
+/// The field offsets of a state buffer of `ne` environments.
+#[cube]
+fn fields(ne: usize, #[comptime] n: usize, #[comptime] m: usize, #[comptime] k: usize) -> Fields {
+    let base = ne * comptime!(7 * n + 3 * m + 3 * k);
+    Fields {
+        vel: ne * comptime!(2 * n),
+        free: ne * comptime!(4 * n),
+        crashed: ne * comptime!(5 * n),
+        bound: ne * comptime!(6 * n),
+        task: ne * comptime!(7 * n),
+        open: ne * comptime!(7 * n + 2 * m),
+        obst: ne * comptime!(7 * n + 3 * m),
+        base,
+        steps: base + ne * 2,
+        ret: base + ne * 3,
+        energy: base + ne * 4,
+        slot: base + ne * 5,
+        layout: base + ne * 6,
+    }
+}
+
+/// Writes the observations of environment `e` (state buffer `s` with fields at `o`) into
+/// `out` from `at` on (`[N, D]`, as `cpu_step::observe`).
 #[cube]
 #[allow(clippy::too_many_arguments)]
 fn observe(
     s: &mut [f32],
-    o: &mut [f32],
+    out: &mut [f32],
     params: &[f32],
     e: usize,
-    ne: usize,
+    o: &Fields,
     at: usize,
     #[comptime] n: usize,
     #[comptime] m: usize,
     #[comptime] k: usize,
 ) {
     let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
-    let o_vel = ne * comptime!(2 * n);
-    let o_free = ne * comptime!(4 * n);
-    let o_crashed = ne * comptime!(5 * n);
-    let o_task = ne * comptime!(7 * n);
-    let o_open = ne * comptime!(7 * n + 2 * m);
-    let o_obst = ne * comptime!(7 * n + 3 * m);
-    let o_base = ne * comptime!(7 * n + 3 * m + 3 * k);
-    let o_steps = o_base + ne * 2;
     let inv_l = params[pidx::INV_ARENA];
     let inv_v = params[pidx::INV_SPEED];
     let sensing = params[pidx::SENSING];
     let buffer = params[pidx::BUFFER];
     let altitude = params[pidx::ALTITUDE];
-    let bx0 = s[o_base + e * 2];
-    let by0 = s[o_base + e * 2 + 1];
+    let bx0 = s[o.base + e * 2];
+    let by0 = s[o.base + e * 2 + 1];
     for i in 0..n {
         let u = e * n + i;
         let x = s[u * 2];
         let y = s[u * 2 + 1];
         let mut c = at + i * d;
-        o[c] = x * inv_l;
-        o[c + 1] = y * inv_l;
-        o[c + 2] = s[o_vel + u * 2] * inv_v;
-        o[c + 3] = s[o_vel + u * 2 + 1] * inv_v;
-        o[c + 4] = s[o_free + u];
-        o[c + 5] = s[o_crashed + u];
+        out[c] = x * inv_l;
+        out[c + 1] = y * inv_l;
+        out[c + 2] = s[o.vel + u * 2] * inv_v;
+        out[c + 3] = s[o.vel + u * 2 + 1] * inv_v;
+        out[c + 4] = s[o.free + u];
+        out[c + 5] = s[o.crashed + u];
         c += 6;
         for j in 0..m {
-            o[c] = (s[o_task + (e * m + j) * 2] - x) * inv_l;
-            o[c + 1] = (s[o_task + (e * m + j) * 2 + 1] - y) * inv_l;
-            o[c + 2] = s[o_open + e * m + j];
+            out[c] = (s[o.task + (e * m + j) * 2] - x) * inv_l;
+            out[c + 1] = (s[o.task + (e * m + j) * 2 + 1] - y) * inv_l;
+            out[c + 2] = s[o.open + e * m + j];
             c += 3;
         }
         for j in 0..n {
@@ -306,29 +338,29 @@ fn observe(
                 let dx = s[(e * n + j) * 2] - x;
                 let dy = s[(e * n + j) * 2 + 1] - y;
                 let near = if f32::sqrt(dx * dx + dy * dy) <= sensing { 1.0f32 } else { 0.0f32 };
-                let sensed = (1.0f32 - s[o_crashed + e * n + j]) * near;
-                o[c] = dx * inv_l * sensed;
-                o[c + 1] = dy * inv_l * sensed;
-                o[c + 2] = sensed;
+                let sensed = (1.0f32 - s[o.crashed + e * n + j]) * near;
+                out[c] = dx * inv_l * sensed;
+                out[c + 1] = dy * inv_l * sensed;
+                out[c + 2] = sensed;
                 c += 3;
             }
         }
         for q in 0..k {
-            let ob = o_obst + (e * k + q) * 3;
+            let ob = o.obst + (e * k + q) * 3;
             let dx = s[ob] - x;
             let dy = s[ob + 1] - y;
             let r = s[ob + 2];
             let sensed = if f32::sqrt(dx * dx + dy * dy) - (r + buffer) <= sensing { 1.0f32 } else { 0.0f32 };
-            o[c] = dx * inv_l * sensed;
-            o[c + 1] = dy * inv_l * sensed;
-            o[c + 2] = (r + buffer) * inv_l * sensed;
-            o[c + 3] = sensed;
+            out[c] = dx * inv_l * sensed;
+            out[c + 1] = dy * inv_l * sensed;
+            out[c + 2] = (r + buffer) * inv_l * sensed;
+            out[c + 3] = sensed;
             c += 4;
         }
         let bx = x - bx0;
         let by = y - by0;
-        o[c] = f32::sqrt(bx * bx + by * by + altitude * altitude) * inv_l;
-        o[c + 1] = s[o_steps + e] / params[pidx::MAX_STEPS];
+        out[c] = f32::sqrt(bx * bx + by * by + altitude * altitude) * inv_l;
+        out[c + 1] = s[o.steps + e] / params[pidx::MAX_STEPS];
     }
 }
 
@@ -355,20 +387,7 @@ fn env_step_kernel(
         terminate!();
     }
     let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
-    // Field offsets in the state buffer (field-major, see `CubeLayout`).
-    let o_vel = ne * comptime!(2 * n);
-    let o_free = ne * comptime!(4 * n);
-    let o_crashed = ne * comptime!(5 * n);
-    let o_bound = ne * comptime!(6 * n);
-    let o_task = ne * comptime!(7 * n);
-    let o_open = ne * comptime!(7 * n + 2 * m);
-    let o_obst = ne * comptime!(7 * n + 3 * m);
-    let o_base = ne * comptime!(7 * n + 3 * m + 3 * k);
-    let o_steps = o_base + ne * 2;
-    let o_return = o_steps + ne;
-    let o_energy = o_return + ne;
-    let o_slot = o_energy + ne;
-    let o_layout = o_slot + ne;
+    let o = fields(ne, n, m, k);
     // Offsets in the output buffer (`StepOutput`'s fields in order).
     let o_next_obs = ne * comptime!(n * d);
     let o_reward = o_next_obs * 2;
@@ -380,29 +399,29 @@ fn env_step_kernel(
     // 0. This environment's state into the new buffer.
     for c in 0..comptime!(2 * n) {
         s[e * comptime!(2 * n) + c] = state[e * comptime!(2 * n) + c];
-        s[o_vel + e * comptime!(2 * n) + c] = state[o_vel + e * comptime!(2 * n) + c];
+        s[o.vel + e * comptime!(2 * n) + c] = state[o.vel + e * comptime!(2 * n) + c];
     }
     for c in 0..n {
-        s[o_free + e * n + c] = state[o_free + e * n + c];
-        s[o_crashed + e * n + c] = state[o_crashed + e * n + c];
-        s[o_bound + e * n + c] = state[o_bound + e * n + c];
+        s[o.free + e * n + c] = state[o.free + e * n + c];
+        s[o.crashed + e * n + c] = state[o.crashed + e * n + c];
+        s[o.bound + e * n + c] = state[o.bound + e * n + c];
     }
     for c in 0..m {
-        s[o_task + e * comptime!(2 * m) + c * 2] = state[o_task + e * comptime!(2 * m) + c * 2];
-        s[o_task + e * comptime!(2 * m) + c * 2 + 1] = state[o_task + e * comptime!(2 * m) + c * 2 + 1];
-        s[o_open + e * m + c] = state[o_open + e * m + c];
+        s[o.task + e * comptime!(2 * m) + c * 2] = state[o.task + e * comptime!(2 * m) + c * 2];
+        s[o.task + e * comptime!(2 * m) + c * 2 + 1] = state[o.task + e * comptime!(2 * m) + c * 2 + 1];
+        s[o.open + e * m + c] = state[o.open + e * m + c];
     }
     for c in 0..comptime!(3 * k) {
-        s[o_obst + e * comptime!(3 * k) + c] = state[o_obst + e * comptime!(3 * k) + c];
+        s[o.obst + e * comptime!(3 * k) + c] = state[o.obst + e * comptime!(3 * k) + c];
     }
-    s[o_base + e * 2] = state[o_base + e * 2];
-    s[o_base + e * 2 + 1] = state[o_base + e * 2 + 1];
-    s[o_steps + e] = state[o_steps + e];
-    s[o_return + e] = state[o_return + e];
-    s[o_energy + e] = state[o_energy + e];
-    s[o_slot + e] = state[o_slot + e];
+    s[o.base + e * 2] = state[o.base + e * 2];
+    s[o.base + e * 2 + 1] = state[o.base + e * 2 + 1];
+    s[o.steps + e] = state[o.steps + e];
+    s[o.ret + e] = state[o.ret + e];
+    s[o.energy + e] = state[o.energy + e];
+    s[o.slot + e] = state[o.slot + e];
     for c in 0..f {
-        s[o_layout + e * f + c] = state[o_layout + e * f + c];
+        s[o.layout + e * f + c] = state[o.layout + e * f + c];
     }
 
     let dt = params[pidx::DT];
@@ -433,29 +452,29 @@ fn env_step_kernel(
         } else if a == 4.0f32 {
             keep = params[pidx::KEEP_HOVER];
         }
-        let fr = s[o_free + u];
-        let vx = s[o_vel + u * 2] * keep + dir_x * params[pidx::DV];
-        let vy = s[o_vel + u * 2 + 1] * keep + dir_y * params[pidx::DV];
+        let fr = s[o.free + u];
+        let vx = s[o.vel + u * 2] * keep + dir_x * params[pidx::DV];
+        let vy = s[o.vel + u * 2 + 1] * keep + dir_y * params[pidx::DV];
         let speed = f32::sqrt(vx * vx + vy * vy);
         let scale = f32::min(params[pidx::MAX_SPEED] / f32::max(speed, EPS), 1.0f32) * fr;
         let vx = vx * scale;
         let vy = vy * scale;
-        s[o_vel + u * 2] = vx;
-        s[o_vel + u * 2 + 1] = vy;
+        s[o.vel + u * 2] = vx;
+        s[o.vel + u * 2 + 1] = vy;
         new_pos[i * 2] = f32::clamp(s[u * 2] + vx * dt, 0.0f32, arena);
         new_pos[i * 2 + 1] = f32::clamp(s[u * 2 + 1] + vy * dt, 0.0f32, arena);
     }
     // 2. Crashes along each UAV's path: obstacles, then other alive UAVs.
     for i in 0..n {
         let u = e * n + i;
-        let alive = 1.0f32 - s[o_crashed + u];
+        let alive = 1.0f32 - s[o.crashed + u];
         let ax = s[u * 2];
         let ay = s[u * 2 + 1];
         let bx = new_pos[i * 2];
         let by = new_pos[i * 2 + 1];
         let mut hit = 0.0f32.runtime();
         for q in 0..k {
-            let ob = o_obst + (e * k + q) * 3;
+            let ob = o.obst + (e * k + q) * 3;
             if segment_point_dist(ax, ay, bx, by, s[ob], s[ob + 1]) < s[ob + 2] {
                 hit = 1.0f32;
             }
@@ -471,7 +490,7 @@ fn env_step_kernel(
                 let t = f32::clamp(-(r0x * drx + r0y * dry) / (drx * drx + dry * dry + EPS), 0.0f32, 1.0f32);
                 let cx = r0x + t * drx;
                 let cy = r0y + t * dry;
-                if s[o_crashed + e * n + j] == 0.0f32 && f32::sqrt(cx * cx + cy * cy) < params[pidx::UAV_CRASH] {
+                if s[o.crashed + e * n + j] == 0.0f32 && f32::sqrt(cx * cx + cy * cy) < params[pidx::UAV_CRASH] {
                     hit = 1.0f32;
                 }
             }
@@ -486,12 +505,12 @@ fn env_step_kernel(
         claim[i] = 0;
         claim_dist[i] = BIG;
         bound_now[i] = 0.0f32;
-        if s[o_free + u] != 0.0f32 && crash_now[i] == 0.0f32 {
+        if s[o.free + u] != 0.0f32 && crash_now[i] == 0.0f32 {
             for j in 0..m {
-                let t = o_task + (e * m + j) * 2;
+                let t = o.task + (e * m + j) * 2;
                 let dist =
                     segment_point_dist(s[u * 2], s[u * 2 + 1], new_pos[i * 2], new_pos[i * 2 + 1], s[t], s[t + 1]);
-                if s[o_open + e * m + j] != 0.0f32 && dist <= params[pidx::TASK_RADIUS] && dist < claim_dist[i] {
+                if s[o.open + e * m + j] != 0.0f32 && dist <= params[pidx::TASK_RADIUS] && dist < claim_dist[i] {
                     has_claim[i] = 1;
                     claim[i] = j as u32;
                     claim_dist[i] = dist;
@@ -512,30 +531,30 @@ fn env_step_kernel(
         }
         if found {
             bound_now[winner] = 1.0f32;
-            s[o_bound + e * n + winner] = j as f32;
-            s[o_open + e * m + j] = 0.0f32;
+            s[o.bound + e * n + winner] = j as f32;
+            s[o.open + e * m + j] = 0.0f32;
         }
     }
     // 4. Commit positions and statuses.
     for i in 0..n {
         let u = e * n + i;
-        free0[i] = s[o_free + u];
+        free0[i] = s[o.free + u];
         s[u * 2] = new_pos[i * 2];
         s[u * 2 + 1] = new_pos[i * 2 + 1];
-        s[o_crashed + u] = f32::max(s[o_crashed + u], crash_now[i]);
-        s[o_free + u] = s[o_free + u] * ((1.0f32 - crash_now[i]) * (1.0f32 - bound_now[i]));
-        if s[o_free + u] == 0.0f32 {
-            s[o_vel + u * 2] = 0.0f32;
-            s[o_vel + u * 2 + 1] = 0.0f32;
+        s[o.crashed + u] = f32::max(s[o.crashed + u], crash_now[i]);
+        s[o.free + u] = s[o.free + u] * ((1.0f32 - crash_now[i]) * (1.0f32 - bound_now[i]));
+        if s[o.free + u] == 0.0f32 {
+            s[o.vel + u * 2] = 0.0f32;
+            s[o.vel + u * 2 + 1] = 0.0f32;
         }
     }
     // 5. Rewards (eq. 8) at the new positions.
     let buffer = params[pidx::BUFFER];
-    let bsx = s[o_base + e * 2];
-    let bsy = s[o_base + e * 2 + 1];
+    let bsx = s[o.base + e * 2];
+    let bsy = s[o.base + e * 2 + 1];
     let mut any_open = false.runtime();
     for j in 0..m {
-        if s[o_open + e * m + j] != 0.0f32 {
+        if s[o.open + e * m + j] != 0.0f32 {
             any_open = true;
         }
     }
@@ -548,18 +567,18 @@ fn env_step_kernel(
         let r_f = params[pidx::TASK_REWARD] * bound_now[i];
         let mut nearest = BIG.runtime();
         for j in 0..m {
-            if s[o_open + e * m + j] != 0.0f32 {
-                let t = o_task + (e * m + j) * 2;
+            if s[o.open + e * m + j] != 0.0f32 {
+                let t = o.task + (e * m + j) * 2;
                 let dx = s[t] - x;
                 let dy = s[t + 1] - y;
                 nearest = f32::min(nearest, f32::sqrt(dx * dx + dy * dy));
             }
         }
-        let r_l = if any_open { -params[pidx::DISTANCE_SCALE] * nearest * s[o_free + u] } else { 0.0f32 };
+        let r_l = if any_open { -params[pidx::DISTANCE_SCALE] * nearest * s[o.free + u] } else { 0.0f32 };
         let mut intrusion = 0.0f32.runtime();
         if buffer > 0.0f32 {
             for q in 0..k {
-                let ob = o_obst + (e * k + q) * 3;
+                let ob = o.obst + (e * k + q) * 3;
                 let dx = s[ob] - x;
                 let dy = s[ob + 1] - y;
                 let dist = f32::sqrt(dx * dx + dy * dy);
@@ -568,7 +587,7 @@ fn env_step_kernel(
         }
         let mut safety = 0.0f32.runtime();
         for j in 0..n {
-            if j != i && s[o_crashed + e * n + j] == 0.0f32 {
+            if j != i && s[o.crashed + e * n + j] == 0.0f32 {
                 let dx = s[(e * n + j) * 2] - x;
                 let dy = s[(e * n + j) * 2 + 1] - y;
                 let dist = f32::sqrt(dx * dx + dy * dy);
@@ -595,21 +614,21 @@ fn env_step_kernel(
         energy += e_com;
     }
     // 6. Episode bookkeeping, final observation, auto-reset from the bank.
-    let steps = s[o_steps + e] + 1.0f32;
-    s[o_steps + e] = steps;
-    s[o_return + e] = s[o_return + e] + team;
-    s[o_energy + e] = s[o_energy + e] + energy;
+    let steps = s[o.steps + e] + 1.0f32;
+    s[o.steps + e] = steps;
+    s[o.ret + e] = s[o.ret + e] + team;
+    s[o.energy + e] = s[o.energy + e] + energy;
     let mut any_free = false.runtime();
     let mut crashes = 0.0f32.runtime();
     for i in 0..n {
-        if s[o_free + e * n + i] != 0.0f32 {
+        if s[o.free + e * n + i] != 0.0f32 {
             any_free = true;
         }
-        crashes += s[o_crashed + e * n + i];
+        crashes += s[o.crashed + e * n + i];
     }
     let mut completed = 0.0f32.runtime();
     for j in 0..m {
-        completed += 1.0f32 - s[o_open + e * m + j];
+        completed += 1.0f32 - s[o.open + e * m + j];
     }
     let terminated = !any_open || !any_free;
     let done = terminated || steps >= params[pidx::MAX_STEPS];
@@ -617,44 +636,44 @@ fn env_step_kernel(
     out[o_terminated + e] = if terminated { 1.0f32 } else { 0.0f32 };
     out[o_episode + e * NUM_INFO + info::COMPLETED] = completed;
     out[o_episode + e * NUM_INFO + info::CRASHES] = crashes;
-    out[o_episode + e * NUM_INFO + info::ENERGY] = s[o_energy + e];
+    out[o_episode + e * NUM_INFO + info::ENERGY] = s[o.energy + e];
     out[o_episode + e * NUM_INFO + info::STEPS] = steps;
-    out[o_episode + e * NUM_INFO + info::RETURN] = s[o_return + e];
-    observe(s, out, params, e, ne, o_next_obs + e * comptime!(n * d), n, m, k);
+    out[o_episode + e * NUM_INFO + info::RETURN] = s[o.ret + e];
+    observe(s, out, params, e, &o, o_next_obs + e * comptime!(n * d), n, m, k);
     if done {
-        let mut slot = s[o_slot + e] + 1.0f32;
+        let mut slot = s[o.slot + e] + 1.0f32;
         if slot as usize >= depth {
             slot = 0.0f32;
         }
-        s[o_slot + e] = slot;
+        s[o.slot + e] = slot;
         let row = (e * depth + slot as usize) * f;
         for c in 0..comptime!(2 * n) {
             s[e * comptime!(2 * n) + c] = bank[row + c];
-            s[o_vel + e * comptime!(2 * n) + c] = 0.0f32;
+            s[o.vel + e * comptime!(2 * n) + c] = 0.0f32;
         }
         for i in 0..n {
-            s[o_free + e * n + i] = 1.0f32;
-            s[o_crashed + e * n + i] = 0.0f32;
-            s[o_bound + e * n + i] = -1.0f32;
+            s[o.free + e * n + i] = 1.0f32;
+            s[o.crashed + e * n + i] = 0.0f32;
+            s[o.bound + e * n + i] = -1.0f32;
         }
         for c in 0..comptime!(2 * m) {
-            s[o_task + e * comptime!(2 * m) + c] = bank[row + comptime!(2 * n) + c];
+            s[o.task + e * comptime!(2 * m) + c] = bank[row + comptime!(2 * n) + c];
         }
         for j in 0..m {
-            s[o_open + e * m + j] = 1.0f32;
+            s[o.open + e * m + j] = 1.0f32;
         }
         for c in 0..comptime!(3 * k) {
-            s[o_obst + e * comptime!(3 * k) + c] = bank[row + comptime!(2 * n + 2 * m) + c];
+            s[o.obst + e * comptime!(3 * k) + c] = bank[row + comptime!(2 * n + 2 * m) + c];
         }
-        s[o_base + e * 2] = bank[row + comptime!(2 * n + 2 * m + 3 * k)];
-        s[o_base + e * 2 + 1] = bank[row + comptime!(2 * n + 2 * m + 3 * k + 1)];
-        s[o_steps + e] = 0.0f32;
-        s[o_return + e] = 0.0f32;
-        s[o_energy + e] = 0.0f32;
+        s[o.base + e * 2] = bank[row + comptime!(2 * n + 2 * m + 3 * k)];
+        s[o.base + e * 2 + 1] = bank[row + comptime!(2 * n + 2 * m + 3 * k + 1)];
+        s[o.steps + e] = 0.0f32;
+        s[o.ret + e] = 0.0f32;
+        s[o.energy + e] = 0.0f32;
         for c in 0..f {
-            s[o_layout + e * f + c] = bank[row + c];
+            s[o.layout + e * f + c] = bank[row + c];
         }
-        observe(s, out, params, e, ne, e * comptime!(n * d), n, m, k);
+        observe(s, out, params, e, &o, e * comptime!(n * d), n, m, k);
     } else {
         for c in 0..comptime!(n * d) {
             out[e * comptime!(n * d) + c] = out[o_next_obs + e * comptime!(n * d) + c];

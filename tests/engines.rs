@@ -28,24 +28,9 @@ fn same_seed_gives_identical_numbers() {
 
 #[test]
 fn fused_kernel_matches_tensor_reference() {
-    // Random actions over several auto-resets (120 steps, episodes of at most 35) on the paper
-    // scenario, a larger one (5 UAVs, 4 tasks, 2 obstacles), the large team of
-    // `configs/large.toml` (10 UAVs, 10 tasks, 4 obstacles), two UAVs and the smallest (1 UAV,
-    // 1 task, no obstacle).
-    let mut big = Config::paper();
-    big.scenario.uavs = 5;
-    big.scenario.tasks = 4;
-    big.scenario.obstacles = 2;
-    let mut lone = Config::paper();
-    lone.scenario.uavs = 1;
-    lone.scenario.tasks = 1;
-    lone.scenario.obstacles = 0;
-    let mut pair = Config::paper();
-    pair.scenario.uavs = 2;
-    pair.scenario.tasks = 2;
-    for (name, cfg) in
-        [("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("2x2x1", pair), ("1x1x0", lone)]
-    {
+    // Random actions over several auto-resets (120 steps, episodes of at most 35) on every
+    // shape of `parity_configs`.
+    for (name, cfg) in parity_configs() {
         let fused = rollout(&cfg, Engine::Fused, 64, 9, 120);
         let tensor = rollout(&cfg, Engine::Tensor, 64, 9, 120);
         let mut dones = 0.0;

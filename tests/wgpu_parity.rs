@@ -33,24 +33,10 @@ fn wgpu_tensor_engine_matches_ndarray() {
     assert!(dones >= 8.0, "the rollout must cover auto-resets ({dones} episode ends)");
 }
 
-/// The paper scenario and the shapes at the edges: more of everything, the large team of
-/// `configs/large.toml`, and one UAV with one task and no obstacle.
-fn parity_configs() -> Vec<(&'static str, Config)> {
-    let mut big = Config::paper();
-    big.scenario.uavs = 5;
-    big.scenario.tasks = 4;
-    big.scenario.obstacles = 2;
-    let mut lone = Config::paper();
-    lone.scenario.uavs = 1;
-    lone.scenario.tasks = 1;
-    lone.scenario.obstacles = 0;
-    vec![("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("1x1x0", lone)]
-}
-
 #[test]
 fn cube_kernel_matches_tensor_reference() {
-    // Random actions (and out-of-range values, which coast) over several auto-resets: 120 steps,
-    // past the layout bank's refill every 32 steps.
+    // Random actions (and out-of-range values, which coast) over several auto-resets on every
+    // shape of `parity_configs`: 120 steps, past the layout bank's refill every 32 steps.
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
     for (name, cfg) in parity_configs() {
         let (e, n) = (48, cfg.scenario.uavs);

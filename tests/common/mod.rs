@@ -85,6 +85,24 @@ pub fn batch(cfg: &Config, e: usize, seed: u64, engine: Engine) -> BatchedEnv {
     BatchedEnv::new(cfg, e, seed, &cpu(), engine).expect("valid test config")
 }
 
+/// The shapes the engines are checked on against the tensor-op reference: the paper scenario, a
+/// larger one (5 UAVs, 4 tasks, 2 obstacles), the large team of `configs/large.toml` (10 UAVs,
+/// 10 tasks, 4 obstacles), two UAVs and the smallest (1 UAV, 1 task, no obstacle).
+pub fn parity_configs() -> Vec<(&'static str, Config)> {
+    let mut big = Config::paper();
+    big.scenario.uavs = 5;
+    big.scenario.tasks = 4;
+    big.scenario.obstacles = 2;
+    let mut lone = Config::paper();
+    lone.scenario.uavs = 1;
+    lone.scenario.tasks = 1;
+    lone.scenario.obstacles = 0;
+    let mut pair = Config::paper();
+    pair.scenario.uavs = 2;
+    pair.scenario.tasks = 2;
+    vec![("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("2x2x1", pair), ("1x1x0", lone)]
+}
+
 /// `configs/large.toml`: 10 UAVs, 10 tasks, 4 obstacles.
 pub fn large() -> Config {
     Config::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large.toml"))).unwrap()
