@@ -99,12 +99,14 @@ pub struct CubeLayout {
     pub f: usize,
     /// Layouts per environment in the bank.
     pub depth: usize,
+    /// Observation length D ([`EnvParams::obs_dim`]).
+    pub d: usize,
 }
 
 impl CubeLayout {
     /// The layout of `n_envs` environments of `p` with a bank `depth` deep.
     pub fn new(p: &EnvParams, n_envs: usize, depth: usize) -> Self {
-        Self { n_envs, n: p.n_uavs, m: p.n_tasks, k: p.n_obstacles, f: p.layout_len(), depth }
+        Self { n_envs, n: p.n_uavs, m: p.n_tasks, k: p.n_obstacles, f: p.layout_len(), depth, d: p.obs_dim() }
     }
 
     /// Values per environment in the state buffer: `7 N + 3 M + 3 K + 6 + F`.
@@ -114,8 +116,7 @@ impl CubeLayout {
 
     /// Values per environment in the output buffer: `2 N D + (1 + NUM_TERMS) N + 2 + NUM_INFO`.
     pub fn out_width(&self) -> usize {
-        let d = 8 + 3 * self.m + 3 * (self.n - 1) + 4 * self.k;
-        2 * self.n * d + (1 + NUM_TERMS) * self.n + 2 + NUM_INFO
+        2 * self.n * self.d + (1 + NUM_TERMS) * self.n + 2 + NUM_INFO
     }
 
     /// Packs a host state (and each environment's bank slot, `resets mod depth`) into the
@@ -229,6 +230,7 @@ impl EnvStepBackend for CubeBackend {
             l.k,
             l.f,
             l.depth,
+            l.d,
         );
         (next, out)
     }
@@ -306,8 +308,8 @@ fn observe(
     #[comptime] n: usize,
     #[comptime] m: usize,
     #[comptime] k: usize,
+    #[comptime] d: usize,
 ) {
-    let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
     let inv_l = params[pidx::INV_ARENA];
     let inv_v = params[pidx::INV_SPEED];
     let sensing = params[pidx::SENSING];
@@ -380,13 +382,13 @@ fn env_step_kernel(
     #[comptime] k: usize,
     #[comptime] f: usize,
     #[comptime] depth: usize,
+    #[comptime] d: usize,
 ) {
     let ne = n_envs as usize;
     let e = ABSOLUTE_POS;
     if e >= ne {
         terminate!();
     }
-    let d = comptime!(8 + 3 * m + 3 * (n - 1) + 4 * k);
     let o = fields(ne, n, m, k);
     // Offsets in the output buffer (`StepOutput`'s fields in order).
     let o_next_obs = ne * comptime!(n * d);
@@ -639,7 +641,7 @@ fn env_step_kernel(
     out[o_episode + e * NUM_INFO + info::ENERGY] = s[o.energy + e];
     out[o_episode + e * NUM_INFO + info::STEPS] = steps;
     out[o_episode + e * NUM_INFO + info::RETURN] = s[o.ret + e];
-    observe(s, out, params, e, &o, o_next_obs + e * comptime!(n * d), n, m, k);
+    observe(s, out, params, e, &o, o_next_obs + e * comptime!(n * d), n, m, k, d);
     if done {
         let mut slot = s[o.slot + e] + 1.0f32;
         if slot as usize >= depth {
@@ -673,7 +675,7 @@ fn env_step_kernel(
         for c in 0..f {
             s[o.layout + e * f + c] = bank[row + c];
         }
-        observe(s, out, params, e, &o, e * comptime!(n * d), n, m, k);
+        observe(s, out, params, e, &o, e * comptime!(n * d), n, m, k, d);
     } else {
         for c in 0..comptime!(n * d) {
             out[e * comptime!(n * d) + c] = out[o_next_obs + e * comptime!(n * d) + c];

@@ -29,24 +29,13 @@ impl CubeEnv {
         let layout = CubeLayout::new(p, host.n_envs, LAYOUT_BANK_DEPTH);
         let params = step_params(p);
         let len = params.len();
-        let mut env = Self {
-            state: Tensor::empty([0], device),
-            resets: Tensor::empty([0], device),
-            params: Tensor::from_data(TensorData::new(params, [len]), device),
-            bank,
-            layout,
-        };
-        env.load(host, device);
-        env
+        let (state, resets) = upload(&layout, host, device);
+        Self { state, resets, params: Tensor::from_data(TensorData::new(params, [len]), device), bank, layout }
     }
 
     /// Replaces the state with `host` (the bank is the caller's to refill).
     pub(super) fn load(&mut self, host: &HostState, device: &Device) {
-        let packed = self.layout.pack(host);
-        let len = packed.len();
-        self.state = Tensor::from_data(TensorData::new(packed, [len]), device);
-        let resets: Vec<i64> = host.resets.iter().map(|&r| r as i64).collect();
-        self.resets = Tensor::from_data(TensorData::new(resets, [host.n_envs]), device);
+        (self.state, self.resets) = upload(&self.layout, host, device);
     }
 
     /// The reset counters (a read-back).
@@ -70,9 +59,9 @@ impl CubeEnv {
 
     /// Advances every environment one step: one kernel launch, plus the actions' conversion to
     /// floats and the reset counters' update.
-    pub(super) fn step(&mut self, p: &EnvParams, actions: Tensor<2, Int>) -> StepOutput {
+    pub(super) fn step(&mut self, actions: Tensor<2, Int>) -> StepOutput {
         let l = self.layout;
-        let (e, n, d) = (l.n_envs, l.n, p.obs_dim());
+        let (e, n, d) = (l.n_envs, l.n, l.d);
         let actions = actions.float().reshape([e * n]);
         let bank = self.bank.rows.clone().reshape([e * l.depth * l.f]);
         let (next, out) = <Dispatch as EnvStepBackend>::env_step(
@@ -100,4 +89,15 @@ impl CubeEnv {
         self.resets = self.resets.clone() + done.clone().int();
         StepOutput { obs, next_obs, reward, terms, done, terminated, episode }
     }
+}
+
+/// `host` as the state buffer and the reset counters on `device`.
+fn upload(layout: &CubeLayout, host: &HostState, device: &Device) -> (Tensor<1>, Tensor<1, Int>) {
+    let packed = layout.pack(host);
+    let len = packed.len();
+    let resets: Vec<i64> = host.resets.iter().map(|&r| r as i64).collect();
+    (
+        Tensor::from_data(TensorData::new(packed, [len]), device),
+        Tensor::from_data(TensorData::new(resets, [host.n_envs]), device),
+    )
 }

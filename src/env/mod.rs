@@ -429,7 +429,7 @@ impl BatchedEnv {
             }
             #[cfg(feature = "wgpu")]
             Inner::Cube(env) => {
-                let out = env.step(p, actions);
+                let out = env.step(actions);
                 env.bank.since_refill += 1;
                 if env.bank.since_refill >= LAYOUT_BANK_DEPTH {
                     let resets = env.resets();
