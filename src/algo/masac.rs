@@ -16,20 +16,23 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::{Module, Param};
-use burn::optim::ModuleOptimizer;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend, descend_clipped, from_groups, load_module, load_optimizer, others_index, per_seed_sum,
-    rows_to_groups, sample, save_part, soft_update_toward, state_and_others, to_groups,
+    StackedMlp, descend, descend_along, descend_clipped, descend_clipped_along, from_groups, load_module,
+    load_optimizer, others_index, per_seed_sum, rows_to_groups, sample, save_part, soft_update_toward,
+    state_and_others, to_groups,
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_masac::{Coefficients, HostBatch, MasacNets, Workspace, masac_grads};
 use crate::kernels::cpu_optim::adam;
+use crate::kernels::host::{self, HostF32};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -100,6 +103,8 @@ pub struct Masac {
     alpha_opt: ModuleOptimizer,
     stabilizers: Stabilizers,
     rng: SeedStreams,
+    /// Working memory of the host update (CPU backends).
+    workspace: Workspace,
 }
 
 impl Masac {
@@ -128,6 +133,7 @@ impl Masac {
             alpha_opt: adam(),
             stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
+            workspace: Workspace::default(),
             cfg,
         }
     }
@@ -155,6 +161,7 @@ impl Masac {
             alpha_opt: adam(),
             stabilizers: Stabilizers::cat(&parts.iter().map(|p| &p.stabilizers).collect::<Vec<_>>()),
             rng: SeedStreams::new(&seeds, Purpose::Learner),
+            workspace: Workspace::default(),
         }
     }
 
@@ -178,6 +185,7 @@ impl Masac {
             alpha_opt: adam(),
             stabilizers: self.stabilizers.narrow(s, 1),
             rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
+            workspace: Workspace::default(),
         }
     }
 
@@ -216,8 +224,97 @@ impl Masac {
     }
 
     /// One gradient update of critics, actors and temperature on `batch` (`B` rows per seed,
-    /// seed-major), then soft target updates. Nothing is read back to the host.
+    /// seed-major), then soft target updates: on the CPU backends with the host passes
+    /// ([`Masac::update_on_host`]), elsewhere as tensor ops ([`Masac::update_tensor_ops`]).
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
+        if host::serves(&self.others.device(), batch.obs.dtype()) {
+            self.update_on_host(batch)
+        } else {
+            self.update_tensor_ops(batch)
+        }
+    }
+
+    /// [`Masac::update`] with the forward and backward passes on the host (CPU backends):
+    /// [`crate::kernels::cpu_masac`] computes the gradients of the losses that
+    /// [`Masac::update_tensor_ops`] differentiates, every network a job on the cores; the
+    /// optimizer steps and soft updates are the same.
+    ///
+    /// # Panics
+    /// On a GPU device.
+    pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
+        let (n, s) = (self.n, self.seeds());
+        let device = self.others.device();
+        assert!(host::serves(&device, batch.obs.dtype()), "the host update runs on the CPU backends");
+        let b = batch.obs.dims()[0] / s;
+        let alpha: Vec<f32> =
+            HostF32::of(self.temperature.log_alpha.val()).as_slice().iter().map(|v| v.exp()).collect();
+        let uniform = self.rng.uniform_vec(n * b);
+        let grads = {
+            let read3 = |t: Tensor<3>| HostF32::of(t);
+            let (obs, next_obs) = (read3(to_groups(batch.obs.clone(), s)), read3(to_groups(batch.next_obs.clone(), s)));
+            let state = read3(self.view.per_uav(&batch.obs, batch.layout.as_ref(), s));
+            let next_state = read3(self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), s));
+            let actions = HostF32::of(batch.actions.clone());
+            let reward = HostF32::of(self.stabilizers.reward(batch.reward.clone()));
+            let terminated = HostF32::of(batch.terminated.clone());
+            let host_batch = HostBatch {
+                seeds: s,
+                n,
+                rows: b,
+                obs: obs.as_slice(),
+                next_obs: next_obs.as_slice(),
+                state: state.as_slice(),
+                next_state: next_state.as_slice(),
+                actions: actions.as_slice(),
+                reward: reward.as_slice(),
+                terminated: terminated.as_slice(),
+                uniform: &uniform,
+            };
+            // The parameters' host views end with this block, before the optimizers take them.
+            let [actor, target_actor, critic, target_critic] =
+                [&self.actor, &self.target_actor, &self.critic, &self.target_critic].map(StackedMlp::host);
+            let nets = MasacNets {
+                actor: actor.params(),
+                target_actor: target_actor.params(),
+                critic: critic.params(),
+                target_critic: target_critic.params(),
+            };
+            let k = Coefficients { alpha: &alpha, gamma: self.cfg.gamma };
+            masac_grads(&nets, &host_batch, k, &mut self.workspace)
+        };
+        let (lr, clip) = (self.cfg.lr, self.stabilizers.clip);
+        let critic_grads = self.critic.gradients(grads.critic, &device);
+        descend_clipped_along(&mut self.critic_opt, lr, &mut self.critic, critic_grads, clip);
+        let actor_grads = self.actor.gradients(grads.actor, &device);
+        descend_clipped_along(&mut self.actor_opt, lr, &mut self.actor, actor_grads, clip);
+        if self.cfg.auto_alpha {
+            // d/d log alpha of `sum_i log alpha_i (H_i - H_target)`.
+            let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
+            let slope = grads.entropy.iter().map(|h| h - target).collect();
+            let mut alpha_grads = GradientsParams::new();
+            alpha_grads.register(self.temperature.log_alpha.id, host::tensor(slope, [s * n], &device));
+            descend_along(&mut self.alpha_opt, lr, &mut self.temperature, alpha_grads);
+        }
+        soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
+        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        let per_seed = |v: Vec<f32>, scale: f32| {
+            let groups = v.len() / s;
+            let sums = v.chunks_exact(groups).map(|g| g.iter().sum::<f32>() * scale).collect();
+            host::tensor(sums, [s], &device)
+        };
+        UpdateStats {
+            critic_loss: per_seed(grads.critic_losses, 1.0),
+            actor_loss: Some(per_seed(grads.actor_losses, 1.0)),
+            alpha: Some(per_seed(alpha, 1.0 / n as f32)),
+            entropy: Some(per_seed(grads.entropy, 1.0 / n as f32)),
+            epsilon: None,
+            q_mean: None,
+        }
+    }
+
+    /// [`Masac::update`] as tensor ops differentiated by burn's autodiff (every backend; the
+    /// reference of [`Masac::update_on_host`]). Nothing is read back to the host.
+    pub fn update_tensor_ops(&mut self, batch: &Batch) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([s * n, 1, 1]);
         // Target (eq. 15), without autodiff.

@@ -12,6 +12,8 @@ use burn::tensor::activation::{log_softmax, relu, softmax};
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 
 use crate::env::NUM_ACTIONS;
+use crate::kernels::cpu_mlp::{MlpParams, StackGrads};
+use crate::kernels::host::HostF32;
 
 /// G independent linear layers applied as one batched matmul.
 ///
@@ -152,6 +154,34 @@ impl StackedMlp {
         Self { layers, agents: parts[0].agents }
     }
 
+    /// The parameters, read on the host (CPU backends; no copy on flex): hold the result only
+    /// while reading, an optimizer step would otherwise copy the buffers it shares.
+    pub fn host(&self) -> HostMlp {
+        assert_eq!(self.layers.len(), 3, "host passes serve 3-layer stacks");
+        let read = |p: &Param<Tensor<3>>| HostF32::of(p.val());
+        let dims = self.layers[0].weight.val().dims();
+        let widths = [dims[1], dims[2], dims[2], self.layers[2].weight.val().dims()[2]];
+        HostMlp {
+            weights: self.layers.iter().map(|l| read(&l.weight)).collect(),
+            biases: self.layers.iter().map(|l| read(&l.bias)).collect(),
+            dims: widths,
+            agents: self.agents,
+        }
+    }
+
+    /// Host-computed gradients `grads` of this stack's parameters, as tensors on `device` (the
+    /// backend's, without autodiff) for an optimizer step.
+    pub fn gradients(&self, grads: StackGrads, device: &Device) -> GradientsParams {
+        let mut out = GradientsParams::new();
+        let parts = self.layers.iter().zip(grads.weights).zip(grads.biases);
+        for ((layer, w), b) in parts {
+            let [nets, d_in, d_out] = layer.weight.val().dims();
+            out.register(layer.weight.id, crate::kernels::host::tensor(w, [nets, d_in, d_out], device));
+            out.register(layer.bias.id, crate::kernels::host::tensor(b, [nets, 1, d_out], device));
+        }
+        out
+    }
+
     /// Groups `start .. start + len` (whole runs of shared groups) as a stack of their own.
     pub fn narrow(&self, start: usize, len: usize) -> Self {
         let a = self.agents;
@@ -159,6 +189,24 @@ impl StackedMlp {
         let cut = |p: &Param<Tensor<3>>| Param::from_tensor(p.val().narrow(0, start / a, len / a).detach());
         let layers = self.layers.iter().map(|l| StackedLinear { weight: cut(&l.weight), bias: cut(&l.bias) }).collect();
         Self { layers, agents: a }
+    }
+}
+
+/// A [`StackedMlp`]'s parameters read on the host (see [`StackedMlp::host`]).
+pub struct HostMlp {
+    weights: Vec<HostF32>,
+    biases: Vec<HostF32>,
+    dims: [usize; 4],
+    agents: usize,
+}
+
+impl HostMlp {
+    /// The parameters as slices for the host passes.
+    pub fn params(&self) -> MlpParams<'_> {
+        fn slices(v: &[HostF32]) -> [&[f32]; 3] {
+            [v[0].as_slice(), v[1].as_slice(), v[2].as_slice()]
+        }
+        MlpParams { weights: slices(&self.weights), biases: slices(&self.biases), dims: self.dims, agents: self.agents }
     }
 }
 
@@ -289,6 +337,11 @@ pub fn load_optimizer(dir: &Path, name: &str, opt: ModuleOptimizer) -> Result<Mo
 /// One optimizer step of the small `module` down the gradient of `loss` (in place).
 pub fn descend<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, loss: Tensor<1>) {
     let grads = GradientsParams::from_grads(loss.backward(), module);
+    descend_along(opt, lr, module, grads);
+}
+
+/// One optimizer step of the small `module` along the gradients `grads` (in place).
+pub fn descend_along<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &mut M, grads: GradientsParams) {
     let placeholder = module.clone();
     apply(opt, lr, module, placeholder, grads);
 }
@@ -297,7 +350,18 @@ pub fn descend<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, module: &m
 /// each network's gradient norm clipped to `clip` first when given (see
 /// [`super::stabilize::clip_grad_norm`]).
 pub fn descend_clipped(opt: &mut ModuleOptimizer, lr: f64, net: &mut StackedMlp, loss: Tensor<1>, clip: Option<f32>) {
-    let mut grads = GradientsParams::from_grads(loss.backward(), net);
+    let grads = GradientsParams::from_grads(loss.backward(), net);
+    descend_clipped_along(opt, lr, net, grads, clip);
+}
+
+/// [`descend_clipped`] along the gradients `grads` of `net`'s parameters.
+pub fn descend_clipped_along(
+    opt: &mut ModuleOptimizer,
+    lr: f64,
+    net: &mut StackedMlp,
+    mut grads: GradientsParams,
+    clip: Option<f32>,
+) {
     if let Some(max_norm) = clip {
         super::stabilize::clip_grad_norm(&mut grads, net, max_norm);
     }

@@ -1,0 +1,177 @@
+//! The host passes of the CPU backends against burn's autodiff: the stacked MLPs' forward and
+//! backward (`kernels/cpu_mlp.rs`), and MA-SAC's update on the host (`kernels/cpu_masac.rs`)
+//! against the same update as tensor ops, on ndarray (values copied to the host) and flex
+//! (read in place).
+
+mod common;
+
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
+use common::*;
+use uav_marl::algo::UpdateStats;
+use uav_marl::algo::critic_state::{CriticState, StateView};
+use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::nets::StackedMlp;
+use uav_marl::backend::BackendKind;
+use uav_marl::config::Config;
+use uav_marl::env::layout::SplitMix64;
+use uav_marl::env::{BatchedEnv, Engine, EnvParams};
+use uav_marl::kernels::cpu_mlp::{Activations, StackGrads, backward, forward};
+use uav_marl::replay::{Batch, ReplayBuffer};
+use uav_marl::rng::{Purpose, SeedStreams};
+
+/// The CPU backends of this build.
+fn cpu_devices() -> Vec<(&'static str, Device)> {
+    let mut devices = vec![("ndarray", cpu())];
+    if let Ok(flex) = BackendKind::Flex.device() {
+        devices.push(("flex", flex));
+    }
+    devices
+}
+
+fn values(t: Tensor<3>) -> Vec<f32> {
+    t.without_autodiff().into_data().try_into_vec::<f32>().unwrap()
+}
+
+/// `|a - b| <= tol (1 + |b|)` everywhere.
+fn assert_near(a: &[f32], b: &[f32], tol: f32, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs() / (1.0 + y.abs())).fold(0.0, f32::max);
+    assert!(worst <= tol, "{what}: differs by {worst} (relative), more than {tol}");
+}
+
+/// Forward values and every parameter's gradient of `sum(forward(x) * up)` for stacks with a
+/// network per group and with networks shared by 3 agents (id inputs), host against autodiff.
+#[test]
+fn host_mlp_passes_match_autodiff() {
+    for (name, dev) in cpu_devices() {
+        for agents in [1, 3] {
+            dev.seed(11);
+            let ad = dev.clone().autodiff();
+            let (groups, b, d_in, hidden, d_out) = (6, 17, 9, 32, 5);
+            let mlp = StackedMlp::sharing(groups, agents, d_in, hidden, d_out, &ad);
+            let x = Tensor::<3>::random([groups, b, d_in], Distribution::Normal(0.0, 1.0), &dev);
+            let up = Tensor::<3>::random([groups, b, d_out], Distribution::Normal(0.0, 1.0), &dev);
+            let y = mlp.forward(x.clone().autodiff());
+            let want_y = values(y.clone());
+            let grads = GradientsParams::from_grads((y * up.clone().autodiff()).sum().backward(), &mlp);
+
+            let host = mlp.host();
+            let p = host.params();
+            let (x, up) = (values(x), values(up));
+            let rows = agents * b;
+            let mut out = vec![0.0; groups * b * d_out];
+            let mut got = StackGrads::zeros(&p);
+            let mut scratch = Activations::default();
+            for (c, (g, out)) in got.per_net(&p).into_iter().zip(out.chunks_mut(rows * d_out)).enumerate() {
+                let input = &x[c * rows * d_in..(c + 1) * rows * d_in];
+                let mut acts = Activations::default();
+                forward(&p, c, input, out, Some(&mut acts));
+                backward(&p, c, input, &acts, &up[c * rows * d_out..(c + 1) * rows * d_out], g, &mut scratch);
+            }
+            let what = |s: &str| format!("{name}, {agents} agents per network: {s}");
+            assert_near(&out, &want_y, 1e-5, &what("outputs"));
+            for (l, layer) in mlp.layers.iter().enumerate() {
+                let want_w = values(grads.get::<3>(layer.weight.id).expect("a weight gradient"));
+                let want_b = values(grads.get::<3>(layer.bias.id).expect("a bias gradient"));
+                assert_near(&got.weights[l], &want_w, 1e-5, &what(&format!("layer {l} weight gradient")));
+                assert_near(&got.biases[l], &want_b, 1e-5, &what(&format!("layer {l} bias gradient")));
+                assert!(want_w.iter().any(|&v| v.abs() > 1e-3), "layer {l}: a gradient to compare");
+            }
+        }
+    }
+}
+
+/// Replay batches of a paper-shaped scenario (3 UAVs, random actions), `seeds` seeds of
+/// `rows` rows each, with layout rows.
+fn batches(device: &Device, seeds: usize, rows: usize, count: usize) -> Vec<Batch> {
+    let cfg = Config::paper();
+    let p = EnvParams::from_config(&cfg);
+    let (n, e) = (p.n_uavs, 64 * seeds);
+    let mut env = BatchedEnv::new(&cfg, e, 0, device, Engine::Fused).unwrap();
+    let streams = SeedStreams::new(&(0..seeds as u64).collect::<Vec<_>>(), Purpose::Replay);
+    let mut buffer = ReplayBuffer::new(40 * 64, n, p.obs_dim(), streams, device).keeping_layouts(p.layout_len());
+    let mut rng = SplitMix64::new(4);
+    let mut obs = env.observe();
+    for _ in 0..40 {
+        let a: Vec<i64> = (0..e * n).map(|_| i64::from(rng.below(5))).collect();
+        let a = Tensor::<2, Int>::from_data(TensorData::new(a, [e, n]), device);
+        let layouts = env.layouts();
+        let out = env.step(a.clone());
+        buffer.push(&Batch::transition(obs, a, &out).with_layout(Some(layouts)));
+        obs = out.obs;
+    }
+    // Random play seldom ends an episode early: every third row marked terminated instead.
+    let terminated: Vec<f32> = (0..seeds * rows).map(|r| (r % 3 == 0) as u8 as f32).collect();
+    let terminated = Tensor::<1>::from_data(TensorData::new(terminated, [seeds * rows]), device);
+    (0..count).map(|_| Batch { terminated: terminated.clone(), ..buffer.sample(rows) }).collect()
+}
+
+fn stats(s: &UpdateStats) -> Vec<f32> {
+    let read = |t: &Tensor<1>| t.clone().into_data().try_into_vec::<f32>().unwrap();
+    let mut v = read(&s.critic_loss);
+    for t in [&s.actor_loss, &s.alpha, &s.entropy].into_iter().flatten() {
+        v.extend(read(t));
+    }
+    v
+}
+
+/// MA-SAC learners of `seeds` seeds (batched), identical for the same call: each seed's
+/// parameters initialized (burn does it at first use) right after seeding the device, by a
+/// forward pass on `probe`.
+fn learner(cfg: &MasacConfig, view: StateView, share: bool, seeds: usize, probe: &Tensor<3>) -> Masac {
+    let device = probe.device();
+    let rows = probe.dims()[0] / seeds;
+    let mut parts: Vec<Masac> = (0..seeds as u64)
+        .map(|s| {
+            device.seed(100 + s);
+            let m = Masac::new(cfg.clone(), view, share, 100 + s, &device);
+            m.probs(probe.clone().narrow(0, 0, rows));
+            m
+        })
+        .collect();
+    if seeds == 1 { parts.remove(0) } else { Masac::stack(parts) }
+}
+
+/// Six updates on the host and as tensor ops from the same weights and batches: the same
+/// losses, temperatures and entropies at every update, and the same policies after, with and
+/// without parameter sharing, on both critic states, one seed and two batched, with gradient
+/// clipping and reward standardisation on.
+#[test]
+fn host_masac_update_matches_the_tensor_ops() {
+    let p = EnvParams::from_config(&Config::paper());
+    let cases = [
+        (CriticState::Observations, false, 1, false),
+        (CriticState::Entities, true, 2, false),
+        (CriticState::Observations, false, 2, true),
+    ];
+    for (name, dev) in cpu_devices() {
+        for &(kind, share, seeds, stabilized) in &cases {
+            let view = StateView::new(kind, &p);
+            let mut cfg = MasacConfig { lr: 3e-3, ..MasacConfig::default() };
+            if stabilized {
+                cfg.grad_clip_norm = 0.5;
+                cfg.standardise_rewards = true;
+            }
+            let what = format!("{name}, {kind:?} state, share {share}, {seeds} seeds, stabilized {stabilized}");
+            let batches = batches(&dev, seeds, 48, 6);
+            let probe = batches[0].obs.clone();
+            let (mut on_host, mut tensor_ops) =
+                (learner(&cfg, view, share, seeds, &probe), learner(&cfg, view, share, seeds, &probe));
+            assert_eq!(
+                values(on_host.probs(probe.clone())),
+                values(tensor_ops.probs(probe.clone())),
+                "{what}: same start"
+            );
+            for (t, batch) in batches.iter().enumerate() {
+                let (a, b) = (stats(&on_host.update_on_host(batch)), stats(&tensor_ops.update_tensor_ops(batch)));
+                assert_near(&a, &b, 1e-5, &format!("{what}: update {t} statistics"));
+            }
+            let (a, b) = (values(on_host.probs(probe.clone())), values(tensor_ops.probs(probe)));
+            assert_near(&a, &b, 1e-5, &format!("{what}: policies after the updates"));
+            let start = learner(&cfg, view, share, seeds, &batches[0].obs).probs(batches[0].obs.clone());
+            let moved = a.iter().zip(values(start)).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+            assert!(moved > 1e-3, "{what}: the updates moved the policies ({moved})");
+        }
+    }
+}
