@@ -10,8 +10,6 @@
 //! the network is shared, agent-major), weights `[in, out]` and biases `[out]` per network, one
 //! after the other along the stack, as burn stores `[G, in, out]` and `[G, 1, out]`.
 
-use std::sync::{Mutex, OnceLock};
-
 /// Hidden layers of every stack: in -> hidden -> hidden -> out.
 const LAYERS: usize = 3;
 
@@ -130,26 +128,25 @@ pub fn forward(p: &MlpParams, net: usize, x: &[f32], out: &mut [f32], keep: Opti
     acts.h1.resize(rows * h, 0.0);
     acts.h2.resize(rows * h2, 0.0);
     let (w1, b1) = p.layer(net, 0);
-    fill_bias(&mut acts.h1, b1, rows);
+    matmul(&mut acts.h1, Mat::rows(x, d), Mat::rows(&w1[..d * h], h));
     if p.ids() > 0 {
         // The one-hot id inputs add their weight row to each agent's block of rows.
         let block = rows / p.agents;
+        let mut bias = vec![0.0; h];
         for (a, rows_a) in acts.h1.chunks_mut(block * h).enumerate() {
             let id_row = &w1[(d + a) * h..(d + a + 1) * h];
-            for row in rows_a.chunks_exact_mut(h) {
-                row.iter_mut().zip(id_row).for_each(|(v, &w)| *v += w);
-            }
+            bias.iter_mut().zip(b1.iter().zip(id_row)).for_each(|(v, (&b, &w))| *v = b + w);
+            bias_relu(rows_a, &bias);
         }
+    } else {
+        bias_relu(&mut acts.h1, b1);
     }
-    matmul_acc(&mut acts.h1, Mat::rows(x, d), Mat::rows(&w1[..d * h], h));
-    relu(&mut acts.h1);
     let (w2, b2) = p.layer(net, 1);
-    fill_bias(&mut acts.h2, b2, rows);
-    matmul_acc(&mut acts.h2, Mat::rows(&acts.h1, h), Mat::rows(w2, h2));
-    relu(&mut acts.h2);
+    matmul(&mut acts.h2, Mat::rows(&acts.h1, h), Mat::rows(w2, h2));
+    bias_relu(&mut acts.h2, b2);
     let (w3, b3) = p.layer(net, 2);
-    fill_bias(out, b3, rows);
-    matmul_acc(out, Mat::rows(&acts.h2, h2), Mat::rows(w3, o));
+    matmul(out, Mat::rows(&acts.h2, h2), Mat::rows(w3, o));
+    out.chunks_exact_mut(o).for_each(|row| row.iter_mut().zip(b3).for_each(|(v, &b)| *v += b));
 }
 
 /// The gradients of network `net` of `p` for the output gradient `d_out` `[R, out]` at input
@@ -174,22 +171,22 @@ pub fn backward(
     let NetGrads { weights: [gw1, gw2, gw3], biases: [gb1, gb2, gb3] } = grads;
     // Layer 3: dW3 = H2^T dY, db3 = colsum dY, dH2 = dY W3^T masked by ReLU.
     let (w3, _) = p.layer(net, 2);
-    matmul_set(gw3, Mat::rows(&acts.h2, h2).t(), Mat::rows(d_out, o));
+    matmul(gw3, Mat::rows(&acts.h2, h2).t(), Mat::rows(d_out, o));
     col_sums(gb3, d_out);
     let dz2 = &mut scratch.h2;
     dz2.resize(rows * h2, 0.0);
-    matmul_set(dz2, Mat::rows(d_out, o), Mat::rows(w3, o).t());
+    matmul(dz2, Mat::rows(d_out, o), Mat::rows(w3, o).t());
     relu_mask(dz2, &acts.h2);
     // Layer 2.
     let (w2, _) = p.layer(net, 1);
-    matmul_set(gw2, Mat::rows(&acts.h1, h).t(), Mat::rows(dz2, h2));
+    matmul(gw2, Mat::rows(&acts.h1, h).t(), Mat::rows(dz2, h2));
     col_sums(gb2, dz2);
     let dz1 = &mut scratch.h1;
     dz1.resize(rows * h, 0.0);
-    matmul_set(dz1, Mat::rows(dz2, h2), Mat::rows(w2, h2).t());
+    matmul(dz1, Mat::rows(dz2, h2), Mat::rows(w2, h2).t());
     relu_mask(dz1, &acts.h1);
     // Layer 1 (no input gradient): the id rows of a shared network get their agent's column sums.
-    matmul_set(&mut gw1[..d * h], Mat::rows(x, d).t(), Mat::rows(dz1, h));
+    matmul(&mut gw1[..d * h], Mat::rows(x, d).t(), Mat::rows(dz1, h));
     col_sums(gb1, dz1);
     if p.ids() > 0 {
         let block = rows / p.agents;
@@ -222,19 +219,9 @@ impl<'a> Mat<'a> {
     }
 }
 
-/// `dst = lhs rhs` (`dst` row-major `[lhs.rows, rhs.cols]`).
-fn matmul_set(dst: &mut [f32], lhs: Mat, rhs: Mat) {
-    product(dst, lhs, rhs, false);
-}
-
-/// `dst += lhs rhs`.
-fn matmul_acc(dst: &mut [f32], lhs: Mat, rhs: Mat) {
-    product(dst, lhs, rhs, true);
-}
-
-/// One `gemm` call: `dst = (acc ? dst : 0) + lhs rhs`, single-threaded (the networks of a stack
-/// are what runs in parallel).
-fn product(dst: &mut [f32], lhs: Mat, rhs: Mat, acc: bool) {
+/// `dst = lhs rhs` (`dst` row-major `[lhs.rows, rhs.cols]`): one `gemm` call, single-threaded
+/// (the networks of a stack are what runs in parallel).
+fn matmul(dst: &mut [f32], lhs: Mat, rhs: Mat) {
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     assert_eq!(rhs.rows, k, "inner dimensions of a product");
     assert_eq!(dst.len(), m * n, "a product's output of {m} x {n}");
@@ -250,7 +237,7 @@ fn product(dst: &mut [f32], lhs: Mat, rhs: Mat, acc: bool) {
             dst.as_mut_ptr(),
             1,
             n as isize,
-            acc,
+            false,
             lhs.data.as_ptr(),
             lhs.col_stride,
             lhs.row_stride,
@@ -267,24 +254,17 @@ fn product(dst: &mut [f32], lhs: Mat, rhs: Mat, acc: bool) {
     }
 }
 
-/// Every row of `dst` (`rows` rows) set to `bias`.
-fn fill_bias(dst: &mut [f32], bias: &[f32], rows: usize) {
-    debug_assert_eq!(dst.len(), rows * bias.len());
-    dst.chunks_exact_mut(bias.len()).for_each(|row| row.copy_from_slice(bias));
-}
-
-/// `max(x, 0)` in place.
-fn relu(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = v.max(0.0));
+/// `max(x + bias, 0)` in place, `bias` added to every row of `x`.
+fn bias_relu(x: &mut [f32], bias: &[f32]) {
+    for row in x.chunks_exact_mut(bias.len()) {
+        row.iter_mut().zip(bias).for_each(|(v, &b)| *v = (*v + b).max(0.0));
+    }
 }
 
 /// Zeroes the gradient `g` where the ReLU output `h` is not positive (as burn's ReLU backward).
 fn relu_mask(g: &mut [f32], h: &[f32]) {
-    g.iter_mut().zip(h).for_each(|(g, &h)| {
-        if h <= 0.0 {
-            *g = 0.0;
-        }
-    });
+    // A select, not a conditional store, so that the loop vectorizes.
+    g.iter_mut().zip(h).for_each(|(g, &h)| *g = if h > 0.0 { *g } else { 0.0 });
 }
 
 /// `dst[j] = sum_r m[r, j]` for the rows of `m` (`dst.len()` columns), in row order.
@@ -295,35 +275,17 @@ fn col_sums(dst: &mut [f32], m: &[f32]) {
     }
 }
 
-/// Threads that [`run_parallel`] uses: the machine's cores.
-fn threads() -> usize {
-    static THREADS: OnceLock<usize> = OnceLock::new();
-    *THREADS.get_or_init(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
-/// Runs `jobs` on up to one thread per core, each job whole on one thread, in list order as
-/// threads come free (put the largest first). Each job computes the same numbers on whichever
-/// thread runs it, so results do not depend on the thread count.
+/// Runs `jobs` on rayon's pool (a thread per core), each job whole on one thread. Each job
+/// computes the same numbers on whichever thread runs it, so results do not depend on the
+/// thread count or the order.
 pub fn run_parallel<'a>(jobs: Vec<Box<dyn FnOnce() + Send + 'a>>) {
-    let workers = threads().min(jobs.len());
-    if workers <= 1 {
+    if jobs.len() <= 1 || rayon::current_num_threads() <= 1 {
         jobs.into_iter().for_each(|job| job());
         return;
     }
-    let queue = Mutex::new(jobs.into_iter());
-    let work = || {
-        loop {
-            let next = queue.lock().expect("no job panicked").next();
-            match next {
-                Some(job) => job(),
-                None => break,
-            }
+    rayon::scope(|s| {
+        for job in jobs {
+            s.spawn(move |_| job());
         }
-    };
-    std::thread::scope(|s| {
-        for _ in 1..workers {
-            s.spawn(work);
-        }
-        work();
     });
 }

@@ -13,7 +13,7 @@
 use burn::optim::{Adam, AdamConfig, AdamState, AdaptiveMomentumState, LearningRate, ModuleOptimizer, Optimizer};
 use burn::tensor::{DType, Device, Tensor, TensorData};
 
-use crate::backend::is_gpu;
+use super::host::{HostF32, serves};
 
 /// burn's Adam defaults (`AdamConfig::new()`): beta_1 0.9, beta_2 0.999, epsilon 1e-5.
 const BETA_1: f32 = 0.9;
@@ -39,11 +39,6 @@ pub fn adam() -> ModuleOptimizer {
     ModuleOptimizer::from(FusedAdam::default())
 }
 
-/// Whether the fused host passes serve tensors of `dtype` on `device`.
-fn fusable(device: &Device, dtype: DType) -> bool {
-    dtype == DType::F32 && !is_gpu(device)
-}
-
 impl Optimizer for FusedAdam {
     type State<const D: usize> = AdamState<D>;
 
@@ -55,7 +50,7 @@ impl Optimizer for FusedAdam {
         state: Option<Self::State<D>>,
     ) -> (Tensor<D>, Option<Self::State<D>>) {
         let device = tensor.device();
-        if !fusable(&device, tensor.dtype()) || grad.dtype() != DType::F32 {
+        if !serves(&device, tensor.dtype()) || grad.dtype() != DType::F32 {
             return self.reference.step(lr, tensor, grad, state);
         }
         let f32_moments = |s: &AdamState<D>| {
@@ -177,16 +172,15 @@ impl FlushSubnormals {
 /// no copy of either (on ndarray both pass through host copies).
 pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
     let device = target.device();
-    if !fusable(&device, target.dtype()) || online.dtype() != DType::F32 {
+    if !serves(&device, target.dtype()) || online.dtype() != DType::F32 {
         return target * (1.0 - tau) + online.detach() * tau;
     }
     #[cfg(feature = "flex")]
     if matches!(device.as_dispatch(), burn::backend::DispatchDevice::Flex(_)) && !target.is_autodiff() {
         return soft_update_flex(target, online, tau);
     }
-    let (mut t, o) = (target.into_data(), online.detach().into_data());
-    let (slice, online) = (t.as_mut_slice::<f32>().expect("f32 target"), o.as_slice::<f32>().expect("f32 online"));
-    polyak(slice, online, tau);
+    let (mut t, online) = (target.into_data(), HostF32::of(online));
+    polyak(t.as_mut_slice::<f32>().expect("f32 target"), online.as_slice(), tau);
     Tensor::<D>::from_data(t, &device)
 }
 
@@ -196,19 +190,15 @@ fn soft_update_flex<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f
     use burn::backend::Flex;
     let flex = "a tensor on a flex device is a flex tensor";
     let mut t = target.try_into_primitive::<Flex>().expect(flex);
-    let o = online.without_autodiff().try_into_primitive::<Flex>().expect(flex);
     // A target that is a view (not the whole of its buffer) is made whole first.
     let whole =
         |t: &burn::backend::flex::FlexTensor| t.layout().contiguous_offsets() == Some((0, t.storage::<f32>().len()));
     if !whole(&t) {
         t = t.to_contiguous();
     }
-    let online = o
-        .as_slice::<f32>()
-        .map(std::borrow::Cow::Borrowed)
-        .unwrap_or_else(|| std::borrow::Cow::Owned(o.to_contiguous().storage::<f32>().to_vec()));
+    let online = HostF32::of(online);
     // Copies the buffer first only if something else holds it.
-    polyak(t.storage_mut::<f32>(), &online, tau);
+    polyak(t.storage_mut::<f32>(), online.as_slice(), tau);
     Tensor::from_primitive::<Flex>(t)
 }
 

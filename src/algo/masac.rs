@@ -282,21 +282,32 @@ impl Masac {
             let k = Coefficients { alpha: &alpha, gamma: self.cfg.gamma };
             masac_grads(&nets, &host_batch, k, &mut self.workspace)
         };
-        let (lr, clip) = (self.cfg.lr, self.stabilizers.clip);
+        let (lr, clip, tau) = (self.cfg.lr, self.stabilizers.clip, self.cfg.tau);
         let critic_grads = self.critic.gradients(grads.critic, &device);
-        descend_clipped_along(&mut self.critic_opt, lr, &mut self.critic, critic_grads, clip);
         let actor_grads = self.actor.gradients(grads.actor, &device);
-        descend_clipped_along(&mut self.actor_opt, lr, &mut self.actor, actor_grads, clip);
-        if self.cfg.auto_alpha {
-            // d/d log alpha of `sum_i log alpha_i (H_i - H_target)`.
-            let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
-            let slope = grads.entropy.iter().map(|h| h - target).collect();
-            let mut alpha_grads = GradientsParams::new();
-            alpha_grads.register(self.temperature.log_alpha.id, host::tensor(slope, [s * n], &device));
-            descend_along(&mut self.alpha_opt, lr, &mut self.temperature, alpha_grads);
-        }
-        soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
-        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        // The critics' step and soft update beside the actors' and the temperature's: they share
+        // nothing, so the numbers are those of one after the other.
+        let (critic, critic_opt, target_critic) = (&mut self.critic, &mut self.critic_opt, &mut self.target_critic);
+        let critic_side = move || {
+            descend_clipped_along(critic_opt, lr, critic, critic_grads, clip);
+            soft_update_toward(target_critic, critic, tau);
+        };
+        let (actor, actor_opt, target_actor) = (&mut self.actor, &mut self.actor_opt, &mut self.target_actor);
+        let (temperature, alpha_opt, cfg) = (&mut self.temperature, &mut self.alpha_opt, &self.cfg);
+        let (entropy, on) = (&grads.entropy, &device);
+        let actor_side = move || {
+            descend_clipped_along(actor_opt, lr, actor, actor_grads, clip);
+            if cfg.auto_alpha {
+                // d/d log alpha of `sum_i log alpha_i (H_i - H_target)`.
+                let target = cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
+                let slope = entropy.iter().map(|h| h - target).collect();
+                let mut alpha_grads = GradientsParams::new();
+                alpha_grads.register(temperature.log_alpha.id, host::tensor(slope, [s * n], on));
+                descend_along(alpha_opt, lr, temperature, alpha_grads);
+            }
+            soft_update_toward(target_actor, actor, tau);
+        };
+        rayon::join(critic_side, actor_side);
         let per_seed = |v: Vec<f32>, scale: f32| {
             let groups = v.len() / s;
             let sums = v.chunks_exact(groups).map(|g| g.iter().sum::<f32>() * scale).collect();
