@@ -1,5 +1,7 @@
-//! Tensors of the CPU backends read as host `f32` slices: on burn-flex where they lie (no copy,
-//! unless the tensor is a strided view), elsewhere through one copy (`into_data`).
+//! Tensors of the CPU backends read as host `f32` slices where they lie (no copy, unless the
+//! tensor is a strided view). burn-ndarray's `into_data` copies a tensor that something else
+//! holds element by element (an iterator over its dynamic-rank array): reading MA-SAC's
+//! parameters that way took 78% of an update.
 
 use burn::tensor::{DType, Device, Tensor, TensorData};
 
@@ -15,6 +17,11 @@ pub enum HostF32 {
     /// A flex tensor's own contiguous buffer.
     #[cfg(feature = "flex")]
     Flex(burn::backend::flex::FlexTensor),
+    /// An ndarray f32 tensor in standard layout (burn marks ndarray deprecated; it is still the
+    /// design card's CPU backend).
+    #[cfg(feature = "ndarray")]
+    #[allow(deprecated)]
+    NdArray(burn::backend::ndarray::NdArrayTensor),
     /// A copy.
     Data(TensorData),
 }
@@ -34,6 +41,15 @@ impl HostF32 {
                 t.try_into_primitive::<burn::backend::Flex>().expect("a tensor on a flex device is a flex tensor");
             return Self::Flex(if flex.as_slice::<f32>().is_some() { flex } else { flex.to_contiguous() });
         }
+        #[cfg(feature = "ndarray")]
+        #[allow(deprecated)]
+        if matches!(t.device().as_dispatch(), burn::backend::DispatchDevice::NdArray(_)) {
+            let nd =
+                Self::NdArray(t.clone().try_into_primitive::<burn::backend::NdArray>().expect("an ndarray tensor"));
+            if nd.ndarray_slice().is_some() {
+                return nd;
+            }
+        }
         Self::Data(t.into_data())
     }
 
@@ -42,8 +58,22 @@ impl HostF32 {
         match self {
             #[cfg(feature = "flex")]
             Self::Flex(t) => t.as_slice::<f32>().expect("made contiguous in `of`"),
+            #[cfg(feature = "ndarray")]
+            Self::NdArray(_) => self.ndarray_slice().expect("checked f32 in standard layout in `of`"),
             Self::Data(d) => d.as_slice::<f32>().expect("checked f32 in `of`"),
         }
+    }
+}
+
+impl HostF32 {
+    /// The values of an ndarray f32 tensor in standard layout; `None` for anything else.
+    #[allow(deprecated)]
+    fn ndarray_slice(&self) -> Option<&[f32]> {
+        #[cfg(feature = "ndarray")]
+        if let Self::NdArray(burn::backend::ndarray::NdArrayTensor::F32(storage)) = self {
+            return storage.view().to_slice();
+        }
+        None
     }
 }
 
