@@ -10,7 +10,9 @@
 //! ..]` (group `s N + i`), the twin critics `[S 2N, B, ..]` (group `s 2N + k N + i`); the
 //! batch's per-row values are seed-major rows `[S B, N]`.
 
-use super::cpu_mlp::{Activations, MlpParams, StackGrads, backward, forward, run_parallel};
+use super::cpu_mlp::{
+    Activations, MlpParams, StackGrads, action_index, backward_jobs, block, forward_jobs, resize, run_parallel,
+};
 use crate::env::NUM_ACTIONS;
 
 const A: usize = NUM_ACTIONS;
@@ -94,28 +96,6 @@ pub struct Workspace {
     next_x: Vec<f32>,
 }
 
-/// A job of [`run_parallel`].
-type Job<'a> = Box<dyn FnOnce() + Send + 'a>;
-
-/// The forward jobs of every network of `p`, network `c` on `input(c)` into its part of `out`,
-/// keeping its activations in `acts[c]`.
-fn forward_jobs<'a>(
-    p: &'a MlpParams<'a>,
-    input: impl Fn(usize) -> &'a [f32],
-    out: &'a mut [f32],
-    acts: &'a mut [Activations],
-) -> Vec<Job<'a>> {
-    let per_net = out.len() / p.nets();
-    out.chunks_mut(per_net)
-        .zip(acts.iter_mut())
-        .enumerate()
-        .map(|(c, (out, acts))| {
-            let x = input(c);
-            Box::new(move || forward(p, c, x, out, Some(acts))) as Job<'a>
-        })
-        .collect()
-}
-
 /// The input block of critic network `c` of `p` within `[S N, B, C]` (the twins see the same
 /// inputs): a block of `p.agents` groups.
 fn critic_block(p: &MlpParams, n: usize, c: usize) -> usize {
@@ -183,37 +163,14 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     let mut critic_grads = StackGrads::zeros(&nets.critic);
     let mut actor_grads = StackGrads::zeros(&nets.actor);
     {
-        let mut jobs: Vec<Job> = Vec::new();
-        let x = &ws.x;
-        let critic = &nets.critic;
-        let parts = critic_grads.per_net(critic).into_iter().zip(d_q.chunks(c_rows * A));
-        for (c, ((grads, d_out), (acts, scratch))) in
-            parts.zip(ws.critic.iter().zip(ws.critic_scratch.iter_mut())).enumerate()
-        {
-            let input = block(x, critic_block(critic, n, c), c_rows * c_in);
-            jobs.push(Box::new(move || backward(critic, c, input, acts, d_out, grads, scratch)));
-        }
-        let actor = &nets.actor;
-        let parts = actor_grads.per_net(actor).into_iter().zip(d_logits.chunks(a_rows * A));
-        for (c, ((grads, d_out), (acts, scratch))) in
-            parts.zip(ws.actor.iter().zip(ws.actor_scratch.iter_mut())).enumerate()
-        {
-            let input = block(batch.obs, c, a_rows * d);
-            jobs.push(Box::new(move || backward(actor, c, input, acts, d_out, grads, scratch)));
-        }
+        let (x, critic) = (&ws.x, &nets.critic);
+        let input = |c| block(x, critic_block(critic, n, c), c_rows * c_in);
+        let mut jobs = backward_jobs(critic, input, &d_q, &ws.critic, &mut ws.critic_scratch, &mut critic_grads);
+        let input = |c| block(batch.obs, c, a_rows * d);
+        jobs.extend(backward_jobs(&nets.actor, input, &d_logits, &ws.actor, &mut ws.actor_scratch, &mut actor_grads));
         run_parallel(jobs);
     }
     HostGrads { actor: actor_grads, critic: critic_grads, critic_losses, actor_losses, entropy }
-}
-
-/// `v` resized to `len` values (contents overwritten by the caller).
-fn resize(v: &mut Vec<f32>, len: usize) {
-    v.resize(len, 0.0);
-}
-
-/// Block `i` of `len` values of `x`.
-fn block(x: &[f32], i: usize, len: usize) -> &[f32] {
-    &x[i * len..(i + 1) * len]
 }
 
 /// Softmax probabilities and log-probabilities of logits rows of A values, as burn computes
@@ -274,12 +231,6 @@ fn critic_input(state: &[f32], actions: &[f32], seeds: usize, n: usize, b: usize
             x[c + slot * A + action_index(a)] = 1.0;
         }
     }
-}
-
-/// An action index stored as a float.
-fn action_index(a: f32) -> usize {
-    debug_assert!((0.0..A as f32).contains(&a), "action {a} out of range");
-    (a as usize).min(A - 1)
 }
 
 /// The smaller twin `[S N, B, A]` of critic values `[S 2N, B, A]`.

@@ -10,7 +10,9 @@
 //! the network is shared, agent-major), weights `[in, out]` and biases `[out]` per network, one
 //! after the other along the stack, as burn stores `[G, in, out]` and `[G, 1, out]`.
 
-/// Hidden layers of every stack: in -> hidden -> hidden -> out.
+use crate::env::NUM_ACTIONS;
+
+/// Layers of every stack: in -> hidden -> hidden -> out.
 const LAYERS: usize = 3;
 
 /// The parameters of a stack of MLPs, borrowed as host slices.
@@ -275,10 +277,70 @@ fn col_sums(dst: &mut [f32], m: &[f32]) {
     }
 }
 
+/// Block `i` of `len` values of `x` (a network's rows in a stack's input or output).
+pub fn block(x: &[f32], i: usize, len: usize) -> &[f32] {
+    &x[i * len..(i + 1) * len]
+}
+
+/// `v` resized to `len` values (working memory whose contents the caller overwrites).
+pub fn resize(v: &mut Vec<f32>, len: usize) {
+    v.resize(len, 0.0);
+}
+
+/// An action index stored as a float (as the replay buffer keeps them).
+pub fn action_index(a: f32) -> usize {
+    debug_assert!((0.0..NUM_ACTIONS as f32).contains(&a), "action {a} out of range");
+    (a as usize).min(NUM_ACTIONS - 1)
+}
+
+/// A job of [`run_parallel`].
+pub type Job<'a> = Box<dyn FnOnce() + Send + 'a>;
+
+/// The [`forward`] jobs of every network of `p`: network `c` on `input(c)` into its part of
+/// `out`, keeping its activations in `acts[c]`.
+pub fn forward_jobs<'a>(
+    p: &'a MlpParams<'a>,
+    input: impl Fn(usize) -> &'a [f32],
+    out: &'a mut [f32],
+    acts: &'a mut [Activations],
+) -> Vec<Job<'a>> {
+    let per_net = out.len() / p.nets();
+    out.chunks_mut(per_net)
+        .zip(acts.iter_mut())
+        .enumerate()
+        .map(|(c, (out, acts))| {
+            let x = input(c);
+            Box::new(move || forward(p, c, x, out, Some(acts))) as Job<'a>
+        })
+        .collect()
+}
+
+/// The [`backward`] jobs of every network of `p`: network `c` at input `input(c)` with the
+/// activations `acts[c]` of its forward pass, for its part of the output gradient `d_out`,
+/// into its part of `grads`, with `scratch[c]` as working memory.
+pub fn backward_jobs<'a>(
+    p: &'a MlpParams<'a>,
+    input: impl Fn(usize) -> &'a [f32],
+    d_out: &'a [f32],
+    acts: &'a [Activations],
+    scratch: &'a mut [Activations],
+    grads: &'a mut StackGrads,
+) -> Vec<Job<'a>> {
+    let per_net = d_out.len() / p.nets();
+    let parts = grads.per_net(p).into_iter().zip(d_out.chunks(per_net)).zip(acts.iter().zip(scratch.iter_mut()));
+    parts
+        .enumerate()
+        .map(|(c, ((grads, d_out), (acts, scratch)))| {
+            let x = input(c);
+            Box::new(move || backward(p, c, x, acts, d_out, grads, scratch)) as Job<'a>
+        })
+        .collect()
+}
+
 /// Runs `jobs` on rayon's pool (a thread per core), each job whole on one thread. Each job
 /// computes the same numbers on whichever thread runs it, so results do not depend on the
 /// thread count or the order.
-pub fn run_parallel<'a>(jobs: Vec<Box<dyn FnOnce() + Send + 'a>>) {
+pub fn run_parallel(jobs: Vec<Job>) {
     if jobs.len() <= 1 || rayon::current_num_threads() <= 1 {
         jobs.into_iter().for_each(|job| job());
         return;

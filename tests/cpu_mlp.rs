@@ -1,17 +1,19 @@
 //! The host passes of the CPU backends against burn's autodiff: the stacked MLPs' forward and
-//! backward (`kernels/cpu_mlp.rs`), and MA-SAC's update on the host (`kernels/cpu_masac.rs`)
-//! against the same update as tensor ops, on ndarray (values copied to the host) and flex
-//! (read in place).
+//! backward (`kernels/cpu_mlp.rs`), and MA-SAC's and VDN's updates on the host
+//! (`kernels/cpu_masac.rs`, `kernels/cpu_vdn.rs`) against the same updates as tensor ops, on
+//! ndarray and flex (both read in place).
 
 mod common;
 
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use common::*;
+use uav_marl::algo::Learner;
 use uav_marl::algo::UpdateStats;
 use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::nets::StackedMlp;
+use uav_marl::algo::vdn::{Vdn, VdnConfig};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
 use uav_marl::env::layout::SplitMix64;
@@ -110,7 +112,7 @@ fn batches(device: &Device, seeds: usize, rows: usize, count: usize) -> Vec<Batc
 fn stats(s: &UpdateStats) -> Vec<f32> {
     let read = |t: &Tensor<1>| t.clone().into_data().try_into_vec::<f32>().unwrap();
     let mut v = read(&s.critic_loss);
-    for t in [&s.actor_loss, &s.alpha, &s.entropy].into_iter().flatten() {
+    for t in [&s.actor_loss, &s.alpha, &s.entropy, &s.q_mean].into_iter().flatten() {
         v.extend(read(t));
     }
     v
@@ -172,6 +174,42 @@ fn host_masac_update_matches_the_tensor_ops() {
             let start = learner(&cfg, view, share, seeds, &batches[0].obs).probs(batches[0].obs.clone());
             let moved = a.iter().zip(values(start)).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
             assert!(moved > 1e-3, "{what}: the updates moved the policies ({moved})");
+        }
+    }
+}
+
+/// Six VDN updates on the host and as tensor ops from the same weights and batches: the same
+/// losses and greedy team values at every update and the same greedy actions after, with and
+/// without parameter sharing, with VDN's defaults (gradient clipping at 10, reward
+/// standardisation) and without them.
+#[test]
+fn host_vdn_update_matches_the_tensor_ops() {
+    let p = EnvParams::from_config(&Config::paper());
+    for (name, dev) in cpu_devices() {
+        for (share, defaults) in [(false, true), (true, false)] {
+            let mut cfg = VdnConfig { lr: 3e-3, ..VdnConfig::default() };
+            if !defaults {
+                cfg.grad_clip_norm = 0.0;
+                cfg.standardise_rewards = false;
+            }
+            let what = format!("{name}, VDN, share {share}, defaults {defaults}");
+            let batches = batches(&dev, 1, 48, 6);
+            let probe = batches[0].obs.clone();
+            let vdn = || {
+                dev.seed(7);
+                let v = Vdn::new(cfg.clone(), p.n_uavs, p.obs_dim(), share, 7, &dev);
+                v.act(probe.clone(), false); // parameters initialized now, after the seed
+                v
+            };
+            let (mut on_host, mut tensor_ops) = (vdn(), vdn());
+            let greedy = |v: &Vdn| v.act(probe.clone(), false).into_data().iter::<i64>().collect::<Vec<_>>();
+            let start = greedy(&on_host);
+            assert_eq!(start, greedy(&tensor_ops), "{what}: same start");
+            for (t, batch) in batches.iter().enumerate() {
+                let (a, b) = (stats(&on_host.update_on_host(batch)), stats(&tensor_ops.update_tensor_ops(batch)));
+                assert_near(&a, &b, 1e-5, &format!("{what}: update {t} loss and greedy value"));
+            }
+            assert_eq!(greedy(&on_host), greedy(&tensor_ops), "{what}: greedy actions after the updates");
         }
     }
 }

@@ -15,11 +15,16 @@ use burn::optim::ModuleOptimizer;
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::nets::{StackedMlp, descend_clipped, load_module, load_optimizer, save_part, soft_update_toward};
+use super::nets::{
+    StackedMlp, descend_clipped, descend_clipped_along, load_module, load_optimizer, save_part, soft_update_toward,
+    to_groups,
+};
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
 use crate::env::NUM_ACTIONS;
 use crate::kernels::cpu_optim::adam;
+use crate::kernels::cpu_vdn::{VdnBatch, VdnWorkspace, vdn_grads};
+use crate::kernels::host::{self, HostF32};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -75,6 +80,8 @@ pub struct Vdn {
     epsilon: f32,
     stabilizers: Stabilizers,
     rng: SeedStreams,
+    /// Working memory of the host update (CPU backends).
+    workspace: VdnWorkspace,
 }
 
 impl Vdn {
@@ -85,7 +92,8 @@ impl Vdn {
         let q = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
         let rng = SeedStreams::new(&[seed], Purpose::Learner);
         let stabilizers = Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, 1, device);
-        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: adam(), stabilizers, rng, cfg }
+        let workspace = VdnWorkspace::default();
+        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: adam(), stabilizers, rng, workspace, cfg }
     }
 
     /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when
@@ -137,6 +145,73 @@ impl Learner for Vdn {
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let device = batch.obs.device();
+        let f32_values = [batch.obs.dtype(), self.q.layers[0].weight.val().dtype()];
+        if f32_values.iter().all(|&dtype| host::serves(&device, dtype)) {
+            self.update_on_host(batch)
+        } else {
+            self.update_tensor_ops(batch)
+        }
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
+    }
+
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(self.load(dir, policy_only)?))
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_part(dir, "q", |p| self.q.valid().save_file(p))?;
+        save_part(dir, "target_q", |p| self.target_q.clone().save_file(p))?;
+        save_part(dir, "q_opt", |p| self.opt.save(p))?;
+        self.stabilizers.save(dir)
+    }
+}
+
+impl Vdn {
+    /// [`Learner::update`] with the forward and backward passes on the host (CPU backends, f32):
+    /// [`crate::kernels::cpu_vdn`] computes the gradient of the loss that
+    /// [`Vdn::update_tensor_ops`] differentiates; the optimizer step and soft update are the same.
+    pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
+        let [b, n, _] = batch.obs.dims();
+        let device = batch.obs.device();
+        let grads = {
+            let read = |t: Tensor<3>| HostF32::of(to_groups(t, 1));
+            let (obs, next_obs) = (read(batch.obs.clone()), read(batch.next_obs.clone()));
+            let actions = HostF32::of(batch.actions.clone());
+            let team_reward = HostF32::of(self.stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]));
+            let terminated = HostF32::of(batch.terminated.clone());
+            let host_batch = VdnBatch {
+                n,
+                rows: b,
+                obs: obs.as_slice(),
+                next_obs: next_obs.as_slice(),
+                actions: actions.as_slice(),
+                team_reward: team_reward.as_slice(),
+                terminated: terminated.as_slice(),
+            };
+            // The parameters' host views end with this block, before the optimizer takes them.
+            let (q, target_q) = (self.q.host(), self.target_q.host());
+            vdn_grads(&q.params(), &target_q.params(), &host_batch, self.cfg.gamma, &mut self.workspace)
+        };
+        let q_grads = self.q.gradients(grads.q, &device);
+        descend_clipped_along(&mut self.opt, self.cfg.lr, &mut self.q, q_grads, self.stabilizers.clip);
+        soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
+        UpdateStats {
+            critic_loss: host::tensor(vec![grads.loss], [1], &device),
+            actor_loss: None,
+            alpha: None,
+            entropy: None,
+            epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device)),
+            q_mean: Some(host::tensor(vec![grads.greedy_total], [1], &device)),
+        }
+    }
+
+    /// [`Learner::update`] as tensor ops differentiated by burn's autodiff (every backend; the
+    /// reference of [`Vdn::update_on_host`]).
+    pub fn update_tensor_ops(&mut self, batch: &Batch) -> UpdateStats {
         let [b, n, _] = batch.obs.dims();
         let next = batch.next_obs.clone().swap_dims(0, 1); // [N, B, D]
         let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
@@ -159,20 +234,5 @@ impl Learner for Vdn {
             epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
             q_mean: Some(greedy_tot),
         }
-    }
-
-    fn streams(&self) -> &SeedStreams {
-        &self.rng
-    }
-
-    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
-        Ok(Box::new(self.load(dir, policy_only)?))
-    }
-
-    fn save(&self, dir: &Path) -> Result<()> {
-        save_part(dir, "q", |p| self.q.valid().save_file(p))?;
-        save_part(dir, "target_q", |p| self.target_q.clone().save_file(p))?;
-        save_part(dir, "q_opt", |p| self.opt.save(p))?;
-        self.stabilizers.save(dir)
     }
 }
