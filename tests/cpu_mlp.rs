@@ -22,6 +22,11 @@ use uav_marl::kernels::cpu_mlp::{Activations, StackGrads, backward, forward};
 use uav_marl::replay::{Batch, ReplayBuffer};
 use uav_marl::rng::{Purpose, SeedStreams};
 
+/// Held by every test that seeds a device: the device generators are global, and tests run on
+/// parallel threads, so two learners of one test built from one seed would otherwise draw
+/// between another test's draws.
+static SEEDING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// The CPU backends of this build.
 fn cpu_devices() -> Vec<(&'static str, Device)> {
     let mut devices = vec![("ndarray", cpu())];
@@ -46,6 +51,7 @@ fn assert_near(a: &[f32], b: &[f32], tol: f32, what: &str) {
 /// network per group and with networks shared by 3 agents (id inputs), host against autodiff.
 #[test]
 fn host_mlp_passes_match_autodiff() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
     for (name, dev) in cpu_devices() {
         for agents in [1, 3] {
             dev.seed(11);
@@ -141,6 +147,7 @@ fn learner(cfg: &MasacConfig, view: StateView, share: bool, seeds: usize, probe:
 /// clipping and reward standardisation on.
 #[test]
 fn host_masac_update_matches_the_tensor_ops() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
     let p = EnvParams::from_config(&Config::paper());
     let cases = [
         (CriticState::Observations, false, 1, false),
@@ -184,6 +191,7 @@ fn host_masac_update_matches_the_tensor_ops() {
 /// standardisation) and without them.
 #[test]
 fn host_vdn_update_matches_the_tensor_ops() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
     let p = EnvParams::from_config(&Config::paper());
     for (name, dev) in cpu_devices() {
         for (share, defaults) in [(false, true), (true, false)] {
