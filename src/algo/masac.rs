@@ -243,7 +243,7 @@ impl Masac {
     /// optimizer steps and soft updates are the same.
     ///
     /// # Panics
-    /// On a GPU device.
+    /// On a GPU device, or for values that are not f32.
     pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let device = self.others.device();
@@ -253,10 +253,10 @@ impl Masac {
             HostF32::of(self.temperature.log_alpha.val()).as_slice().iter().map(|v| v.exp()).collect();
         let uniform = self.rng.uniform_vec(n * b);
         let grads = {
-            let read3 = |t: Tensor<3>| HostF32::of(t);
-            let (obs, next_obs) = (read3(to_groups(batch.obs.clone(), s)), read3(to_groups(batch.next_obs.clone(), s)));
-            let state = read3(self.view.per_uav(&batch.obs, batch.layout.as_ref(), s));
-            let next_state = read3(self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), s));
+            let obs = HostF32::of(to_groups(batch.obs.clone(), s));
+            let next_obs = HostF32::of(to_groups(batch.next_obs.clone(), s));
+            let state = HostF32::of(self.view.per_uav(&batch.obs, batch.layout.as_ref(), s));
+            let next_state = HostF32::of(self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), s));
             let actions = HostF32::of(batch.actions.clone());
             let reward = HostF32::of(self.stabilizers.reward(batch.reward.clone()));
             let terminated = HostF32::of(batch.terminated.clone());
