@@ -111,12 +111,15 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     let HostBatch { seeds, n, rows: b, .. } = *batch;
     let g = seeds * n;
     let (actor_nets, critic_nets) = (nets.actor.nets(), nets.critic.nets());
-    for (acts, count) in
-        [(&mut ws.actor, actor_nets), (&mut ws.critic, critic_nets), (&mut ws.actor_scratch, actor_nets)]
-    {
+    let kept = [
+        (&mut ws.actor, actor_nets),
+        (&mut ws.critic, critic_nets),
+        (&mut ws.actor_scratch, actor_nets),
+        (&mut ws.critic_scratch, critic_nets),
+    ];
+    for (acts, count) in kept {
         acts.resize_with(count, Activations::default);
     }
-    ws.critic_scratch.resize_with(critic_nets, Activations::default);
     let d = nets.actor.d_in();
     let (a_rows, c_rows) = (nets.actor.agents * b, nets.critic.agents * b);
     let c_in = nets.critic.d_in();
@@ -141,7 +144,7 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
         ));
         run_parallel(jobs);
     }
-    // The target actions, then the target critics.
+    // Phase 2: the target actions, then the target critics.
     let (next_p, next_logp) = policy(&ws.next_logits);
     let next_a = sample(&next_p, batch.uniform, seeds, n, b);
     critic_input(batch.next_state, &next_a, seeds, n, b, &mut ws.next_x);
@@ -159,7 +162,7 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     let q_min = min_twin(&ws.q, seeds, n, b);
     let (d_logits, actor_losses, entropy) = actor_loss_grad(&p, &logp, &q_min, k.alpha, b);
 
-    // Phase 2: every network's backward pass.
+    // Phase 3: every network's backward pass.
     let mut critic_grads = StackGrads::zeros(&nets.critic);
     let mut actor_grads = StackGrads::zeros(&nets.actor);
     {

@@ -81,3 +81,12 @@ impl HostF32 {
 pub fn tensor<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
     Tensor::from_data(TensorData::new(values, shape), device)
 }
+
+/// Frees what burn's autodiff keeps of parameters that an optimizer step replaced. The autodiff
+/// graph sweeps its orphaned entries only after a backward pass, and the host updates run none:
+/// without this sweep each update left about 32 KB behind (3.9 GB over a paper run's 121,752
+/// updates). One backward pass of a one-value graph runs the sweep.
+pub fn sweep_autodiff_graph(device: &Device) {
+    let leaf = Tensor::<1>::zeros([1], &device.clone().autodiff()).require_grad();
+    let _ = leaf.sum().backward();
+}

@@ -311,6 +311,7 @@ impl Masac {
             soft_update_toward(target_actor, actor, tau);
         };
         rayon::join(critic_side, actor_side);
+        host::sweep_autodiff_graph(&device);
         let per_seed = |v: Vec<f32>, scale: f32| {
             let groups = v.len() / s;
             let sums = v.chunks_exact(groups).map(|g| g.iter().sum::<f32>() * scale).collect();

@@ -199,6 +199,7 @@ impl Vdn {
         let q_grads = self.q.gradients(grads.q, &device);
         descend_clipped_along(&mut self.opt, self.cfg.lr, &mut self.q, q_grads, self.stabilizers.clip);
         soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
+        host::sweep_autodiff_graph(&device);
         UpdateStats {
             critic_loss: host::tensor(vec![grads.loss], [1], &device),
             actor_loss: None,
