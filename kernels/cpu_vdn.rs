@@ -104,6 +104,7 @@ pub fn vdn_grads(q: &MlpParams, target_q: &MlpParams, batch: &VdnBatch, gamma: f
     }
     let mut grads = StackGrads::zeros(q);
     let input = |c| block(batch.obs, c, len);
+    // The next observations' activations are spent: their buffers are the backward pass's scratch.
     run_parallel(backward_jobs(q, input, &d_q, &ws.acts, &mut ws.next_acts, &mut grads));
     VdnGrads { q: grads, loss: loss * inv_b, greedy_total: greedy * inv_b }
 }

@@ -227,14 +227,7 @@ impl Masac {
     /// seed-major), then soft target updates: on the CPU backends with the host passes
     /// ([`Masac::update_on_host`]), elsewhere as tensor ops ([`Masac::update_tensor_ops`]).
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
-        if self.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
-    }
-
-    /// Whether [`Masac::update_on_host`] serves this learner and `batch`: f32 values on a CPU
-    /// backend.
-    fn host_serves(&self, batch: &Batch) -> bool {
-        let device = self.others.device();
-        host::serves(&device, batch.obs.dtype()) && host::serves(&device, self.actor.layers[0].weight.val().dtype())
+        if self.actor.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
     }
 
     /// [`Masac::update`] with the forward and backward passes on the host (CPU backends):
@@ -247,7 +240,7 @@ impl Masac {
     pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let device = self.others.device();
-        assert!(self.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
+        assert!(self.actor.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
         let b = batch.obs.dims()[0] / s;
         let alpha: Vec<f32> =
             HostF32::of(self.temperature.log_alpha.val()).as_slice().iter().map(|v| v.exp()).collect();

@@ -154,6 +154,14 @@ impl StackedMlp {
         Self { layers, agents: parts[0].agents }
     }
 
+    /// Whether the host passes serve an update of this stack on `batch`: f32 parameters and
+    /// values on a CPU backend.
+    pub fn host_serves(&self, batch: &crate::replay::Batch) -> bool {
+        let device = batch.obs.device();
+        let dtypes = [batch.obs.dtype(), self.layers[0].weight.val().dtype()];
+        dtypes.iter().all(|&dtype| crate::kernels::host::serves(&device, dtype))
+    }
+
     /// The parameters, read on the host (CPU backends; no copy on flex): hold the result only
     /// while reading, an optimizer step would otherwise copy the buffers it shares.
     pub fn host(&self) -> HostMlp {

@@ -145,13 +145,7 @@ impl Learner for Vdn {
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {
-        let device = batch.obs.device();
-        let f32_values = [batch.obs.dtype(), self.q.layers[0].weight.val().dtype()];
-        if f32_values.iter().all(|&dtype| host::serves(&device, dtype)) {
-            self.update_on_host(batch)
-        } else {
-            self.update_tensor_ops(batch)
-        }
+        if self.q.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
     }
 
     fn streams(&self) -> &SeedStreams {
@@ -174,7 +168,11 @@ impl Vdn {
     /// [`Learner::update`] with the forward and backward passes on the host (CPU backends, f32):
     /// [`crate::kernels::cpu_vdn`] computes the gradient of the loss that
     /// [`Vdn::update_tensor_ops`] differentiates; the optimizer step and soft update are the same.
+    ///
+    /// # Panics
+    /// On a GPU device, or for values that are not f32.
     pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
+        assert!(self.q.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
         let [b, n, _] = batch.obs.dims();
         let device = batch.obs.device();
         let grads = {
