@@ -43,6 +43,23 @@ impl HostStepOut {
             episode: vec![0.0; n_envs * NUM_INFO],
         }
     }
+
+    /// Sizes every buffer for `n_envs` environments of `p` (a buffer taken away comes back
+    /// zeroed; one of the right size is kept as it is).
+    pub fn fit(&mut self, p: &EnvParams, n_envs: usize) {
+        let (n, d) = (p.n_uavs, p.obs_dim());
+        for (buf, len) in [
+            (&mut self.obs, n_envs * n * d),
+            (&mut self.next_obs, n_envs * n * d),
+            (&mut self.reward, n_envs * n),
+            (&mut self.terms, n_envs * n * NUM_TERMS),
+            (&mut self.done, n_envs),
+            (&mut self.terminated, n_envs),
+            (&mut self.episode, n_envs * NUM_INFO),
+        ] {
+            buf.resize(len, 0.0);
+        }
+    }
 }
 
 /// Distance from point `q` to the segment `a -> b`.
@@ -129,14 +146,16 @@ pub struct Scratch {
 
 /// Advances every environment one step with `actions` `[E, N]` (values 0..5; any other value
 /// coasts: no thrust, no brake), filling `out`. Finished environments are reset from
-/// `next_layout(e)` after their final observation is written to `out.next_obs`.
+/// `next_layout(e)` after their final observation is written to `out.next_obs`; where it
+/// gives `None` the ended episode stays as it is (no auto-reset) and `out.obs` is its final
+/// observation.
 pub fn step(
     p: &EnvParams,
     s: &mut HostState,
     actions: &[i64],
     out: &mut HostStepOut,
     scratch: &mut Scratch,
-    mut next_layout: impl FnMut(usize, &HostState) -> Vec<f32>,
+    mut next_layout: impl FnMut(usize, &HostState) -> Option<Vec<f32>>,
 ) {
     let (n, m, k) = (p.n_uavs, p.n_tasks, p.n_obstacles);
     let d = p.obs_dim();
@@ -279,9 +298,9 @@ pub fn step(
         info[3] = s.steps[e];
         info[4] = s.ep_return[e];
         observe(p, s, e, &mut out.next_obs[un * d..(un + n) * d]);
-        if done {
+        let reset = if done { next_layout(e, s) } else { None };
+        if let Some(row) = reset {
             s.resets[e] += 1;
-            let row = next_layout(e, s);
             s.load_layout(p, e, &row);
             observe(p, s, e, &mut out.obs[un * d..(un + n) * d]);
         } else {

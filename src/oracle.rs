@@ -43,20 +43,27 @@ pub struct OraclePolicy;
 
 impl Policy for OraclePolicy {
     fn act(&mut self, env: &BatchedEnv, _obs: &Tensor<3>) -> Tensor<2, Int> {
-        let s = env.snapshot();
-        let p = env.params();
-        let n = p.n_uavs;
-        let mut actions = vec![HOVER as i64; s.n_envs * n];
-        for e in 0..s.n_envs {
-            let targets = assign(p, &s, e);
-            for i in 0..n {
-                if let Some(j) = targets[i] {
-                    actions[e * n + i] = steer(p, &s, e, i, j) as i64;
-                }
+        let actions = match env.fused_state() {
+            Some(s) => oracle_actions(env.params(), s),
+            None => oracle_actions(env.params(), &env.snapshot()),
+        };
+        Tensor::from_data(TensorData::new(actions, [env.n_envs(), env.params().n_uavs]), env.device())
+    }
+}
+
+/// The oracle's actions `[E, N]` for the host state `s` (see [`OraclePolicy`]).
+pub fn oracle_actions(p: &EnvParams, s: &HostState) -> Vec<i64> {
+    let n = p.n_uavs;
+    let mut actions = vec![HOVER as i64; s.n_envs * n];
+    for e in 0..s.n_envs {
+        let targets = assign(p, s, e);
+        for i in 0..n {
+            if let Some(j) = targets[i] {
+                actions[e * n + i] = steer(p, s, e, i, j) as i64;
             }
         }
-        Tensor::from_data(TensorData::new(actions, [s.n_envs, n]), env.device())
     }
+    actions
 }
 
 fn point(v: &[f32], i: usize) -> [f32; 2] {

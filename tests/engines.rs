@@ -6,6 +6,7 @@ use common::*;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::env::layout::SplitMix64;
+use uav_marl::kernels::cpu_step::HostStepOut;
 
 fn rollout(cfg: &Config, engine: Engine, e: usize, seed: u64, steps: usize) -> Vec<Vec<Vec<f32>>> {
     let mut env = batch(cfg, e, seed, engine);
@@ -87,4 +88,46 @@ fn flex_backend_matches_ndarray() {
             assert_close(&got, &want, 1e-4, &format!("flex {:?} step {t}", env.engine()));
         }
     }
+}
+
+#[test]
+fn host_steps_match_tensor_steps_and_masked_resets_match_auto_resets() {
+    // `step_host` (the Python package's path) against `step` on the same fused batch, and,
+    // without auto-reset, `reset_where` on the ended environments against the auto-reset.
+    let cfg = Config::paper();
+    let (e, n) = (16, cfg.scenario.uavs);
+    let mut via_tensors = batch(&cfg, e, 5, Engine::Fused);
+    let mut auto = batch(&cfg, e, 5, Engine::Fused);
+    let mut manual = batch(&cfg, e, 5, Engine::Fused);
+    let (mut out_auto, mut out_manual) = (HostStepOut::default(), HostStepOut::default());
+    let mut rng = SplitMix64::new(5);
+    let mut ended_total = 0;
+    for t in 0..100 {
+        let acts: Vec<i64> = (0..e * n).map(|_| i64::from(rng.below(5))).collect();
+        let reference = flat(&via_tensors.step(actions(&cpu(), e, n, &acts)));
+        auto.step_host(&acts, true, &mut out_auto).unwrap();
+        manual.step_host(&acts, false, &mut out_manual).unwrap();
+        let host = vec![
+            out_auto.obs.clone(),
+            out_auto.next_obs.clone(),
+            out_auto.reward.clone(),
+            out_auto.terms.clone(),
+            out_auto.done.clone(),
+            out_auto.terminated.clone(),
+            out_auto.episode.clone(),
+        ];
+        assert_eq!(host, reference, "step {t}: step_host gives what step gives");
+        assert_eq!(out_manual.next_obs, out_auto.next_obs, "step {t}");
+        let ended: Vec<bool> = out_manual.done.iter().map(|&d| d != 0.0).collect();
+        ended_total += ended.iter().filter(|&&x| x).count();
+        manual.reset_where(&ended).unwrap();
+        assert_eq!(manual.snapshot(), auto.snapshot(), "step {t}: a masked reset is the auto-reset");
+    }
+    assert!(ended_total >= 32, "the rollout crosses episode ends ({ended_total})");
+    let mut out = HostStepOut::default();
+    let err = auto.step_host(&vec![5; e * n], true, &mut out).unwrap_err().to_string();
+    assert!(err.contains("out of range"), "{err}");
+    let err = auto.step_host(&[0; 3], true, &mut out).unwrap_err().to_string();
+    assert!(err.contains("[16, 3]"), "{err}");
+    assert!(auto.reset_where(&[true; 3]).is_err());
 }

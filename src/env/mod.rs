@@ -96,6 +96,25 @@ impl StepOutput {
     }
 }
 
+/// One fused step of `state`, each ended episode reset to the next layout of its stream when
+/// `auto_reset` (the one place the fused engine's resets draw their layouts).
+#[allow(clippy::too_many_arguments)]
+fn fused_step(
+    p: &EnvParams,
+    keys: &LayoutKeys,
+    failures: &mut u64,
+    state: &mut HostState,
+    actions: &[i64],
+    out: &mut HostStepOut,
+    scratch: &mut Scratch,
+    auto_reset: bool,
+) {
+    let len = p.layout_len();
+    cpu_step::step(p, state, actions, out, scratch, |e, s| {
+        auto_reset.then(|| layout_row(p, keys, failures, e, s.resets[e] + 1, Some(&s.layouts[e * len..(e + 1) * len])))
+    });
+}
+
 /// Device-side ring of upcoming layouts for the tensor and cube engines: env `e` finds the layout of its
 /// reset `k` at slot `k mod LAYOUT_BANK_DEPTH`.
 struct LayoutBank {
@@ -348,14 +367,81 @@ impl BatchedEnv {
     /// Starts new episodes in every environment (each at the next layout of its stream) and
     /// returns their observations `[E, N, D]`.
     pub fn reset(&mut self) -> Tensor<3> {
-        let mut host = self.snapshot();
-        for e in 0..self.n_envs {
-            host.resets[e] += 1;
-            let row = layout_row(&self.params, &self.keys, &mut self.layout_failures, e, host.resets[e], None);
-            host.load_layout(&self.params, e, &row);
-        }
-        self.load(host);
+        self.reset_where(&vec![true; self.n_envs]).expect("one mask value per environment");
         self.observe()
+    }
+
+    /// Starts new episodes in the environments where `mask` is true (each at the next layout of
+    /// its stream); the others go on untouched.
+    ///
+    /// # Errors
+    /// If `mask` does not hold one value per environment.
+    pub fn reset_where(&mut self, mask: &[bool]) -> Result<()> {
+        anyhow::ensure!(
+            mask.len() == self.n_envs,
+            "the reset mask must hold one value per environment ({}), got {}",
+            self.n_envs,
+            mask.len()
+        );
+        let (p, keys, failures) = (&self.params, &self.keys, &mut self.layout_failures);
+        let reset_in = |host: &mut HostState, failures: &mut u64| {
+            for e in (0..host.n_envs).filter(|&e| mask[e]) {
+                host.resets[e] += 1;
+                let row = layout_row(p, keys, failures, e, host.resets[e], None);
+                host.load_layout(p, e, &row);
+            }
+        };
+        if let Inner::Fused { state, .. } = &mut self.inner {
+            reset_in(state, failures);
+        } else {
+            let mut host = self.snapshot();
+            reset_in(&mut host, &mut self.layout_failures);
+            self.load(host);
+        }
+        Ok(())
+    }
+
+    /// The live host state of the fused engine (no copy); `None` on the device engines (use
+    /// [`BatchedEnv::snapshot`]).
+    pub fn fused_state(&self) -> Option<&HostState> {
+        match &self.inner {
+            Inner::Fused { state, .. } => Some(state),
+            _ => None,
+        }
+    }
+
+    /// Advances every environment one step on the fused engine, straight from host memory:
+    /// `actions` `[E, N]` (each in `0..5`), outputs into `out` (resized to fit; the caller may
+    /// take its buffers between steps). With `auto_reset` false, an ended episode stays as it
+    /// ended (`out.obs` is its final observation) until [`BatchedEnv::reset_where`] restarts it.
+    ///
+    /// # Errors
+    /// On another engine, or for actions of the wrong length or out of range.
+    pub fn step_host(&mut self, actions: &[i64], auto_reset: bool, out: &mut HostStepOut) -> Result<()> {
+        let p = &self.params;
+        let n = p.n_uavs;
+        anyhow::ensure!(
+            actions.len() == self.n_envs * n,
+            "actions must be [E, N] = [{}, {n}] ({} values), got {} values",
+            self.n_envs,
+            self.n_envs * n,
+            actions.len()
+        );
+        if let Some(at) = actions.iter().position(|&a| !(0..NUM_ACTIONS as i64).contains(&a)) {
+            anyhow::bail!(
+                "action {} of environment {} UAV {} is out of range: actions are 0..{} (front, back, left, right, hover)",
+                actions[at],
+                at / n,
+                at % n,
+                NUM_ACTIONS - 1
+            );
+        }
+        let Inner::Fused { state, scratch, .. } = &mut self.inner else {
+            anyhow::bail!("step_host runs on the fused engine only (this batch runs the {:?} engine)", self.engine());
+        };
+        out.fit(p, self.n_envs);
+        fused_step(p, &self.keys, &mut self.layout_failures, state, actions, out, scratch, auto_reset);
+        Ok(())
     }
 
     /// Replaces the whole state (tests, hand-made scenes); the reset counters are kept as given.
@@ -395,10 +481,7 @@ impl BatchedEnv {
         match &mut self.inner {
             Inner::Fused { state, out, scratch } => {
                 let acts = actions.try_into_vec_as::<i64>().expect("actions read back");
-                let len = p.layout_len();
-                cpu_step::step(p, state, &acts, out, scratch, |e, s| {
-                    layout_row(p, keys, failures, e, s.resets[e], Some(&s.layouts[e * len..(e + 1) * len]))
-                });
+                fused_step(p, keys, failures, state, &acts, out, scratch, true);
                 let (ne, n, d) = (self.n_envs, p.n_uavs, p.obs_dim());
                 StepOutput {
                     obs: Tensor::from_data(TensorData::new(out.obs.clone(), [ne, n, d]), dev),

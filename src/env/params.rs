@@ -124,6 +124,32 @@ impl EnvParams {
         8 + 3 * self.n_tasks + 3 * (self.n_uavs - 1) + 4 * self.n_obstacles
     }
 
+    /// Bounds of each observation value `(low, high)`, `[D]` each (the order of [`crate::env`]'s
+    /// module docs): every object lies in the arena, so positions are in `[0, 1]`, offsets in
+    /// `[-1, 1]`, velocities in `[-1, 1]`, flags in `[0, 1]`, keep-out radii up to the largest
+    /// obstacle's plus the buffer, and the distance to the base station up to the arena's 3D
+    /// diagonal (the Python package's observation spaces).
+    pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let inv_l = 1.0 / self.arena;
+        let radius = self
+            .fixed
+            .obstacles
+            .iter()
+            .map(|o| o[2])
+            .fold(self.obstacle_radius_max.max(self.obstacle_radius_min), f32::max);
+        let mut bounds = vec![(0.0, 1.0), (0.0, 1.0), (-1.0, 1.0), (-1.0, 1.0), (0.0, 1.0), (0.0, 1.0)];
+        let offset = [(-1.0, 1.0), (-1.0, 1.0), (0.0, 1.0)];
+        for _ in 0..self.n_tasks + self.n_uavs - 1 {
+            bounds.extend(offset);
+        }
+        for _ in 0..self.n_obstacles {
+            bounds.extend(offset[..2].iter().copied().chain([(0.0, (radius + self.buffer) * inv_l), (0.0, 1.0)]));
+        }
+        let h = self.altitude * inv_l;
+        bounds.extend([(h, (2.0 + h * h).sqrt()), (0.0, 1.0)]);
+        bounds.into_iter().unzip()
+    }
+
     /// Length of a flat layout row: `2 N + 2 M + 3 K + 2`.
     pub fn layout_len(&self) -> usize {
         2 * self.n_uavs + 2 * self.n_tasks + 3 * self.n_obstacles + 2

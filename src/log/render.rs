@@ -42,6 +42,15 @@ pub fn render(path: &Path, p: &EnvParams, episode: &Episode, title: &str, size: 
     std::fs::rename(&tmp, path).with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))
 }
 
+/// The same picture as [`render`] as RGB pixels, row-major `[size, size, 3]` (the Python
+/// package's `render()`).
+pub fn render_rgb(p: &EnvParams, episode: &Episode, title: &str, size: u32) -> Result<Vec<u8>> {
+    let mut pixels = vec![0u8; size as usize * size as usize * 3];
+    register_font();
+    draw(BitMapBackend::with_buffer(&mut pixels, (size, size)).into_drawing_area(), p, episode, title)?;
+    Ok(pixels)
+}
+
 /// Points of a circle in data coordinates.
 fn circle(cx: f32, cy: f32, r: f32) -> Vec<(f64, f64)> {
     (0..=72)

@@ -68,59 +68,97 @@ pub struct Episode {
 /// reset environment to record whole episodes.
 pub fn record(env: &mut BatchedEnv, policy: &mut dyn Policy) -> Result<Vec<Episode>> {
     let p = env.params().clone();
-    let (ne, n) = (env.n_envs(), p.n_uavs);
+    let ne = env.n_envs();
     let start = env.snapshot();
     let mut obs = env.observe();
-    let first = decode_frames(&p, &host_vec(&obs)?, ne);
-    let mut episodes: Vec<Episode> = first
-        .into_iter()
-        .enumerate()
-        .map(|(e, frame)| Episode {
-            env: e,
-            layout: layout_of(&p, &start, e),
-            frames: vec![frame],
-            summary: [0.0; NUM_INFO],
-        })
-        .collect();
-    let mut finished = vec![false; ne];
+    let first = host_vec(&obs)?;
+    let mut traces: Vec<EpisodeTrace> = (0..ne).map(|e| EpisodeTrace::start(&p, &start, &first, e)).collect();
     // An episode lasts at most `max_steps`; the bound guards against a broken termination.
     for _ in 0..p.max_steps {
         let actions = policy.act(env, &obs);
         let acts = actions.clone().try_into_vec_as::<i64>()?;
         let out = env.step(actions);
-        let frames = decode_frames(&p, &host_vec(&out.next_obs)?, ne);
-        let terms = host_vec(&out.terms)?;
-        let reward = host_vec(&out.reward)?;
-        let done = host_vec(&out.done)?;
-        let info = host_vec(&out.episode)?;
-        for (e, mut frame) in frames.into_iter().enumerate() {
-            if finished[e] {
-                continue;
-            }
-            let ep = &mut episodes[e];
-            let prev = ep.frames.last().expect("frame 0 exists");
-            frame.step = prev.step + 1;
-            for i in 0..n {
-                let t = &terms[(e * n + i) * NUM_TERMS..(e * n + i + 1) * NUM_TERMS];
-                frame.terms[i].copy_from_slice(t);
-                frame.actions[i] = acts[e * n + i];
-                frame.reward[i] = reward[e * n + i];
-                frame.power_w[i] = if p.dt > 0.0 { t[3] / p.dt } else { 0.0 };
-                frame.energy_j[i] = prev.energy_j[i] + t[3];
-            }
-            ep.frames.push(frame);
-            if done[e] != 0.0 {
-                finished[e] = true;
-                ep.summary.copy_from_slice(&info[e * NUM_INFO..(e + 1) * NUM_INFO]);
-            }
+        let step = StepSlices {
+            next_obs: &host_vec(&out.next_obs)?,
+            actions: &acts,
+            terms: &host_vec(&out.terms)?,
+            reward: &host_vec(&out.reward)?,
+            done: &host_vec(&out.done)?,
+            episode: &host_vec(&out.episode)?,
+        };
+        for trace in traces.iter_mut().filter(|t| !t.finished) {
+            trace.push(&p, &step);
         }
         obs = out.obs;
-        if finished.iter().all(|&f| f) {
-            return Ok(episodes);
+        if traces.iter().all(|t| t.finished) {
+            return Ok(traces.into_iter().map(|t| t.episode).collect());
         }
     }
-    ensure!(finished.iter().all(|&f| f), "an episode ran past the step limit of {} steps", p.max_steps);
-    Ok(episodes)
+    ensure!(traces.iter().all(|t| t.finished), "an episode ran past the step limit of {} steps", p.max_steps);
+    Ok(traces.into_iter().map(|t| t.episode).collect())
+}
+
+/// One step's host outputs for the whole batch, as [`EpisodeTrace::push`] reads them (shapes
+/// as in [`crate::env::StepOutput`]).
+#[derive(Debug, Clone, Copy)]
+pub struct StepSlices<'a> {
+    /// Observations reached by the step, before any auto-reset `[E, N, D]`.
+    pub next_obs: &'a [f32],
+    /// Actions taken `[E, N]`.
+    pub actions: &'a [i64],
+    /// Reward terms `[E, N, 4]`.
+    pub terms: &'a [f32],
+    /// Rewards `[E, N]`.
+    pub reward: &'a [f32],
+    /// 1 where the episode ended `[E]`.
+    pub done: &'a [f32],
+    /// Ended episodes' info `[E, 5]`.
+    pub episode: &'a [f32],
+}
+
+/// One environment's episode recorded step by step (by [`record`], and by the Python
+/// package's `render()`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeTrace {
+    /// The episode so far.
+    pub episode: Episode,
+    /// Whether it has ended.
+    pub finished: bool,
+}
+
+impl EpisodeTrace {
+    /// Starts recording environment `e` at frame 0: the state `s` and the observations `obs`
+    /// `[E, N, D]` of the episode's start.
+    pub fn start(p: &EnvParams, s: &HostState, obs: &[f32], e: usize) -> Self {
+        let episode = Episode {
+            env: e,
+            layout: layout_of(p, s, e),
+            frames: vec![decode_frame(p, obs, e)],
+            summary: [0.0; NUM_INFO],
+        };
+        Self { episode, finished: false }
+    }
+
+    /// Appends the frame that the step `out` reached (call only while not finished).
+    pub fn push(&mut self, p: &EnvParams, out: &StepSlices) {
+        let (e, n) = (self.episode.env, p.n_uavs);
+        let mut frame = decode_frame(p, out.next_obs, e);
+        let prev = self.episode.frames.last().expect("frame 0 exists");
+        frame.step = prev.step + 1;
+        for i in 0..n {
+            let t = &out.terms[(e * n + i) * NUM_TERMS..(e * n + i + 1) * NUM_TERMS];
+            frame.terms[i].copy_from_slice(t);
+            frame.actions[i] = out.actions[e * n + i];
+            frame.reward[i] = out.reward[e * n + i];
+            frame.power_w[i] = if p.dt > 0.0 { t[3] / p.dt } else { 0.0 };
+            frame.energy_j[i] = prev.energy_j[i] + t[3];
+        }
+        self.episode.frames.push(frame);
+        if out.done[e] != 0.0 {
+            self.finished = true;
+            self.episode.summary.copy_from_slice(&out.episode[e * NUM_INFO..(e + 1) * NUM_INFO]);
+        }
+    }
 }
 
 fn host_vec<const D: usize>(t: &Tensor<D>) -> Result<Vec<f32>> {
@@ -141,25 +179,22 @@ fn layout_of(p: &EnvParams, s: &HostState, e: usize) -> SceneLayout {
     }
 }
 
-/// Frames from observations `[E, N, D]` (layout in [`crate::env`]'s module docs).
-fn decode_frames(p: &EnvParams, obs: &[f32], ne: usize) -> Vec<Frame> {
+/// The frame of environment `e` in observations `[E, N, D]` (layout in [`crate::env`]'s module
+/// docs).
+fn decode_frame(p: &EnvParams, obs: &[f32], e: usize) -> Frame {
     let (n, m, d) = (p.n_uavs, p.n_tasks, p.obs_dim());
-    (0..ne)
-        .map(|e| {
-            let uav = |i: usize| &obs[(e * n + i) * d..(e * n + i + 1) * d];
-            Frame {
-                step: 0,
-                pos: (0..n).map(|i| [uav(i)[0] * p.arena, uav(i)[1] * p.arena]).collect(),
-                vel: (0..n).map(|i| [uav(i)[2] * p.max_speed, uav(i)[3] * p.max_speed]).collect(),
-                working: (0..n).map(|i| uav(i)[4] != 0.0).collect(),
-                crashed: (0..n).map(|i| uav(i)[5] != 0.0).collect(),
-                task_open: (0..m).map(|j| uav(0)[6 + 3 * j + 2] != 0.0).collect(),
-                actions: vec![-1; n],
-                terms: vec![[0.0; NUM_TERMS]; n],
-                reward: vec![0.0; n],
-                power_w: vec![0.0; n],
-                energy_j: vec![0.0; n],
-            }
-        })
-        .collect()
+    let uav = |i: usize| &obs[(e * n + i) * d..(e * n + i + 1) * d];
+    Frame {
+        step: 0,
+        pos: (0..n).map(|i| [uav(i)[0] * p.arena, uav(i)[1] * p.arena]).collect(),
+        vel: (0..n).map(|i| [uav(i)[2] * p.max_speed, uav(i)[3] * p.max_speed]).collect(),
+        working: (0..n).map(|i| uav(i)[4] != 0.0).collect(),
+        crashed: (0..n).map(|i| uav(i)[5] != 0.0).collect(),
+        task_open: (0..m).map(|j| uav(0)[6 + 3 * j + 2] != 0.0).collect(),
+        actions: vec![-1; n],
+        terms: vec![[0.0; NUM_TERMS]; n],
+        reward: vec![0.0; n],
+        power_w: vec![0.0; n],
+        energy_j: vec![0.0; n],
+    }
 }
