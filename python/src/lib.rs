@@ -8,8 +8,9 @@
 //! `python/uav_marl/`.
 
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
-use numpy::ndarray::{Array1, Array2, Array3, Array4};
+use numpy::ndarray::{Array1, Array2, Array3, Array4, ArrayView3};
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -152,6 +153,56 @@ fn read_mask(py: Python<'_>, mask: &Bound<'_, PyAny>, e: usize) -> PyResult<Vec<
     Ok(array.readonly().as_array().iter().copied().collect())
 }
 
+/// Buffers of released observation arrays, kept for later steps.
+type Pool = Arc<Mutex<Vec<Vec<f32>>>>;
+
+/// Buffers a pool keeps at most (two observation arrays per step).
+const POOL_DEPTH: usize = 4;
+
+/// The memory of one observation array lent to numpy (the array's base object). When numpy
+/// lets go of the array, the buffer goes back to its pool for a later step instead of back to
+/// the OS: fresh pages fault on every write, which made a step at E = 4096 2.5x slower. A
+/// buffer is only reused once no Python object refers to it.
+#[pyclass(module = "uav_marl._core", frozen)]
+struct LentBuffer {
+    data: Vec<f32>,
+    pool: Pool,
+}
+
+impl Drop for LentBuffer {
+    fn drop(&mut self) {
+        let mut pool = self.pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if pool.len() < POOL_DEPTH {
+            pool.push(std::mem::take(&mut self.data));
+        }
+    }
+}
+
+/// `data` as a numpy array `[e, n, d]` whose memory returns to `pool` when it is released.
+fn lend<'py>(
+    py: Python<'py>,
+    data: Vec<f32>,
+    (e, n, d): (usize, usize, usize),
+    pool: &Pool,
+) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    assert_eq!(data.len(), e * n * d, "a lent buffer holds [E, N, D] values");
+    let owner = Bound::new(py, LentBuffer { data, pool: Arc::clone(pool) })?;
+    let view = ArrayView3::from_shape((e, n, d), owner.get().data.as_slice()).expect("sized above");
+    // SAFETY: the buffer lives in `owner`, which becomes the array's base object and is never
+    // changed while it lives (a frozen class: the Vec is neither written nor reallocated until
+    // `owner` drops, after the array).
+    Ok(unsafe { PyArray3::borrow_from_array(&view, owner.clone().into_any()) })
+}
+
+/// A buffer from `pool` (or a new one) of `len` values, for the kernel to overwrite.
+fn reuse(pool: &Pool, len: usize) -> Vec<f32> {
+    let mut pool = pool.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    match pool.iter().position(|b| b.len() == len) {
+        Some(i) => pool.swap_remove(i),
+        None => vec![0.0; len],
+    }
+}
+
 /// E multi-UAV task-assignment environments stepping in lockstep (the library's `BatchedEnv`
 /// on its fused CPU kernel). See the package docs (`help(uav_marl.VecEnv)`).
 #[pyclass(module = "uav_marl._core", name = "VecEnv")]
@@ -169,6 +220,8 @@ struct VecEnv {
     /// Environment 0's episode so far, kept for `render()` when rendering was asked for.
     trace: Option<EpisodeTrace>,
     render: bool,
+    /// Released observation buffers (see [`LentBuffer`]).
+    pool: Pool,
 }
 
 impl VecEnv {
@@ -240,6 +293,7 @@ impl VecEnv {
             started: false,
             trace: None,
             render,
+            pool: Pool::default(),
         };
         this.start_trace();
         Ok(this)
@@ -318,7 +372,11 @@ impl VecEnv {
             self.start_trace();
         }
         self.started = true;
-        let mut out = HostStepOut::default();
+        let mut out = HostStepOut {
+            obs: reuse(&self.pool, e * n * d),
+            next_obs: reuse(&self.pool, e * n * d),
+            ..Default::default()
+        };
         let (env, auto_reset) = (&mut self.env, self.auto_reset);
         py.detach(|| env.step_host(&acts, auto_reset, &mut out)).map_err(value_error)?;
         if let Some(trace) = self.trace.as_mut().filter(|t| !t.finished) {
@@ -361,9 +419,8 @@ impl VecEnv {
             info.set_item(name, Array1::from_vec(values).into_pyarray(py))?;
         }
         info.set_item("ended", Array1::from_vec(done).into_pyarray(py))?;
-        let final_obs = Array3::from_shape_vec((e, n, d), std::mem::take(&mut out.next_obs)).expect("sized");
-        info.set_item("final_obs", final_obs.into_pyarray(py))?;
-        let obs = Array3::from_shape_vec((e, n, d), std::mem::take(&mut out.obs)).expect("sized").into_pyarray(py);
+        info.set_item("final_obs", lend(py, std::mem::take(&mut out.next_obs), (e, n, d), &self.pool)?)?;
+        let obs = lend(py, std::mem::take(&mut out.obs), (e, n, d), &self.pool)?;
         let rewards = Array2::from_shape_vec((e, n), std::mem::take(&mut out.reward)).expect("sized").into_pyarray(py);
         Ok((
             obs,

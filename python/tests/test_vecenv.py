@@ -12,15 +12,17 @@ def random_actions(t, e, n, seed=1):
     return np.random.default_rng(seed).integers(0, 5, size=(t, e, n))
 
 
-def rollout(env, actions):
-    """Steps `env` through `actions` `[T, E, N]`, stacking what each step returns."""
+def rollout(env, actions, keep=True):
+    """Steps `env` through `actions` `[T, E, N]`, stacking what each step returns: the arrays
+    themselves (`keep`), or copies, releasing each step's arrays so their memory is reused."""
     out = {k: [] for k in ("obs", "reward", "terminated", "truncated", "final_obs", "completed", "return", "r_l")}
     for a in actions:
         obs, reward, terminated, truncated, info = env.step(a)
         for k, v in (("obs", obs), ("reward", reward), ("terminated", terminated), ("truncated", truncated)):
-            out[k].append(v)
+            out[k].append(v if keep else v.copy())
         for k in ("final_obs", "completed", "return", "r_l"):
-            out[k].append(info[k])
+            out[k].append(info[k] if keep else info[k].copy())
+        del obs, reward, info
     return {k: np.stack(v) for k, v in out.items()}
 
 
@@ -35,6 +37,12 @@ def test_rollout_matches_rust_batched_env_step_for_step(split, settings):
     obs0 = env.reset()
     got = rollout(env, actions)
     ref = _core.reference_rollout(actions, set=settings, seed=3, split=split, engine="fused")
+    # With each step's arrays released, their memory serves later steps: the same numbers.
+    again = uav_marl.VecEnv(num_envs=16, seed=3, split=split, set=settings)
+    again.reset()
+    recycled = rollout(again, actions, keep=False)
+    for k in got:
+        np.testing.assert_array_equal(recycled[k], got[k])
     np.testing.assert_array_equal(obs0, ref["obs0"])
     np.testing.assert_array_equal(got["obs"], ref["obs"])
     np.testing.assert_array_equal(got["final_obs"], ref["next_obs"])
@@ -74,7 +82,8 @@ def test_arrays_are_not_overwritten_by_the_next_step():
     kept = obs.copy()
     o1, r1, _, _, i1 = env.step(np.zeros((8, 3), np.int64))
     copies = o1.copy(), r1.copy(), i1["final_obs"].copy()
-    env.step(np.full((8, 3), 3))
+    for t in range(40):  # more steps than buffers kept for reuse, arrays released each step
+        env.step(np.full((8, 3), t % 5))
     np.testing.assert_array_equal(obs, kept)
     for now, then in zip((o1, r1, i1["final_obs"]), copies):
         np.testing.assert_array_equal(now, then)
