@@ -5,8 +5,8 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
 use uav_marl::env::{BatchedEnv, Engine};
+use uav_marl::rng::SplitMix64;
 
 /// Pre-drawn random action tensors, cycled so the bench times the environment only.
 const ACTION_POOL: usize = 64;
@@ -22,7 +22,7 @@ fn bench_env(c: &mut Criterion) {
             if kind.is_cpu() { &[Engine::Fused, Engine::Tensor] } else { &[Engine::Tensor, Engine::Cube] };
         for &engine in engines {
             for e in [1usize, 64, 1024, 4096] {
-                let mut env = BatchedEnv::new(&cfg, e, 0, &device, engine).unwrap();
+                let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), e, 0, &device, engine).unwrap();
                 let mut rng = SplitMix64::new(1);
                 let pool: Vec<_> = (0..ACTION_POOL)
                     .map(|_| {

@@ -7,12 +7,12 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::critic_state::{CriticState, StateView};
-use uav_marl::algo::new_learner;
 use uav_marl::backend::BackendKind;
+use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
-use uav_marl::env::{BatchedEnv, Engine, EnvParams, NUM_ACTIONS};
+use uav_marl::env::{BatchedEnv, Engine, NUM_ACTIONS};
 use uav_marl::replay::{Batch, ReplayBuffer, bytes_needed};
+use uav_marl::rng::SplitMix64;
 use uav_marl::rng::{Purpose, SeedStreams};
 
 /// The scenario of `n` UAVs.
@@ -55,9 +55,9 @@ fn bench_scale(c: &mut Criterion) {
     group.sample_size(10);
     for n in [3usize, 5, 10, 20] {
         let cfg = scenario(n);
-        let p = EnvParams::from_config(&cfg);
+        let p = cfg.env_params().unwrap();
         let e = 1024;
-        let mut env = BatchedEnv::new(&cfg, e, 0, &device, Engine::Fused).unwrap();
+        let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), e, 0, &device, Engine::Fused).unwrap();
         let mut rng = SplitMix64::new(1);
         let pool: Vec<_> = (0..16).map(|_| random_actions(&mut rng, e, n, &device)).collect();
         let mut t = 0;

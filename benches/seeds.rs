@@ -6,8 +6,9 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::Learner;
 use uav_marl::backend::BackendKind;
+use uav_marl::checkpoint::{Counts, Resume};
 use uav_marl::config::Config;
-use uav_marl::train::{Counts, LogRow, Resume, Sink, train};
+use uav_marl::train::{LogRow, Sink, train};
 
 /// Episodes per seed in one measured training.
 const EPISODES: usize = 128;

@@ -4,12 +4,13 @@
 //! (a comma list) picks the backends.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use uav_marl::algo::{Algorithm, new_learner};
+use uav_marl::algo::Algorithm;
 use uav_marl::backend::BackendKind;
+use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
+use uav_marl::rng::SplitMix64;
 use uav_marl::rng::{Purpose, SeedStreams};
 
 fn bench_update(c: &mut Criterion) {
@@ -21,7 +22,7 @@ fn bench_update(c: &mut Criterion) {
     for kind in BackendKind::for_benches(cpu) {
         let device = kind.device().expect("backend compiled in");
         device.seed(0);
-        let mut env = BatchedEnv::new(&cfg, e, 0, &device, Engine::Fused).unwrap();
+        let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), e, 0, &device, Engine::Fused).unwrap();
         let d = env.params().obs_dim();
         let mut buffer = ReplayBuffer::new(16 * e, n, d, SeedStreams::new(&[0], Purpose::Replay), &device);
         let mut rng = SplitMix64::new(1);

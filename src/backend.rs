@@ -3,7 +3,17 @@
 use anyhow::{Result, bail};
 use burn::tensor::Device;
 
-use crate::env::Engine;
+/// Which implementation advances the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    /// The fused plain-Rust kernel over host memory (`kernels/cpu_step.rs`): for CPU backends.
+    Fused,
+    /// Batched burn tensor ops on the device (`src/env/tensor_step.rs`): for any backend.
+    Tensor,
+    /// The fused CubeCL kernel on the device (`kernels/wgpu_step.rs`), one launch per step:
+    /// for wgpu.
+    Cube,
+}
 
 /// Whether `device` is a GPU device (wgpu, or any cubecl runtime; also lavapipe's Vulkan on the
 /// CPU), not one of the CPU backends.

@@ -1,6 +1,8 @@
-//! Checkpoints of a training: written atomically beside the previous one, each file's
-//! checksum in `meta.json`, checked on every load (`eval`, `render`, `--resume`, sweeps), so
-//! that a damaged file is refused by name instead of evaluated as if sound.
+//! A run's learner and its checkpoints: a fresh learner built from the run's config, or one
+//! restored from a checkpoint with its counts. Checkpoints are written atomically beside the
+//! previous one, each file's checksum in `meta.json`, checked on every load (`eval`, `render`,
+//! `--resume`, sweeps), so that a damaged file is refused by name instead of evaluated as if
+//! sound.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -8,12 +10,113 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 
-use crate::algo::{Learner, load_learner};
+use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, vdn};
 use crate::config::Config;
-use crate::train::{Counts, Resume};
 
 /// The key of `meta.json` that maps each file of the checkpoint to its checksum.
 const CHECKSUMS: &str = "checksums";
+
+/// How far a training has come (per seed of a batch: the seeds of one batch share updates,
+/// transitions and time, and differ in episodes).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Counts {
+    /// Episodes finished (all of the seed's environments).
+    pub episodes: u64,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Transitions collected (all of the seed's environments).
+    pub transitions: u64,
+    /// Training wall time so far, s (over every resumed part).
+    pub seconds: f64,
+}
+
+/// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
+/// or a fresh one at zero.
+pub struct Resume {
+    /// The learner (networks, targets, temperature, optimizer states).
+    pub learner: Box<dyn Learner>,
+    /// Its counts, one per seed.
+    pub counts: Vec<Counts>,
+}
+
+impl Resume {
+    /// A fresh learner of `cfg.algorithm` for `seeds` at zero.
+    pub fn fresh(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Self> {
+        Ok(Self { learner: new_learner(cfg, seeds, device)?, counts: vec![Counts::default(); seeds.len()] })
+    }
+}
+
+/// Checks that `cfg.algorithm` can train `seeds` (at least one; several only where it batches
+/// seeds).
+fn check_seeds(cfg: &Config, seeds: &[u64]) -> Result<()> {
+    anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
+    anyhow::ensure!(
+        seeds.len() == 1 || cfg.algorithm.batches_seeds(),
+        "{} trains one seed at a time; run its seeds one after the other",
+        cfg.algorithm.label()
+    );
+    Ok(())
+}
+
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch;
+/// `init(seed)` runs before each seed's networks are built.
+fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Result<Box<dyn Learner>> {
+    check_seeds(cfg, seeds)?;
+    let p = cfg.env_params()?;
+    let (n, d) = (p.n_uavs, p.obs_dim());
+    let view = critic_state::StateView::new(cfg.train.critic_state, &p);
+    let share = cfg.train.share_params;
+    let seed = |s: u64| {
+        init(s);
+        s
+    };
+    Ok(match (cfg.algorithm, seeds) {
+        (Algorithm::Masac, _) => {
+            let mut parts: Vec<masac::Masac> =
+                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), view, share, seed(s), device)).collect();
+            match parts.len() {
+                1 => Box::new(parts.remove(0)),
+                _ => Box::new(masac::Masac::stack(parts)),
+            }
+        }
+        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, share, seed(s), device)),
+        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, share, seed(s), device)),
+        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, share, seed(s), device)),
+        _ => unreachable!("checked by check_seeds"),
+    })
+}
+
+/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
+/// Each seed's networks are initialized from the device generator seeded with that seed, so a
+/// seed starts from the same weights alone and in a batch. On a GPU they are initialized on the
+/// CPU backend ([`crate::backend::init_device`]) and moved over through a checkpoint, so a seed
+/// starts from the same weights on every backend.
+pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
+    let Some(cpu) = crate::backend::init_device(device) else {
+        return build(cfg, seeds, device, |s| device.seed(s));
+    };
+    let host = build(cfg, seeds, &cpu, |s| cpu.seed(s))?;
+    static MOVES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = MOVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("uav-marl-init-{}-{k}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let moved = host.save(&dir).and_then(|()| build(cfg, seeds, device, |_| ())?.restore(&dir, false));
+    let _ = std::fs::remove_dir_all(&dir);
+    moved
+}
+
+/// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to
+/// resume training), or only what acting needs when `policy_only` (evaluation).
+pub fn load_learner(
+    cfg: &Config,
+    seeds: &[u64],
+    device: &Device,
+    dir: &Path,
+    policy_only: bool,
+) -> Result<Box<dyn Learner>> {
+    verify_or_warn(dir)?;
+    build(cfg, seeds, device, |_| ())?.restore(dir, policy_only)
+}
 
 /// Puts `dir/checkpoint.old` back as `dir/checkpoint` when a run was killed between the two
 /// renames of [`write_checkpoint`] (the old one moved aside, the new one not yet in place).

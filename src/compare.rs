@@ -17,7 +17,7 @@ use serde_json::{Value, json};
 
 use crate::algo::Algorithm;
 use crate::config::Config;
-use crate::env::{BatchedEnv, Engine, EnvParams, NUM_INFO, info};
+use crate::env::{BatchedEnv, Engine, NUM_INFO, info};
 use crate::eval::{EvalMetrics, evaluate, mean_ci95, read_episodes, test_seed};
 use crate::log::metrics::{LogRow, read_csv};
 use crate::log::plot::{Panel, Series, save_panels};
@@ -117,7 +117,8 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
         let mut seeds = Vec::new();
         for &seed in &o.seeds {
             device.seed(seed);
-            let mut env = BatchedEnv::new(&o.cfg, o.eval_episodes.min(256), test_seed(seed), device, o.engine)?;
+            let mut env =
+                BatchedEnv::new(&o.cfg.env_params()?, o.eval_episodes.min(256), test_seed(seed), device, o.engine)?;
             let r = evaluate(&mut env, policy, o.eval_episodes, false)?;
             seeds.push(SeedResult {
                 seed,
@@ -166,7 +167,7 @@ fn train_one(
             eprintln!("[{k}/{total}] {} seed {seed}: {:.0} s", algo.label(), start.elapsed().as_secs_f64());
         }
     }
-    read_run(&dir, seed, EnvParams::from_config(&o.cfg).n_tasks)
+    read_run(&dir, seed, o.cfg.env_params()?.n_tasks)
 }
 
 /// Reads a finished run folder's evaluation and training log.
@@ -283,7 +284,7 @@ fn episode_metrics(e: &[f32; NUM_INFO], n_tasks: usize) -> [f64; 4] {
 /// counts as steps (a flat line), so that marl-eval reads either file as it is. Returns the
 /// paths written.
 pub fn write_marl_eval(dir: &Path, table: &[TableRow], cfg: &Config) -> Result<Vec<PathBuf>> {
-    let p = EnvParams::from_config(cfg);
+    let p = cfg.env_params()?;
     let task = format!("uavs{}_tasks{}_obstacles{}", p.n_uavs, p.n_tasks, p.n_obstacles);
     let is_reference = |row: &TableRow| row.seeds.iter().all(|s| s.rows.is_empty());
     let step_counts: Vec<u64> = table

@@ -5,9 +5,9 @@ use burn::tensor::{Distribution, Int, Tensor, TensorData};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
 use pathfinding::matrix::Matrix;
 
+use crate::env::kernels::cpu_step::{EPS, closest_approach, segment_point_dist};
 use crate::env::params::{ACTION_DIRS, EnvParams, HOVER, NUM_ACTIONS};
 use crate::env::{BatchedEnv, HostState};
-use crate::kernels::cpu_step::{EPS, closest_approach, segment_point_dist};
 
 /// Something that picks actions `[E, N]` for a batch of environments.
 pub trait Policy {

@@ -5,13 +5,11 @@
 //! see the numbers they would see alone. Here every draw is a pure function of `(seed, purpose,
 //! epoch, draw number, position)`: seed s's block of a batched draw holds exactly the values a
 //! solo run of seed s draws at the same point, on every backend. The device generator only
-//! initializes networks (seeded per seed, see [`crate::algo::new_learner`]).
+//! initializes networks (seeded per seed, see [`crate::checkpoint::new_learner`]).
 
 use std::cell::Cell;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
-
-use crate::env::layout::SplitMix64;
 
 /// What a stream is for; mixed into its key so that streams never overlap.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -125,5 +123,50 @@ mod tests {
         let other = SeedStreams::new(&[7], Purpose::Replay);
         other.restart(&[100]);
         assert_ne!(other.uniform_vec(4), SeedStreams::new(&[7], Purpose::Learner).uniform_vec(4));
+    }
+}
+
+/// A SplitMix64 stream: small, fast and good enough for placing a few points.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(u64);
+
+impl SplitMix64 {
+    /// A stream from a 64-bit state.
+    pub fn new(state: u64) -> Self {
+        Self(state)
+    }
+
+    /// A stream keyed by several words (seed, env, episode ...), each mixed in turn.
+    pub fn keyed(words: &[u64]) -> Self {
+        let mut s = Self(0x243F_6A88_85A3_08D3);
+        for &w in words {
+            s.0 ^= w;
+            s.0 = s.next_u64();
+        }
+        s
+    }
+
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// A uniform float in [0, 1).
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+    }
+
+    /// A uniform float in [lo, hi).
+    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.uniform()
+    }
+
+    /// A uniform integer in [0, n).
+    pub fn below(&mut self, n: u32) -> u32 {
+        ((self.next_u64() >> 32) * n as u64 >> 32) as u32
     }
 }

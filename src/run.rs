@@ -7,17 +7,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use burn::tensor::Device;
 
-use crate::algo::{Learner, load_learner};
+use crate::algo::Learner;
+use crate::checkpoint::{Counts, Resume, load_learner};
 use crate::checkpoint::{read_checkpoint, write_checkpoint};
 use crate::config::Config;
-use crate::env::{BatchedEnv, Engine, EnvParams};
+use crate::env::{BatchedEnv, Engine};
 use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
 use crate::log::mcap::{self as mcap_log, RunInfo};
 use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::train::{Counts, Greedy, Phases, Resume, Sink, train};
+use crate::train::{Greedy, Phases, Sink, train};
 
 /// What one run does (see `uav-marl train --help` for each option).
 #[derive(Debug, Clone)]
@@ -245,7 +246,7 @@ fn snapshot(o: &RunOptions, device: &Device, policy: &dyn Learner, at: u64, rend
             policy: cfg.algorithm.name().into(),
             checkpoint: Some(format!("{} at episode {at}", out.display())),
         };
-        mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &EnvParams::from_config(cfg), &eps, &info)?;
+        mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &cfg.env_params()?, &eps, &info)?;
     }
     Ok(())
 }
@@ -310,6 +311,8 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         (_, None) => anyhow::bail!("a batch of several seeds needs a folder for its checkpoint"),
     };
     let (cfg, episodes, target) = (&first.cfg, first.episodes, first.episodes as u64);
+    // Before any network, environment or buffer is built.
+    crate::train::check_fits(cfg, seeds.len(), first.engine)?;
     let mut resume = match first.resume {
         true => read_checkpoint(cfg, &batch_dir, &seeds, device)?,
         false => Resume::fresh(cfg, &seeds, device)?,
@@ -366,7 +369,8 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
             (_, None) => Some(load_learner(&o.cfg, &seeds[s..=s], device, &o.out.join("checkpoint"), true)?),
         };
         let policy = policy.as_deref().unwrap_or(learner.as_ref());
-        let mut env = BatchedEnv::new(&o.cfg, o.eval_episodes.min(256), test_seed(o.seed), device, o.engine)?;
+        let mut env =
+            BatchedEnv::new(&o.cfg.env_params()?, o.eval_episodes.min(256), test_seed(o.seed), device, o.engine)?;
         let run = evaluate(&mut env, &mut Greedy(policy), o.eval_episodes, o.progress)?;
         std::fs::write(o.out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
         write_episodes(&o.out.join("eval_episodes.csv"), &run.episodes)?;
@@ -384,13 +388,13 @@ pub fn record_test_episodes(
     n: usize,
     policy: &mut dyn Policy,
 ) -> Result<Vec<Episode>> {
-    let mut env = BatchedEnv::new(cfg, n, test_seed(seed), device, engine)?;
+    let mut env = BatchedEnv::new(&cfg.env_params()?, n, test_seed(seed), device, engine)?;
     rollout::record(&mut env, policy)
 }
 
 /// Draws `episode` to `png` and to the .svg beside it.
 pub fn draw(png: &Path, cfg: &Config, episode: &Episode, what: &str, size: u32) -> Result<()> {
-    let p = EnvParams::from_config(cfg);
+    let p = cfg.env_params()?;
     let heading = title(what, &p, episode);
     render::render(png, &p, episode, &heading, size)?;
     render::render(&png.with_extension("svg"), &p, episode, &heading, size)

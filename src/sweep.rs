@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::compare::{SeedResult, TableRow, fmt_ci, read_run, write_fig3, write_marl_eval};
 use crate::config::{Config, Setting};
-use crate::env::{Engine, EnvParams};
+use crate::env::Engine;
 pub use crate::run::Status;
 use crate::run::{RunOptions, run, run_seeds, status};
 
@@ -344,7 +344,7 @@ pub fn merge(out: &Path) -> Result<(Vec<TableRow>, Vec<String>)> {
         let k = m.points.iter().position(|p| p.name == r.point.name).expect("runs come from the points");
         let entry = by_point.entry(k).or_insert_with(|| (r.point.name.clone(), Vec::new()));
         match m.status(r) {
-            Status::Finished => entry.1.push(read_run(&r.dir, r.seed, EnvParams::from_config(&r.cfg).n_tasks)?),
+            Status::Finished => entry.1.push(read_run(&r.dir, r.seed, r.cfg.env_params()?.n_tasks)?),
             Status::Partial(e) => incomplete
                 .push(format!("{} seed {}: checkpoint at {e} of {} episodes", r.point.name, r.seed, m.episodes)),
             Status::New => incomplete.push(format!("{} seed {}: not started", r.point.name, r.seed)),

@@ -10,8 +10,10 @@ use anyhow::{Result, bail};
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::algo::{Learner, UpdateStats, new_learner};
+use crate::algo::critic_state::CriticState;
+use crate::algo::{Learner, UpdateStats};
 use crate::checkpoint::write_checkpoint;
+use crate::checkpoint::{Counts, Resume};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_ACTIONS, NUM_TERMS, StepOutput, info};
 pub use crate::log::metrics::LogRow;
@@ -32,36 +34,6 @@ mod acc {
     /// R_F, R_L, R_c follow.
     pub const TERMS: usize = 5;
     pub const LEN: usize = 8;
-}
-
-/// How far a training has come (per seed of a batch: the seeds of one batch share updates,
-/// transitions and time, and differ in episodes).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Counts {
-    /// Episodes finished (all of the seed's environments).
-    pub episodes: u64,
-    /// Gradient updates done.
-    pub updates: u64,
-    /// Transitions collected (all of the seed's environments).
-    pub transitions: u64,
-    /// Training wall time so far, s (over every resumed part).
-    pub seconds: f64,
-}
-
-/// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
-/// or a fresh one at zero.
-pub struct Resume {
-    /// The learner (networks, targets, temperature, optimizer states).
-    pub learner: Box<dyn Learner>,
-    /// Its counts, one per seed.
-    pub counts: Vec<Counts>,
-}
-
-impl Resume {
-    /// A fresh learner of `cfg.algorithm` for `seeds` at zero.
-    pub fn fresh(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Self> {
-        Ok(Self { learner: new_learner(cfg, seeds, device)?, counts: vec![Counts::default(); seeds.len()] })
-    }
 }
 
 /// What a training reports to, per seed of its batch. The learner passed is the whole batch's
@@ -338,21 +310,28 @@ impl EpisodeStats {
     }
 }
 
-/// Refuses a training whose environments and replay buffer would not fit in memory.
-fn ensure_memory(
-    cfg: &Config,
-    p: &crate::env::EnvParams,
-    seeds: usize,
-    engine: Engine,
-    on_policy: bool,
-    layouts: Option<usize>,
-) -> Result<()> {
+/// Most seeds that one batched training takes: each holds `train.envs` environments and a
+/// replay buffer of its own.
+pub const MAX_BATCH_SEEDS: usize = 1024;
+
+/// Refuses, before anything is built, a training of `seeds` seeds of `cfg` on `engine` whose
+/// environments and replay buffers would not fit in memory, or of more than
+/// [`MAX_BATCH_SEEDS`] seeds.
+pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
+    anyhow::ensure!(
+        seeds <= MAX_BATCH_SEEDS,
+        "{seeds} seeds in one batch: at most {MAX_BATCH_SEEDS} train as one batch (each seed holds train.envs environments and a replay buffer); run more as a sweep"
+    );
+    let p = cfg.env_params()?;
+    let reads_layouts = cfg.algorithm.reads_critic_state() && cfg.train.critic_state == CriticState::Entities;
+    let on_policy = cfg.algorithm.on_policy();
+    let layouts = reads_layouts.then(|| p.layout_len());
     let t = &cfg.train;
     let replay_bytes =
         if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, seeds, p.n_uavs, p.obs_dim(), layouts) };
     crate::memory::ensure_fits(
         &[
-            ("the environments", BatchedEnv::bytes_needed(p, t.envs.saturating_mul(seeds), engine), "train.envs"),
+            ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
             ("the replay buffer", replay_bytes, "train.buffer_capacity"),
         ],
         crate::memory::available_bytes(),
@@ -383,7 +362,7 @@ fn env_seeds(seeds: &[u64], firsts: &[u64]) -> Vec<u64> {
     seeds
         .iter()
         .zip(firsts)
-        .map(|(&s, &f)| if f == 0 { s } else { crate::env::layout::SplitMix64::keyed(&[s, f]).next_u64() })
+        .map(|(&s, &f)| if f == 0 { s } else { crate::rng::SplitMix64::keyed(&[s, f]).next_u64() })
         .collect()
 }
 
@@ -498,10 +477,11 @@ pub fn train(
         return Ok(learner);
     }
     let on_policy = learner.on_policy();
-    let p = crate::env::EnvParams::from_config(cfg);
+    let p = cfg.env_params()?;
     let layouts = learner.needs_layouts().then(|| p.layout_len());
-    ensure_memory(cfg, &p, ns, engine, on_policy, layouts)?;
-    let mut env = BatchedEnv::with_seeds(cfg, t.envs, &env_seeds(seeds, &firsts), device, engine)?;
+    debug_assert_eq!((on_policy, layouts.is_some()), (cfg.algorithm.on_policy(), learner.needs_layouts()));
+    check_fits(cfg, ns, engine)?;
+    let mut env = BatchedEnv::with_seeds(&cfg.env_params()?, t.envs, &env_seeds(seeds, &firsts), device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
     let se = ns * e;
     let m = env.params().n_tasks as f64;

@@ -6,10 +6,11 @@ mod common;
 
 use burn::tensor::{Int, Tensor, TensorData};
 use common::*;
+use uav_marl::algo::Algorithm;
 use uav_marl::algo::coma::{Coma, ComaConfig, counterfactual_advantage};
 use uav_marl::algo::nets::gumbel_softmax_st;
 use uav_marl::algo::vdn::{Vdn, VdnConfig, q_total};
-use uav_marl::algo::{Algorithm, load_learner, new_learner};
+use uav_marl::checkpoint::{load_learner, new_learner};
 use uav_marl::config::Config;
 
 fn close(a: &[f32], b: &[f32], tol: f32) {

@@ -241,3 +241,24 @@ fn a_baseline_trains_evaluates_and_refuses_a_mismatched_resume() {
         String::from_utf8_lossy(&res.stderr)
     );
 }
+
+#[test]
+fn absurd_seed_lists_are_refused_at_once_and_write_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("run");
+    let start = std::time::Instant::now();
+    // 10^8 seeds: refused while the list is parsed (it aborted allocating 63 GB before).
+    let out = uav_marl(&["train", "--seeds", "0..100000000", "--out", out_dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("names 100000000 seeds: at most 1024"), "{err}");
+    // 1,000 seeds: refused by the memory estimate before any network or folder is made (it
+    // built networks for minutes before).
+    let out = uav_marl(&["train", "--seeds", "0..1000", "--out", out_dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("not enough memory") && err.contains("replay buffer"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(!out_dir.exists(), "nothing is written for a refused training");
+    assert!(start.elapsed().as_secs() < 20, "refused within seconds ({:?})", start.elapsed());
+}

@@ -11,15 +11,15 @@ use common::*;
 use uav_marl::algo::Learner;
 use uav_marl::algo::UpdateStats;
 use uav_marl::algo::critic_state::{CriticState, StateView};
+use uav_marl::algo::kernels::cpu_mlp::{Activations, StackGrads, backward, forward};
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::nets::StackedMlp;
 use uav_marl::algo::vdn::{Vdn, VdnConfig};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
-use uav_marl::env::{BatchedEnv, Engine, EnvParams};
-use uav_marl::kernels::cpu_mlp::{Activations, StackGrads, backward, forward};
+use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
+use uav_marl::rng::SplitMix64;
 use uav_marl::rng::{Purpose, SeedStreams};
 
 /// Held by every test that seeds a device: the device generators are global, and tests run on
@@ -94,9 +94,9 @@ fn host_mlp_passes_match_autodiff() {
 /// `rows` rows each, with layout rows.
 fn batches(device: &Device, seeds: usize, rows: usize, count: usize) -> Vec<Batch> {
     let cfg = Config::paper();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let (n, e) = (p.n_uavs, 64 * seeds);
-    let mut env = BatchedEnv::new(&cfg, e, 0, device, Engine::Fused).unwrap();
+    let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), e, 0, device, Engine::Fused).unwrap();
     let streams = SeedStreams::new(&(0..seeds as u64).collect::<Vec<_>>(), Purpose::Replay);
     let mut buffer = ReplayBuffer::new(40 * 64, n, p.obs_dim(), streams, device).keeping_layouts(p.layout_len());
     let mut rng = SplitMix64::new(4);
@@ -148,7 +148,7 @@ fn learner(cfg: &MasacConfig, view: StateView, share: bool, seeds: usize, probe:
 #[test]
 fn host_masac_update_matches_the_tensor_ops() {
     let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
-    let p = EnvParams::from_config(&Config::paper());
+    let p = Config::paper().env_params().unwrap();
     let cases = [
         (CriticState::Observations, false, 1, false),
         (CriticState::Entities, true, 2, false),
@@ -192,7 +192,7 @@ fn host_masac_update_matches_the_tensor_ops() {
 #[test]
 fn host_vdn_update_matches_the_tensor_ops() {
     let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
-    let p = EnvParams::from_config(&Config::paper());
+    let p = Config::paper().env_params().unwrap();
     for (name, dev) in cpu_devices() {
         for (share, defaults) in [(false, true), (true, false)] {
             let mut cfg = VdnConfig { lr: 3e-3, ..VdnConfig::default() };

@@ -7,8 +7,8 @@ mod common;
 use burn::optim::{AdamConfig, AdamState, AdaptiveMomentumState, GradientsParams, ModuleOptimizer, Optimizer};
 use burn::tensor::TensorData;
 use burn::tensor::{Device, Distribution, Tensor};
+use uav_marl::algo::kernels::cpu_optim::{FusedAdam, adam, soft_update};
 use uav_marl::algo::nets::StackedMlp;
-use uav_marl::kernels::cpu_optim::{FusedAdam, adam, soft_update};
 
 fn devices() -> Vec<(&'static str, Device)> {
     vec![("flex", Device::flex()), ("ndarray", common::cpu())]

@@ -6,14 +6,14 @@ mod common;
 
 use common::*;
 use uav_marl::algo::critic_state::{CriticState, StateView};
-use uav_marl::env::{Engine, EnvParams};
+use uav_marl::env::Engine;
 
 #[test]
 fn entity_state_equals_the_scene_by_hand() {
     // Two UAVs at (100, 50) and (200, 50), tasks at (100, 900) and (300, 900), the obstacle
     // (600, 500) of radius 80 with its 50 m buffer, the base at the origin, L = 1000 m.
     let cfg = hand_config(2, 2);
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let view = StateView::new(CriticState::Entities, &p);
     // The shared part, and each UAV's own observation beside it.
     assert_eq!(view.dim(), 6 * 2 + 3 * 2 + 3 + 3 + p.obs_dim());

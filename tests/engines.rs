@@ -5,8 +5,8 @@ mod common;
 use common::*;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
-use uav_marl::env::layout::SplitMix64;
-use uav_marl::kernels::cpu_step::HostStepOut;
+use uav_marl::env::kernels::cpu_step::HostStepOut;
+use uav_marl::rng::SplitMix64;
 
 fn rollout(cfg: &Config, engine: Engine, e: usize, seed: u64, steps: usize) -> Vec<Vec<Vec<f32>>> {
     let mut env = batch(cfg, e, seed, engine);
@@ -77,7 +77,7 @@ fn flex_backend_matches_ndarray() {
     let mut reference = batch(&cfg, e, 13, Engine::Fused);
     let mut on_flex: Vec<_> = [Engine::Fused, Engine::Tensor]
         .into_iter()
-        .map(|engine| uav_marl::env::BatchedEnv::new(&cfg, e, 13, &flex, engine).unwrap())
+        .map(|engine| uav_marl::env::BatchedEnv::new(&cfg.env_params().unwrap(), e, 13, &flex, engine).unwrap())
         .collect();
     let mut rng = SplitMix64::new(17);
     for t in 0..80 {

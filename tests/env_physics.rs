@@ -262,7 +262,7 @@ fn step_limit_truncates() {
 fn one_env_resets_while_the_other_goes_on() {
     for engine in ENGINES {
         let mut cfg = hand_config(1, 1);
-        cfg.scenario.layout = uav_marl::config::LayoutMode::Random;
+        cfg.scenario.layout = uav_marl::env::LayoutMode::Random;
         let mut env = batch(&cfg, 2, 11, engine);
         let mut s = env.snapshot();
         // Env 0: the UAV sits 20 m below its task; env 1: its UAV is far from its task.

@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 use common::tiny_config;
 use uav_marl::checkpoint::{Integrity, verify};
 use uav_marl::config::Config;
-use uav_marl::env::{BatchedEnv, Engine, EnvParams};
+use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::memory::ensure_fits;
 
 fn uav_marl(args: &[&str]) -> Output {
@@ -98,7 +98,7 @@ fn memory_is_estimated_by_hand_and_refused_with_the_figures() {
     // The paper scenario: N = 3, M = 3, K = 1, D = 27, layout rows of 17 values. State
     // 4 (7 N + 3 M + 3 K + 5 + 17) + 8 = 228 bytes, step output 4 (2 N D + 5 N + 2 + 5) = 736,
     // observations 4 N D = 324: 228 + 2 x 736 + 324 = 2,024 bytes per environment fused.
-    let p = EnvParams::from_config(&Config::paper());
+    let p = Config::paper().env_params().unwrap();
     assert_eq!(BatchedEnv::bytes_needed(&p, 1000, Engine::Fused), 2_024_000);
     // The replay buffer: 4 (2 N D + 2 N + 1) = 676 bytes per transition and seed.
     assert_eq!(uav_marl::replay::bytes_needed(1_000_000, 2, 3, 27, None), 1_352_000_000);

@@ -13,9 +13,9 @@ use uav_marl::algo::vdn::{Vdn, VdnConfig};
 use uav_marl::algo::{Learner, UpdateStats};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
-use uav_marl::env::{BatchedEnv, Engine, EnvParams};
+use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
+use uav_marl::rng::SplitMix64;
 use uav_marl::rng::{Purpose, SeedStreams};
 
 /// The process's resident memory, MB (Linux).
@@ -28,9 +28,9 @@ fn resident_mb() -> f64 {
 /// A replay buffer of random play on the paper scenario.
 fn buffer(device: &Device) -> ReplayBuffer {
     let cfg = Config::paper();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let (n, e) = (p.n_uavs, 64);
-    let mut env = BatchedEnv::new(&cfg, e, 0, device, Engine::Fused).unwrap();
+    let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), e, 0, device, Engine::Fused).unwrap();
     let mut buffer = ReplayBuffer::new(20 * e, n, p.obs_dim(), SeedStreams::new(&[0], Purpose::Replay), device);
     let mut rng = SplitMix64::new(4);
     let mut obs = env.observe();
@@ -59,7 +59,7 @@ fn growth_mb(buffer: &ReplayBuffer, mut update: impl FnMut(&Batch) -> UpdateStat
 #[test]
 fn host_updates_keep_memory_flat() {
     for (name, device) in [("ndarray", common::cpu()), ("flex", BackendKind::Flex.device().unwrap())] {
-        let p = EnvParams::from_config(&Config::paper());
+        let p = Config::paper().env_params().unwrap();
         let buffer = buffer(&device);
         let view = StateView::new(Default::default(), &p);
         let mut masac = Masac::new(MasacConfig::default(), view, false, 0, &device);

@@ -154,7 +154,7 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     let (n, d) = (3, 27);
     let mut buf = ReplayBuffer::new(512, n, d, SeedStreams::new(&[5], Purpose::Replay), &dev);
     let mut env = batch(&uav_marl::config::Config::paper(), 256, 1, uav_marl::env::Engine::Fused);
-    let mut rng = uav_marl::env::layout::SplitMix64::new(2);
+    let mut rng = uav_marl::rng::SplitMix64::new(2);
     let mut obs = env.observe();
     for _ in 0..2 {
         let a = random_actions(&mut rng, &dev, 256, n);
@@ -183,7 +183,7 @@ fn checkpoint_round_trip_and_clear_errors() {
     let (n, d) = (3, 27);
     let mut env = batch(&uav_marl::config::Config::paper(), 64, 1, uav_marl::env::Engine::Fused);
     let obs = env.observe();
-    let a = random_actions(&mut uav_marl::env::layout::SplitMix64::new(4), &dev, 64, n);
+    let a = random_actions(&mut uav_marl::rng::SplitMix64::new(4), &dev, 64, n);
     let out = env.step(a.clone());
     let step = Batch::transition(obs.clone(), a, &out);
     let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev);

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use common::*;
 use uav_marl::config::Config;
-use uav_marl::env::{Engine, EnvParams};
+use uav_marl::env::Engine;
 use uav_marl::log::mcap::{self as mcap_log, RunInfo};
 use uav_marl::log::metrics::{LogRow, read_csv};
 use uav_marl::log::rollout::{Episode, record};
@@ -31,7 +31,7 @@ fn run_info(cfg: &Config) -> RunInfo {
 #[test]
 fn frames_equal_the_environment_state_and_its_energy() {
     let cfg = smoke();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let eps = recorded(&cfg, 4, 3);
     // The same batch stepped again by hand: the (deterministic) oracle takes the same actions.
     let mut env = batch(&cfg, 4, 3, Engine::Fused);
@@ -81,7 +81,7 @@ fn frames_equal_the_environment_state_and_its_energy() {
 #[test]
 fn mcap_reads_back_with_schemas_counts_times_metadata_and_attachment() {
     let cfg = smoke();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let eps = recorded(&cfg, 3, 5);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("out.mcap");
@@ -160,7 +160,7 @@ fn inspect_names_truncated_and_foreign_files() {
     let eps = recorded(&cfg, 2, 1);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("whole.mcap");
-    mcap_log::write(&path, &EnvParams::from_config(&cfg), &eps, &run_info(&cfg)).unwrap();
+    mcap_log::write(&path, &cfg.env_params().unwrap(), &eps, &run_info(&cfg)).unwrap();
     let buf = std::fs::read(&path).unwrap();
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &buf[..buf.len() * 2 / 3]).unwrap();
@@ -175,7 +175,7 @@ fn inspect_names_truncated_and_foreign_files() {
 #[test]
 fn pictures_decode_at_their_size() {
     let cfg = smoke();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let eps = recorded(&cfg, 1, 2);
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("episode.png");
@@ -227,7 +227,7 @@ fn the_large_team_records_and_renders() {
     // Ten UAVs, ten tasks, four obstacles: every UAV and task is in each scene message, and the
     // picture shows them all.
     let cfg = large();
-    let p = EnvParams::from_config(&cfg);
+    let p = cfg.env_params().unwrap();
     let eps = recorded(&cfg, 2, 4);
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("large.mcap");

@@ -4,8 +4,9 @@
 mod common;
 
 use common::*;
+use uav_marl::algo::Algorithm;
 use uav_marl::algo::nets::{StackedLinear, StackedMlp};
-use uav_marl::algo::{Algorithm, new_learner};
+use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::log::metrics::read_csv;
@@ -87,7 +88,7 @@ fn every_algorithm_shares_its_networks_and_trains_with_them() {
         assert!(summary.metrics.mean_return.is_finite(), "{}: {:?}", algo.name(), summary.metrics);
         // A shared checkpoint does not load into per-UAV networks: a clear error names the file.
         cfg.train.share_params = false;
-        let err = uav_marl::algo::load_learner(&cfg, &[0], &device, &out.join("checkpoint"), true).err().unwrap();
+        let err = uav_marl::checkpoint::load_learner(&cfg, &[0], &device, &out.join("checkpoint"), true).err().unwrap();
         assert!(format!("{err:#}").contains(policy), "{}: {err:#}", algo.name());
     }
 }

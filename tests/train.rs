@@ -5,11 +5,12 @@ mod common;
 use common::*;
 use uav_marl::algo::Algorithm;
 use uav_marl::algo::Learner;
+use uav_marl::checkpoint::Resume;
 use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::eval::{evaluate, test_seed};
 use uav_marl::oracle::RandomPolicy;
-use uav_marl::train::{Greedy, LogRow, Resume, SoloSink, train};
+use uav_marl::train::{Greedy, LogRow, SoloSink, train};
 
 /// A fresh learner for seed 0 on the CPU backend.
 fn fresh(cfg: &Config) -> Resume {
@@ -81,7 +82,7 @@ fn short_trainings_beat_random() {
     coma.train.envs = 16;
     // MA-SAC's critics on the entity state instead of the concatenated observations.
     let mut entities = masac.clone();
-    entities.train.critic_state = uav_marl::config::CriticState::Entities;
+    entities.train.critic_state = uav_marl::algo::critic_state::CriticState::Entities;
     let mut failures = Vec::new();
     for (cfg, episodes) in [(masac, 5000), (entities, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);

@@ -16,7 +16,7 @@ fn launches_are_counted_on_wgpu_and_not_on_flex() {
     assert!(launches::install(), "no other logger in this test binary");
     let cfg = Config::paper();
     let step_on = |device: &Device, engine| {
-        let mut env = BatchedEnv::new(&cfg, 8, 3, device, engine).unwrap();
+        let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), 8, 3, device, engine).unwrap();
         let actions = Tensor::<2, burn::tensor::Int>::from_data(TensorData::new(vec![1i64; 24], [8, 3]), device);
         let _ = env.step(actions.clone()); // the first step compiles the kernels
         device.sync().unwrap();

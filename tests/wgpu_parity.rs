@@ -7,15 +7,15 @@ mod common;
 use burn::tensor::{Device, DeviceKind};
 use common::*;
 use uav_marl::config::Config;
-use uav_marl::env::layout::SplitMix64;
 use uav_marl::env::{BatchedEnv, Engine};
+use uav_marl::rng::SplitMix64;
 
 #[test]
 fn wgpu_tensor_engine_matches_ndarray() {
     let cfg = Config::paper();
     let (e, n, steps) = (8, cfg.scenario.uavs, 60);
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
-    let mut on_gpu = BatchedEnv::new(&cfg, e, 21, &gpu, Engine::Tensor).unwrap();
+    let mut on_gpu = BatchedEnv::new(&cfg.env_params().unwrap(), e, 21, &gpu, Engine::Tensor).unwrap();
     let mut fused = batch(&cfg, e, 21, Engine::Fused);
     let mut reference = batch(&cfg, e, 21, Engine::Tensor);
     let mut rng = SplitMix64::new(99);
@@ -40,7 +40,7 @@ fn cube_kernel_matches_tensor_reference() {
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
     for (name, cfg) in parity_configs() {
         let (e, n) = (48, cfg.scenario.uavs);
-        let mut cube = BatchedEnv::new(&cfg, e, 9, &gpu, Engine::Cube).unwrap();
+        let mut cube = BatchedEnv::new(&cfg.env_params().unwrap(), e, 9, &gpu, Engine::Cube).unwrap();
         let mut reference = batch(&cfg, e, 9, Engine::Tensor);
         let mut rng = SplitMix64::new(31);
         let mut dones = 0.0;
@@ -69,7 +69,7 @@ fn cube_kernel_follows_the_oracle_like_the_reference() {
     use uav_marl::oracle::{OraclePolicy, Policy};
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
     for (name, cfg) in [("paper", Config::paper()), ("large", large())] {
-        let mut cube = BatchedEnv::new(&cfg, 32, 5, &gpu, Engine::Cube).unwrap();
+        let mut cube = BatchedEnv::new(&cfg.env_params().unwrap(), 32, 5, &gpu, Engine::Cube).unwrap();
         let mut reference = batch(&cfg, 32, 5, Engine::Tensor);
         let mut oracle = OraclePolicy;
         let mut obs = reference.observe();
@@ -89,6 +89,8 @@ fn cube_kernel_follows_the_oracle_like_the_reference() {
 
 #[test]
 fn cube_engine_refuses_a_cpu_device() {
-    let err = BatchedEnv::new(&Config::paper(), 4, 0, &cpu(), Engine::Cube).err().expect("a CPU device is refused");
+    let err = BatchedEnv::new(&Config::paper().env_params().unwrap(), 4, 0, &cpu(), Engine::Cube)
+        .err()
+        .expect("a CPU device is refused");
     assert!(format!("{err:#}").contains("wgpu devices"), "{err:#}");
 }

@@ -11,7 +11,7 @@ use common::run_options;
 use std::path::Path;
 
 use burn::tensor::{Device, DeviceKind};
-use uav_marl::algo::load_learner;
+use uav_marl::checkpoint::load_learner;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::eval::{evaluate, test_seed};
@@ -44,7 +44,7 @@ fn wgpu_trains_at_the_paper_capacity_like_flex_and_its_checkpoint_moves_to_flex(
     let (gpu, flex) = (Device::wgpu(DeviceKind::DefaultDevice), Device::flex());
     // One tensor per field would be 168 MB for the observations (N D = 42 values): more than
     // wgpu allows.
-    let (n, d) = (cfg.scenario.uavs, uav_marl::env::EnvParams::from_config(&cfg).obs_dim());
+    let (n, d) = (cfg.scenario.uavs, cfg.env_params().unwrap().obs_dim());
     let ring = ReplayBuffer::new(1_000_000, n, d, SeedStreams::new(&[0], Purpose::Replay), &gpu);
     assert_eq!(4 * n * d, 168);
     assert_eq!(ring.segments(), 3, "168 MB in segments of at most 64 MiB");
@@ -67,7 +67,7 @@ fn wgpu_trains_at_the_paper_capacity_like_flex_and_its_checkpoint_moves_to_flex(
     assert!(on_gpu.metrics.mean_return.is_finite() && on_cpu.metrics.mean_return.is_finite());
     // The wgpu checkpoint, evaluated on flex, gives what wgpu's own evaluation gave.
     let policy = load_learner(&cfg, &[0], &flex, &dir.path().join("wgpu/checkpoint"), true).unwrap();
-    let mut env = BatchedEnv::new(&cfg, 20, test_seed(0), &flex, Engine::Fused).unwrap();
+    let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), 20, test_seed(0), &flex, Engine::Fused).unwrap();
     let moved = evaluate(&mut env, &mut Greedy(policy.as_ref()), 20, false).unwrap().metrics;
     assert!(
         close(moved.mean_return, on_gpu.metrics.mean_return, 1e-4)

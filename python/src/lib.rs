@@ -19,9 +19,9 @@ use pyo3::types::{PyDict, PyString};
 use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::backend::BackendKind;
 use uav_marl::config::{Config, Setting};
+use uav_marl::env::kernels::cpu_step::{self, HostStepOut};
 use uav_marl::env::{BatchedEnv, Engine, EnvParams, NUM_ACTIONS, NUM_INFO, NUM_TERMS, info};
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
-use uav_marl::kernels::cpu_step::{self, HostStepOut};
 use uav_marl::log::render::{render_rgb, title};
 use uav_marl::log::rollout::{EpisodeTrace, StepSlices};
 use uav_marl::oracle::{OraclePolicy, oracle_actions};
@@ -113,7 +113,7 @@ impl Split {
 /// Builds E environments on the fused engine of the default CPU backend.
 fn build_env(cfg: &Config, num_envs: usize, stream: u64, engine: Engine) -> anyhow::Result<BatchedEnv> {
     let device = BackendKind::default_cpu().device()?;
-    BatchedEnv::new(cfg, num_envs, stream, &device, engine)
+    BatchedEnv::new(&cfg.env_params()?, num_envs, stream, &device, engine)
 }
 
 /// Actions from Python as `[E, N]` int64 values: a numpy integer array (or anything
@@ -710,7 +710,7 @@ fn kernel_steps_per_second(
     let cfg = resolve_config(py, config, set)?;
     let mut env = build_env(&cfg, num_envs, seed, Engine::Fused).map_err(value_error)?;
     let len = num_envs * env.params().n_uavs;
-    let mut rng = uav_marl::env::layout::SplitMix64::new(seed ^ 0xBE7C);
+    let mut rng = uav_marl::rng::SplitMix64::new(seed ^ 0xBE7C);
     let pool: Vec<Vec<i64>> =
         (0..64).map(|_| (0..len).map(|_| i64::from(rng.below(NUM_ACTIONS as u32))).collect()).collect();
     let mut out = HostStepOut::default();

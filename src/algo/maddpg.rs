@@ -26,8 +26,8 @@ use super::nets::{
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
+use crate::algo::kernels::cpu_optim::adam;
 use crate::env::NUM_ACTIONS;
-use crate::kernels::cpu_optim::adam;
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 

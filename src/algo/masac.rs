@@ -29,10 +29,10 @@ use super::nets::{
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
+use crate::algo::kernels::cpu_masac::{Coefficients, HostBatch, MasacNets, Workspace, masac_grads};
+use crate::algo::kernels::cpu_optim::adam;
+use crate::algo::kernels::host::{self, HostF32};
 use crate::env::NUM_ACTIONS;
-use crate::kernels::cpu_masac::{Coefficients, HostBatch, MasacNets, Workspace, masac_grads};
-use crate::kernels::cpu_optim::adam;
-use crate::kernels::host::{self, HostF32};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -231,7 +231,7 @@ impl Masac {
     }
 
     /// [`Masac::update`] with the forward and backward passes on the host (CPU backends):
-    /// [`crate::kernels::cpu_masac`] computes the gradients of the losses that
+    /// [`crate::algo::kernels::cpu_masac`] computes the gradients of the losses that
     /// [`Masac::update_tensor_ops`] differentiates, every network a job on the cores; the
     /// optimizer steps and soft updates are the same.
     ///

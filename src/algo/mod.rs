@@ -2,6 +2,23 @@
 //! interface that the training loop, checkpoints and evaluation use.
 
 pub mod coma;
+/// The updates' fused passes (files in `kernels/`), each computing what its burn reference
+/// computes, and tested against it: the optimizer and soft-update passes over the parameters
+/// (reference: burn's Adam and the tensor-op mix), and MA-SAC's and VDN's forward and backward
+/// passes on the CPU (reference: burn's autodiff of the updates' tensor ops).
+#[path = "../../kernels"]
+pub mod kernels {
+    /// MA-SAC's losses and their gradients on the host.
+    pub mod cpu_masac;
+    /// The stacked MLPs' forward and backward passes on the host.
+    pub mod cpu_mlp;
+    /// Adam and the soft updates in one pass per parameter.
+    pub mod cpu_optim;
+    /// VDN's TD gradient on the host.
+    pub mod cpu_vdn;
+    /// Reading burn tensors in place on the CPU backends.
+    pub mod host;
+}
 pub mod critic_state;
 pub mod maddpg;
 pub mod masac;
@@ -11,12 +28,10 @@ pub mod vdn;
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
-use burn::tensor::{Device, Int, Tensor};
+use anyhow::Result;
+use burn::tensor::{Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
-use crate::env::EnvParams;
 use crate::replay::Batch;
 use crate::rng::SeedStreams;
 
@@ -52,6 +67,17 @@ impl Algorithm {
     /// train their seeds one after the other).
     pub fn batches_seeds(self) -> bool {
         matches!(self, Algorithm::Masac)
+    }
+
+    /// Whether it learns on-policy from fresh rollouts (COMA) instead of a replay buffer.
+    pub fn on_policy(self) -> bool {
+        matches!(self, Algorithm::Coma)
+    }
+
+    /// Whether its critics read the global state of `train.critic_state` (all but VDN, whose
+    /// per-UAV Q networks see only their own observations).
+    pub fn reads_critic_state(self) -> bool {
+        !matches!(self, Algorithm::Vdn)
     }
 
     /// Display name, as in the paper.
@@ -133,76 +159,4 @@ pub trait Learner {
     fn seed_slice(&self, _s: usize) -> Result<Box<dyn Learner>> {
         anyhow::bail!("{} does not train seeds as one batch", self.algorithm().label())
     }
-}
-
-/// Checks that `cfg.algorithm` can train `seeds` (at least one; several only where it batches
-/// seeds).
-fn check_seeds(cfg: &Config, seeds: &[u64]) -> Result<()> {
-    anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
-    anyhow::ensure!(
-        seeds.len() == 1 || cfg.algorithm.batches_seeds(),
-        "{} trains one seed at a time; run its seeds one after the other",
-        cfg.algorithm.label()
-    );
-    Ok(())
-}
-
-/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch;
-/// `init(seed)` runs before each seed's networks are built.
-fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Result<Box<dyn Learner>> {
-    check_seeds(cfg, seeds)?;
-    let p = EnvParams::from_config(cfg);
-    let (n, d) = (p.n_uavs, p.obs_dim());
-    let view = critic_state::StateView::new(cfg.train.critic_state, &p);
-    let share = cfg.train.share_params;
-    let seed = |s: u64| {
-        init(s);
-        s
-    };
-    Ok(match (cfg.algorithm, seeds) {
-        (Algorithm::Masac, _) => {
-            let mut parts: Vec<masac::Masac> =
-                seeds.iter().map(|&s| masac::Masac::new(cfg.masac.clone(), view, share, seed(s), device)).collect();
-            match parts.len() {
-                1 => Box::new(parts.remove(0)),
-                _ => Box::new(masac::Masac::stack(parts)),
-            }
-        }
-        (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, share, seed(s), device)),
-        (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, share, seed(s), device)),
-        (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, share, seed(s), device)),
-        _ => unreachable!("checked by check_seeds"),
-    })
-}
-
-/// A fresh learner of `cfg.algorithm` for the scenario of `cfg`, training `seeds` as one batch.
-/// Each seed's networks are initialized from the device generator seeded with that seed, so a
-/// seed starts from the same weights alone and in a batch. On a GPU they are initialized on the
-/// CPU backend ([`crate::backend::init_device`]) and moved over through a checkpoint, so a seed
-/// starts from the same weights on every backend.
-pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<dyn Learner>> {
-    let Some(cpu) = crate::backend::init_device(device) else {
-        return build(cfg, seeds, device, |s| device.seed(s));
-    };
-    let host = build(cfg, seeds, &cpu, |s| cpu.seed(s))?;
-    static MOVES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let k = MOVES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let dir = std::env::temp_dir().join(format!("uav-marl-init-{}-{k}", std::process::id()));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let moved = host.save(&dir).and_then(|()| build(cfg, seeds, device, |_| ())?.restore(&dir, false));
-    let _ = std::fs::remove_dir_all(&dir);
-    moved
-}
-
-/// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to
-/// resume training), or only what acting needs when `policy_only` (evaluation).
-pub fn load_learner(
-    cfg: &Config,
-    seeds: &[u64],
-    device: &Device,
-    dir: &Path,
-    policy_only: bool,
-) -> Result<Box<dyn Learner>> {
-    crate::checkpoint::verify_or_warn(dir)?;
-    build(cfg, seeds, device, |_| ())?.restore(dir, policy_only)
 }

@@ -11,9 +11,9 @@ use burn::store::{ModuleRecord, RecordError};
 use burn::tensor::activation::{log_softmax, relu, softmax};
 use burn::tensor::{Bytes, Device, Int, Tensor, TensorData};
 
+use crate::algo::kernels::cpu_mlp::{MlpParams, StackGrads};
+use crate::algo::kernels::host::HostF32;
 use crate::env::NUM_ACTIONS;
-use crate::kernels::cpu_mlp::{MlpParams, StackGrads};
-use crate::kernels::host::HostF32;
 
 /// G independent linear layers applied as one batched matmul.
 ///
@@ -45,7 +45,7 @@ impl StackedLinear {
 
     /// `tau * online + (1 - tau) * self` (paper eqs. 16-17), as a new module with self's ids.
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
-        let mix = |t: Tensor<3>, o: Tensor<3>| crate::kernels::cpu_optim::soft_update(t, o, tau);
+        let mix = |t: Tensor<3>, o: Tensor<3>| crate::algo::kernels::cpu_optim::soft_update(t, o, tau);
         let (w, b) = (online.weight.val(), online.bias.val());
         Self { weight: self.weight.map(|t| mix(t, w)), bias: self.bias.map(|t| mix(t, b)) }
     }
@@ -159,7 +159,7 @@ impl StackedMlp {
     pub fn host_serves(&self, batch: &crate::replay::Batch) -> bool {
         let device = batch.obs.device();
         let dtypes = [batch.obs.dtype(), self.layers[0].weight.val().dtype()];
-        dtypes.iter().all(|&dtype| crate::kernels::host::serves(&device, dtype))
+        dtypes.iter().all(|&dtype| crate::algo::kernels::host::serves(&device, dtype))
     }
 
     /// The parameters, read on the host (CPU backends; no copy on flex): hold the result only
@@ -184,8 +184,8 @@ impl StackedMlp {
         let parts = self.layers.iter().zip(grads.weights).zip(grads.biases);
         for ((layer, w), b) in parts {
             let [nets, d_in, d_out] = layer.weight.val().dims();
-            out.register(layer.weight.id, crate::kernels::host::tensor(w, [nets, d_in, d_out], device));
-            out.register(layer.bias.id, crate::kernels::host::tensor(b, [nets, 1, d_out], device));
+            out.register(layer.weight.id, crate::algo::kernels::host::tensor(w, [nets, d_in, d_out], device));
+            out.register(layer.bias.id, crate::algo::kernels::host::tensor(b, [nets, 1, d_out], device));
         }
         out
     }

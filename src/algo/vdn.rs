@@ -21,10 +21,10 @@ use super::nets::{
 };
 use super::stabilize::Stabilizers;
 use super::{Algorithm, Learner, UpdateStats};
+use crate::algo::kernels::cpu_optim::adam;
+use crate::algo::kernels::cpu_vdn::{VdnBatch, VdnWorkspace, vdn_grads};
+use crate::algo::kernels::host::{self, HostF32};
 use crate::env::NUM_ACTIONS;
-use crate::kernels::cpu_optim::adam;
-use crate::kernels::cpu_vdn::{VdnBatch, VdnWorkspace, vdn_grads};
-use crate::kernels::host::{self, HostF32};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -166,7 +166,7 @@ impl Learner for Vdn {
 
 impl Vdn {
     /// [`Learner::update`] with the forward and backward passes on the host (CPU backends, f32):
-    /// [`crate::kernels::cpu_vdn`] computes the gradient of the loss that
+    /// [`crate::algo::kernels::cpu_vdn`] computes the gradient of the loss that
     /// [`Vdn::update_tensor_ops`] differentiates; the optimizer step and soft update are the same.
     ///
     /// # Panics

@@ -8,7 +8,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use super::params::{EnvParams, NUM_INFO, NUM_TERMS};
 use super::state::HostState;
 use super::{LAYOUT_BANK_DEPTH, LayoutBank, StepOutput};
-use crate::kernels::wgpu_step::{CubeLayout, EnvStepBackend, step_params};
+use crate::env::kernels::wgpu_step::{CubeLayout, EnvStepBackend, step_params};
 
 /// A batch's state on the cube engine.
 pub(super) struct CubeEnv {

@@ -4,53 +4,8 @@
 //! random stream, so every backend and every code path (fused kernel or tensor ops) sees the
 //! same layouts for the same seed, and evaluation seeds never overlap training seeds.
 
-use super::params::EnvParams;
-use crate::config::{Config, LayoutMode};
-
-/// A SplitMix64 stream: small, fast and good enough for placing a few points.
-#[derive(Debug, Clone)]
-pub struct SplitMix64(u64);
-
-impl SplitMix64 {
-    /// A stream from a 64-bit state.
-    pub fn new(state: u64) -> Self {
-        Self(state)
-    }
-
-    /// A stream keyed by several words (seed, env, episode ...), each mixed in turn.
-    pub fn keyed(words: &[u64]) -> Self {
-        let mut s = Self(0x243F_6A88_85A3_08D3);
-        for &w in words {
-            s.0 ^= w;
-            s.0 = s.next_u64();
-        }
-        s
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// A uniform float in [0, 1).
-    pub fn uniform(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
-    }
-
-    /// A uniform float in [lo, hi).
-    pub fn range(&mut self, lo: f32, hi: f32) -> f32 {
-        lo + (hi - lo) * self.uniform()
-    }
-
-    /// A uniform integer in [0, n).
-    pub fn below(&mut self, n: u32) -> u32 {
-        ((self.next_u64() >> 32) * n as u64 >> 32) as u32
-    }
-}
+use super::params::{EnvParams, LayoutMode};
+use crate::rng::SplitMix64;
 
 /// One episode's scene, in metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,12 +26,6 @@ const RESTARTS: usize = 64;
 const TRIES: usize = 200;
 
 impl Layout {
-    /// The `[fixed_layout]` scene of a config.
-    pub fn fixed(cfg: &Config) -> Self {
-        let f = &cfg.fixed_layout;
-        Self { uavs: f.uav_starts.clone(), tasks: f.tasks.clone(), obstacles: f.obstacles.clone(), base: f.base }
-    }
-
     /// The layout of reset number `reset` of environment `env` under `seed`.
     ///
     /// Returns `None` only when rejection sampling cannot place every object

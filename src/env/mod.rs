@@ -22,19 +22,29 @@
 
 #[cfg(feature = "wgpu")]
 mod cube;
+/// The environment step's fused kernels (files in `kernels/`), each computing what the
+/// tensor-op step (`tensor_step`) computes, and tested against it.
+#[path = "../../kernels"]
+pub mod kernels {
+    /// The plain-Rust kernel over host memory.
+    pub mod cpu_step;
+    /// The CubeCL kernel on wgpu.
+    #[cfg(feature = "wgpu")]
+    pub mod wgpu_step;
+}
 pub mod layout;
 pub mod params;
 pub mod state;
 pub mod tensor_step;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-use crate::config::Config;
-use crate::kernels::cpu_step::{self, HostStepOut, Scratch};
+pub use crate::backend::Engine;
+use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
 pub use layout::Layout;
-pub use params::{EnvParams, NUM_ACTIONS, NUM_INFO, NUM_TERMS};
+pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS};
 pub use state::HostState;
 use tensor_step::{StepConsts, TensorState};
 
@@ -50,18 +60,6 @@ pub mod info {
     pub const STEPS: usize = 3;
     /// Team return (sum over UAVs and steps).
     pub const RETURN: usize = 4;
-}
-
-/// Which implementation advances the state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Engine {
-    /// The fused plain-Rust kernel over host memory (`kernels/cpu_step.rs`): for CPU backends.
-    Fused,
-    /// Batched burn tensor ops on the device (`src/env/tensor_step.rs`): for any backend.
-    Tensor,
-    /// The fused CubeCL kernel on the device (`kernels/wgpu_step.rs`), one launch per step:
-    /// for wgpu.
-    Cube,
 }
 
 /// Layouts kept on the device per environment by the tensor and cube engines; the host tops the bank up
@@ -218,19 +216,19 @@ pub struct BatchedEnv {
 }
 
 impl BatchedEnv {
-    /// Builds `n_envs` environments, each at the first layout of its stream under `seed`.
-    pub fn new(cfg: &Config, n_envs: usize, seed: u64, device: &Device, engine: Engine) -> Result<Self> {
-        Self::with_seeds(cfg, n_envs, &[seed], device, engine)
+    /// Builds `n_envs` environments of the scenario `p` (see `Config::env_params`), each at
+    /// the first layout of its stream under `seed`.
+    pub fn new(p: &EnvParams, n_envs: usize, seed: u64, device: &Device, engine: Engine) -> Result<Self> {
+        Self::with_seeds(p, n_envs, &[seed], device, engine)
     }
 
     /// Builds `per_seed` environments for each of `seeds`, seed-major (the environments of
     /// `seeds[s]` are `s * per_seed ..`), each equal to the same environment of a batch built
     /// by [`BatchedEnv::new`] for that seed alone.
-    pub fn with_seeds(cfg: &Config, per_seed: usize, seeds: &[u64], device: &Device, engine: Engine) -> Result<Self> {
-        cfg.validate().context("invalid config")?;
+    pub fn with_seeds(p: &EnvParams, per_seed: usize, seeds: &[u64], device: &Device, engine: Engine) -> Result<Self> {
         anyhow::ensure!(per_seed >= 1, "the number of environments must be at least 1 (got {per_seed})");
         anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
-        let params = EnvParams::from_config(cfg);
+        let params = p.clone();
         let n_envs = per_seed.saturating_mul(seeds.len());
         let bytes = Self::bytes_needed(&params, n_envs, engine);
         crate::memory::ensure_fits(&[("the environments", bytes, "--envs or train.envs")], available_bytes())?;

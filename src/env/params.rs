@@ -1,10 +1,8 @@
 //! The environment's constants, flattened from the config into what the step needs.
 
-use super::layout::Layout;
-use crate::config::{Config, LayoutMode};
+use serde::{Deserialize, Serialize};
 
-/// Speed of light, m/s.
-const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+use super::layout::Layout;
 
 /// Unit thrust direction of each action `<front, back, left, right, hover>` (paper 4.1.2).
 pub const ACTION_DIRS: [[f32; 2]; NUM_ACTIONS] = [[0.0, 1.0], [0.0, -1.0], [-1.0, 0.0], [1.0, 0.0], [0.0, 0.0]];
@@ -17,7 +15,18 @@ pub const NUM_TERMS: usize = 4;
 /// Number of per-episode info values: tasks completed, crashed UAVs, energy (J), steps, return.
 pub const NUM_INFO: usize = 5;
 
-/// Constants of one scenario, in SI units, ready for the step.
+/// How each episode's layout is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LayoutMode {
+    /// A new layout per episode, sampled from the seed.
+    Random,
+    /// The `[fixed_layout]` scene every episode.
+    Fixed,
+}
+
+/// Constants of one scenario, in SI units, ready for the step (built from a run's config by
+/// `Config::env_params`).
 #[derive(Debug, Clone)]
 pub struct EnvParams {
     /// UAVs N.
@@ -79,45 +88,6 @@ pub struct EnvParams {
 }
 
 impl EnvParams {
-    /// Flattens a (validated) config.
-    pub fn from_config(cfg: &Config) -> Self {
-        let c = &cfg.comm;
-        let lambda = SPEED_OF_LIGHT / c.carrier_hz;
-        let four_pi_sq = (4.0 * std::f64::consts::PI).powi(2);
-        let friis = four_pi_sq * c.system_loss * c.rx_power_w / (c.tx_gain * c.rx_gain * lambda * lambda);
-        let keep = 1.0 - cfg.dynamics.drag;
-        Self {
-            n_uavs: cfg.scenario.uavs,
-            n_tasks: cfg.scenario.tasks,
-            n_obstacles: cfg.scenario.obstacles,
-            max_steps: cfg.scenario.max_steps,
-            arena: cfg.arena.size_m,
-            altitude: cfg.arena.altitude_m,
-            dt: cfg.dynamics.dt_s,
-            accel: cfg.dynamics.accel_mps2,
-            max_speed: cfg.dynamics.max_speed_mps,
-            keep,
-            keep_hover: keep * (1.0 - cfg.dynamics.hover_brake),
-            sensing: cfg.sensing.radius_m,
-            task_radius: cfg.task.radius_m,
-            task_separation: cfg.task.min_separation_m,
-            obstacle_radius_min: cfg.obstacle.radius_min_m,
-            obstacle_radius_max: cfg.obstacle.radius_max_m,
-            buffer: cfg.obstacle.buffer_m,
-            uav_safety: cfg.collision.uav_safety_m,
-            uav_crash: cfg.collision.uav_crash_m,
-            friis: friis as f32,
-            task_reward: cfg.reward.task_completion,
-            distance_scale: cfg.reward.distance_weight / cfg.arena.size_m,
-            buffer_penalty: cfg.reward.obstacle_buffer_penalty,
-            safety_penalty: cfg.reward.uav_safety_penalty,
-            crash_penalty: cfg.reward.crash_penalty,
-            energy_weight: cfg.reward.energy_weight_per_j,
-            layout: cfg.scenario.layout,
-            fixed: Layout::fixed(cfg),
-        }
-    }
-
     /// Length of one UAV's observation:
     /// `8 + 3 M + 3 (N - 1) + 4 K` (see [`crate::env`] for the order).
     pub fn obs_dim(&self) -> usize {

@@ -10,7 +10,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use super::StepOutput;
 use super::params::{ACTION_DIRS, EnvParams, HOVER, NUM_ACTIONS};
 use super::state::HostState;
-use crate::kernels::cpu_step::EPS;
+use crate::env::kernels::cpu_step::EPS;
 
 /// Stands for "no candidate" in masked minimum searches.
 const BIG: f32 = 1.0e30;

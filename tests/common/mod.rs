@@ -2,9 +2,10 @@
 #![allow(dead_code)] // each test binary uses a different subset
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use uav_marl::config::{Config, LayoutMode};
-use uav_marl::env::layout::SplitMix64;
+use uav_marl::config::Config;
+use uav_marl::env::LayoutMode;
 use uav_marl::env::{BatchedEnv, Engine, HostState, StepOutput};
+use uav_marl::rng::SplitMix64;
 
 /// The CPU test device.
 #[allow(deprecated)]
@@ -82,7 +83,7 @@ pub fn assert_close(a: &[Vec<f32>], b: &[Vec<f32>], tol: f32, what: &str) {
 
 /// Builds a batch on the CPU test device.
 pub fn batch(cfg: &Config, e: usize, seed: u64, engine: Engine) -> BatchedEnv {
-    BatchedEnv::new(cfg, e, seed, &cpu(), engine).expect("valid test config")
+    BatchedEnv::new(&cfg.env_params().unwrap(), e, seed, &cpu(), engine).expect("valid test config")
 }
 
 /// The shapes the engines are checked on against the tensor-op reference: the paper scenario, a

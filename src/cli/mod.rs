@@ -1,0 +1,172 @@
+//! The command line: one file per command, each with its arguments beside its body; here the
+//! top-level parser and the options that several commands share.
+
+mod compare;
+mod eval;
+mod inspect;
+mod render;
+mod sweep;
+mod train;
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+use clap::{Parser, Subcommand, ValueEnum};
+
+use compare::CompareArgs;
+use eval::EvalArgs;
+use inspect::InspectArgs;
+use render::RenderArgs;
+use sweep::SweepArgs;
+use train::TrainArgs;
+
+use uav_marl::algo::Learner;
+use uav_marl::backend::BackendKind;
+use uav_marl::checkpoint::{checkpoint_seeds, load_learner, seeds_in};
+use uav_marl::config::{Config, Setting};
+use uav_marl::env::Engine;
+use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
+use uav_marl::train::Greedy;
+
+/// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
+#[derive(Debug, Parser)]
+#[command(name = "uav-marl", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Evaluate a policy (oracle, random, or a trained checkpoint) on test episodes (held-out layouts).
+    Eval(EvalArgs),
+    /// Train MA-SAC (paper Algorithm 1) or a baseline, and evaluate the greedy policy on test episodes.
+    Train(TrainArgs),
+    /// Train every algorithm over several seeds and write the paper's Table 3 and Fig. 3.
+    Compare(CompareArgs),
+    /// Run a sweep file's grid x seeds (or one shard of it), or `sweep merge DIR` its results.
+    Sweep(SweepArgs),
+    /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
+    Render(RenderArgs),
+    /// Print the channels, schemas, message counts, time range and `run_config` of an MCAP file.
+    Inspect(InspectArgs),
+    /// Print the embedded default config (the paper's setting) as TOML.
+    Config,
+}
+
+/// A policy that needs no training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PolicyKind {
+    /// Hungarian assignment plus an obstacle-aware planner: the upper reference.
+    Oracle,
+    /// Uniformly random actions: the lower reference.
+    Random,
+}
+
+/// Options that `eval` and `train` share.
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    /// Config file (TOML); default: the embedded paper config (`uav-marl config` prints it).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the layouts (eval draws test layouts from a stream disjoint from training's), of
+    /// the network initialization and of all sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Backend to run on (default: flex where built in, else ndarray).
+    #[arg(long, value_enum, default_value_t = BackendKind::default_cpu())]
+    backend: BackendKind,
+    /// Environment engine (default: the fused kernel on CPU backends, the fused CubeCL kernel (cube) on wgpu).
+    #[arg(long, value_enum)]
+    engine: Option<Engine>,
+    /// Override one config key (dotted, as in sweep grids), repeatable: `--set masac.tau=0.005
+    /// --set train.envs=128`; checked like the config file and saved in the run's config.toml.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<Setting>,
+}
+
+/// Which policy to run: a policy that needs no training, or a checkpoint.
+#[derive(Debug, clap::Args)]
+struct PolicyArgs {
+    /// Policy to run (ignored with --checkpoint).
+    #[arg(long, value_enum, default_value_t = PolicyKind::Oracle)]
+    policy: PolicyKind,
+    /// A `train --out` folder: run its checkpoint's greedy policy (with its config.toml unless
+    /// --config is given); or a checkpoint folder itself (a run's `checkpoint` or
+    /// `checkpoint.old`, with the run's config.toml).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+}
+
+impl PolicyArgs {
+    /// The run folder and the checkpoint folder that --checkpoint names, and whether it named
+    /// the checkpoint folder itself.
+    fn folders(&self) -> Option<(PathBuf, PathBuf, bool)> {
+        let dir = self.checkpoint.as_ref()?;
+        if dir.join("meta.json").is_file() && !dir.join("checkpoint").exists() {
+            let full = std::path::absolute(dir).unwrap_or_else(|_| dir.clone());
+            let run = full.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+            return Some((run, dir.clone(), true));
+        }
+        Some((dir.clone(), dir.join("checkpoint"), false))
+    }
+
+    /// The config: --config, else the checkpoint's, else the embedded paper config.
+    fn config(&self, run: &RunArgs) -> Result<(Config, String)> {
+        let from_run = self.folders().map(|(d, _, _)| d.join("config.toml"));
+        let path = run.config.clone().or(from_run);
+        let mut name =
+            path.as_ref().map_or_else(|| "configs/paper.toml (embedded)".into(), |p| p.display().to_string());
+        for s in &run.set {
+            name += &format!(" --set {}={}", s.key, s.value);
+        }
+        Ok((Config::load(path.as_deref())?.with_settings(&run.set)?, name))
+    }
+
+    /// The checkpoint's learner, if any.
+    fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
+        let Some((dir, checkpoint, itself)) = self.folders() else { return Ok(None) };
+        // The seed only steers exploration, which evaluation does not use; without readable
+        // metadata the learner files themselves tell what is missing.
+        let seeds = if itself { seeds_in(&checkpoint) } else { checkpoint_seeds(&dir) }.unwrap_or_else(|_| vec![0]);
+        anyhow::ensure!(
+            seeds.len() == 1,
+            "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
+            dir.display()
+        );
+        Ok(Some(load_learner(cfg, &seeds, device, &checkpoint, true)?))
+    }
+
+    /// The policy's name in reports.
+    fn name(&self, cfg: &Config) -> String {
+        match &self.checkpoint {
+            Some(dir) => format!("{} ({})", cfg.algorithm.name(), dir.display()),
+            None => format!("{:?}", self.policy).to_lowercase(),
+        }
+    }
+}
+
+/// The policy to run: the learner's greedy policy if there is one, else the named one.
+fn policy_of<'a>(learner: &'a Option<Box<dyn Learner>>, kind: PolicyKind) -> Box<dyn Policy + 'a> {
+    match (learner, kind) {
+        (Some(l), _) => Box::new(Greedy(l.as_ref())),
+        (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
+        (None, PolicyKind::Random) => Box::new(RandomPolicy),
+    }
+}
+
+/// Runs the command that `cli` names.
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Eval(args) => eval::eval(args),
+        Command::Train(args) => train::train(args),
+        Command::Compare(args) => compare::compare(args),
+        Command::Sweep(args) => sweep::sweep(args),
+        Command::Render(args) => render::render_cmd(args),
+        Command::Inspect(args) => inspect::inspect(args),
+        Command::Config => {
+            print!("{}", uav_marl::config::PAPER_TOML);
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,190 @@
+//! `uav-marl train`: one seed, or several seeds trained as one batch (MA-SAC).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+
+use uav_marl::algo::Algorithm;
+use uav_marl::checkpoint::checkpoint_seeds;
+use uav_marl::config::Config;
+use uav_marl::run::RunOptions;
+use uav_marl::train::MAX_BATCH_SEEDS;
+
+use super::*;
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Algorithm to train (default: `algorithm` of the config, the paper's MA-SAC).
+    #[arg(long, value_enum)]
+    algo: Option<Algorithm>,
+    /// Output folder: `config.toml`, `metrics.csv` (one row per `train.log_every_episodes`),
+    /// `reward_curve.png` (paper Fig. 3, redrawn at every row),
+    /// `checkpoint/` (burn records, every `train.checkpoint_every_episodes` and at the end,
+    /// written atomically) and `eval.json` (greedy policy on the test episodes).
+    #[arg(long, default_value = "runs/masac")]
+    out: PathBuf,
+    /// Test episodes of the final evaluation.
+    #[arg(long, default_value_t = 500)]
+    eval_episodes: usize,
+    /// Continue the run in this folder (a former `--out`) from its last checkpoint, with its
+    /// config.toml, up to the same episode count; metrics.csv is appended to.
+    #[arg(long)]
+    resume: Option<PathBuf>,
+    /// Train several seeds as one batch (MA-SAC): a range `A..B` (B excluded), `A..=B`, or a
+    /// list `0,3,7`. Each seed gets the folder `<out>/seed_<s>` with everything a one-seed run
+    /// writes (and the same numbers as that seed trained alone); `<out>/batch/checkpoint` holds
+    /// the batch's own checkpoint, from which `--resume <out>` continues.
+    #[arg(long, value_parser = parse_seeds, conflicts_with = "seed")]
+    seeds: Option<SeedList>,
+    /// Draw the greedy policy on the first test layout (`trajectory_epNNNNNN.png` and `.svg`)
+    /// at these episode counts (each at the first log row at or after it; 0 = before training;
+    /// counts beyond the run are skipped) and at the end: the paper's Figs. 4-6.
+    #[arg(long, value_delimiter = ',', default_value = "0,20000,50000")]
+    render_at: Vec<u64>,
+    /// Record test episodes of the greedy policy into `rollouts/epNNNNNN.mcap` every K episodes
+    /// (at the first log row at or after each multiple) and at the end.
+    #[arg(long)]
+    mcap_every: Option<u64>,
+    /// Episodes per recording with --mcap-every.
+    #[arg(long, default_value_t = 5)]
+    mcap_episodes: usize,
+    /// At the end of training, print where its wall time went: acting, environment step,
+    /// replay push, updates (sampling included) and bookkeeping, with the time per lockstep
+    /// step and per update; on a GPU also the kernel launches per step and per update (the
+    /// loop then waits for the device at each phase boundary).
+    #[arg(long)]
+    profile: bool,
+}
+
+/// The seeds of `train --seeds`.
+#[derive(Debug, Clone, PartialEq)]
+struct SeedList(Vec<u64>);
+
+/// Parses `--seeds`: `A..B`, `A..=B` or `A,B,C` (no repeats).
+fn parse_seeds(text: &str) -> Result<SeedList, String> {
+    let num = |t: &str| t.trim().parse::<u64>().map_err(|_| format!("`{t}` is not a seed (a whole number)"));
+    let range = |a: u64, b: u64| -> Result<std::ops::Range<u64>, String> {
+        match b.saturating_sub(a) {
+            len if len > MAX_BATCH_SEEDS as u64 => Err(format!(
+                "`{text}` names {len} seeds: at most {MAX_BATCH_SEEDS} train as one batch; run more as a sweep"
+            )),
+            _ => Ok(a..b),
+        }
+    };
+    let seeds: Vec<u64> = if let Some((a, b)) = text.split_once("..=") {
+        range(num(a)?, num(b)?.saturating_add(1))?.collect()
+    } else if let Some((a, b)) = text.split_once("..") {
+        range(num(a)?, num(b)?)?.collect()
+    } else {
+        text.split(',').map(num).collect::<Result<_, _>>()?
+    };
+    if seeds.is_empty() {
+        return Err(format!("`{text}` names no seeds"));
+    }
+    if seeds.len() > MAX_BATCH_SEEDS {
+        return Err(format!("`{text}` names {} seeds: at most {MAX_BATCH_SEEDS} train as one batch", seeds.len()));
+    }
+    let mut sorted = seeds.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    if sorted.len() != seeds.len() {
+        return Err(format!("`{text}` names a seed twice"));
+    }
+    Ok(SeedList(seeds))
+}
+
+/// The folder of one seed of a batched `train --seeds` run in `out`.
+fn seed_dir(out: &std::path::Path, seed: u64) -> PathBuf {
+    out.join(format!("seed_{seed}"))
+}
+
+pub fn train(args: TrainArgs) -> Result<()> {
+    let out = args.resume.clone().unwrap_or(args.out.clone());
+    let batch_dir = out.join("batch");
+    // A resumed batch names its seeds in its checkpoint.
+    let seeds = match (&args.resume, &args.seeds) {
+        (Some(_), None) if batch_dir.exists() => Some(checkpoint_seeds(&batch_dir)?),
+        (Some(_), Some(SeedList(seeds))) if batch_dir.exists() => {
+            let saved = checkpoint_seeds(&batch_dir)?;
+            anyhow::ensure!(&saved == seeds, "{} trains seeds {saved:?}, not {seeds:?}", out.display());
+            Some(saved)
+        }
+        (_, seeds) => seeds.clone().map(|s| s.0),
+    };
+    let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
+    anyhow::ensure!(
+        args.resume.is_none() || args.run.set.is_empty(),
+        "--set cannot change the config of a resumed run (its config.toml); start a new run with --out"
+    );
+    let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?.with_settings(&args.run.set)?;
+    if let Some(algo) = args.algo {
+        anyhow::ensure!(
+            args.resume.is_none() || algo == cfg.algorithm,
+            "--algo {} does not match the resumed run's algorithm {}",
+            algo.name(),
+            cfg.algorithm.name()
+        );
+        cfg.algorithm = algo;
+    }
+    // A resumed one-seed run goes on with the seed its checkpoint names.
+    let seed = match (&args.resume, &seeds) {
+        (Some(dir), None) => match checkpoint_seeds(dir).ok().as_deref() {
+            Some(&[saved]) => {
+                anyhow::ensure!(
+                    args.run.seed == 0 || args.run.seed == saved,
+                    "{} was trained with --seed {saved}, not {}",
+                    dir.display(),
+                    args.run.seed
+                );
+                saved
+            }
+            _ => args.run.seed,
+        },
+        _ => args.run.seed,
+    };
+    let device = args.run.backend.device()?;
+    if args.profile && uav_marl::backend::is_gpu(&device) && !uav_marl::launches::install() {
+        eprintln!("note: another logger is installed; --profile will not count kernel launches");
+    }
+    let options = RunOptions {
+        episodes: args.episodes.unwrap_or(cfg.train.episodes),
+        cfg,
+        out: out.clone(),
+        resume: args.resume.is_some(),
+        seed,
+        engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
+        eval_episodes: args.eval_episodes,
+        render_at: args.render_at,
+        mcap_every: args.mcap_every,
+        mcap_episodes: args.mcap_episodes,
+        progress: true,
+        profile: args.profile,
+    };
+    let Some(seeds) = seeds else {
+        let run = uav_marl::run::run(&options, &device)?;
+        println!("{}", serde_json::to_string(&run.metrics)?);
+        return Ok(());
+    };
+    anyhow::ensure!(
+        seeds.len() == 1 || options.cfg.algorithm.batches_seeds(),
+        "{} trains one seed at a time: run `train --seed S` per seed, or a sweep",
+        options.cfg.algorithm.label()
+    );
+    uav_marl::train::check_fits(&options.cfg, seeds.len(), options.engine)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    if !options.resume {
+        std::fs::write(out.join("config.toml"), options.cfg.to_toml()).context("writing config.toml")?;
+    }
+    let runs: Vec<RunOptions> =
+        seeds.iter().map(|&seed| RunOptions { seed, out: seed_dir(&out, seed), ..options.clone() }).collect();
+    let results = uav_marl::run::run_seeds(&runs, Some(&batch_dir), &device)?;
+    for (seed, run) in seeds.iter().zip(results) {
+        println!("{}", serde_json::json!({ "seed": seed, "metrics": run.metrics }));
+    }
+    Ok(())
+}

@@ -1,0 +1,331 @@
+//! The bounds of every config value: [`Config::validate`] and the intervals it checks
+//! against, each with the reason it has in the error.
+
+use std::fmt::Write as _;
+
+use anyhow::{Result, bail};
+
+use super::Config;
+use crate::env::LayoutMode;
+
+impl Config {
+    /// Checks every value; the error lists each bad key with what is allowed.
+    pub fn validate(&self) -> Result<()> {
+        let mut errs = Vec::new();
+        let mut check = |ok: bool, key: &str, value: String, allowed: &str| {
+            if !ok {
+                errs.push(format!("{key} = {value}: {allowed}"));
+            }
+        };
+        let s = &self.scenario;
+        check(s.uavs >= 1 && s.uavs <= 64, "scenario.uavs", s.uavs.to_string(), "must be in 1..=64");
+        check(s.tasks >= 1, "scenario.tasks", s.tasks.to_string(), "must be at least 1");
+        check(
+            s.tasks <= s.uavs,
+            "scenario.tasks",
+            s.tasks.to_string(),
+            "must not exceed scenario.uavs (one task per UAV, one UAV per task: eqs. 10-11)",
+        );
+        check(s.obstacles <= 16, "scenario.obstacles", s.obstacles.to_string(), "must be in 0..=16");
+        check(
+            s.max_steps >= 1 && s.max_steps <= 100_000,
+            "scenario.max_steps",
+            s.max_steps.to_string(),
+            "must be in 1..=100000",
+        );
+        let pos = |v: f32| v.is_finite() && v > 0.0;
+        let nonneg = |v: f32| v.is_finite() && v >= 0.0;
+        let a = &self.arena;
+        check(pos(a.size_m), "arena.size_m", a.size_m.to_string(), "must be a positive length in m");
+        check(nonneg(a.altitude_m), "arena.altitude_m", a.altitude_m.to_string(), "must be >= 0 m");
+        let d = &self.dynamics;
+        check(pos(d.dt_s), "dynamics.dt_s", d.dt_s.to_string(), "must be a positive time in s");
+        check(pos(d.accel_mps2), "dynamics.accel_mps2", d.accel_mps2.to_string(), "must be > 0");
+        check(pos(d.max_speed_mps), "dynamics.max_speed_mps", d.max_speed_mps.to_string(), "must be > 0");
+        check(nonneg(d.drag) && d.drag < 1.0, "dynamics.drag", d.drag.to_string(), "must be in [0, 1)");
+        check(
+            nonneg(d.hover_brake) && d.hover_brake <= 1.0,
+            "dynamics.hover_brake",
+            d.hover_brake.to_string(),
+            "must be in [0, 1]",
+        );
+        check(nonneg(self.sensing.radius_m), "sensing.radius_m", self.sensing.radius_m.to_string(), "must be >= 0 m");
+        let t = &self.task;
+        check(pos(t.radius_m), "task.radius_m", t.radius_m.to_string(), "must be a positive length in m");
+        check(nonneg(t.min_separation_m), "task.min_separation_m", t.min_separation_m.to_string(), "must be >= 0 m");
+        let o = &self.obstacle;
+        check(pos(o.radius_min_m), "obstacle.radius_min_m", o.radius_min_m.to_string(), "must be > 0 m");
+        check(
+            o.radius_max_m.is_finite() && o.radius_max_m >= o.radius_min_m,
+            "obstacle.radius_max_m",
+            o.radius_max_m.to_string(),
+            "must be >= obstacle.radius_min_m",
+        );
+        check(nonneg(o.buffer_m), "obstacle.buffer_m", o.buffer_m.to_string(), "must be >= 0 m");
+        let c = &self.collision;
+        check(nonneg(c.uav_crash_m), "collision.uav_crash_m", c.uav_crash_m.to_string(), "must be >= 0 m");
+        check(
+            c.uav_safety_m.is_finite() && c.uav_safety_m > c.uav_crash_m,
+            "collision.uav_safety_m",
+            c.uav_safety_m.to_string(),
+            "must be greater than collision.uav_crash_m",
+        );
+        let m = &self.comm;
+        let posd = |v: f64| v.is_finite() && v > 0.0;
+        check(posd(m.carrier_hz), "comm.carrier_hz", m.carrier_hz.to_string(), "must be > 0 Hz");
+        check(posd(m.tx_gain), "comm.tx_gain", m.tx_gain.to_string(), "must be > 0 (linear)");
+        check(posd(m.rx_gain), "comm.rx_gain", m.rx_gain.to_string(), "must be > 0 (linear)");
+        check(
+            m.system_loss.is_finite() && m.system_loss >= 1.0,
+            "comm.system_loss",
+            m.system_loss.to_string(),
+            "must be >= 1 (linear loss factor beta)",
+        );
+        check(posd(m.rx_power_w), "comm.rx_power_w", m.rx_power_w.to_string(), "must be > 0 W");
+        let r = &self.reward;
+        for (key, v) in [
+            ("reward.task_completion", r.task_completion),
+            ("reward.distance_weight", r.distance_weight),
+            ("reward.obstacle_buffer_penalty", r.obstacle_buffer_penalty),
+            ("reward.uav_safety_penalty", r.uav_safety_penalty),
+            ("reward.crash_penalty", r.crash_penalty),
+            ("reward.energy_weight_per_j", r.energy_weight_per_j),
+        ] {
+            check(nonneg(v), key, v.to_string(), "must be a finite value >= 0 (penalties enter with a minus sign)");
+        }
+        // Geometry: everything must fit in the arena.
+        if pos(a.size_m) && o.radius_max_m.is_finite() && nonneg(o.buffer_m) && s.obstacles > 0 {
+            let keep_out = o.radius_max_m + o.buffer_m;
+            check(
+                2.0 * keep_out < 0.6 * a.size_m,
+                "obstacle.radius_max_m",
+                o.radius_max_m.to_string(),
+                "obstacle radius + buffer must be below 30% of arena.size_m so layouts leave free space",
+            );
+        }
+        if pos(a.size_m) && nonneg(t.min_separation_m) {
+            // Each task and UAV start claims a disc of radius min_separation/2; they must fill at
+            // most a quarter of the arena or rejection sampling cannot place them.
+            let discs = (s.tasks + s.uavs) as f32;
+            let area = discs * std::f32::consts::PI * (t.min_separation_m * 0.5).powi(2);
+            check(
+                area <= 0.25 * a.size_m * a.size_m,
+                "scenario.tasks",
+                s.tasks.to_string(),
+                "too many tasks and UAVs for arena.size_m at task.min_separation_m (they would cover over 25% of the arena)",
+            );
+        }
+        let t = &self.train;
+        for (key, v, lo) in [
+            ("train.episodes", t.episodes, 1),
+            ("train.envs", t.envs, 1),
+            ("train.batch_size", t.batch_size, 1),
+            ("train.buffer_capacity", t.buffer_capacity, 1),
+            ("train.log_every_episodes", t.log_every_episodes, 1),
+            ("train.checkpoint_every_episodes", t.checkpoint_every_episodes, 1),
+        ] {
+            check(v >= lo, key, v.to_string(), "must be at least 1");
+        }
+        check(
+            t.updates_per_step >= 1,
+            "train.updates_per_step",
+            t.updates_per_step.to_string(),
+            "must be at least 1: with 0 the replay learners (MA-SAC, MADDPG, VDN) train nothing (COMA ignores it)",
+        );
+        check(
+            t.batch_size <= t.buffer_capacity,
+            "train.batch_size",
+            t.batch_size.to_string(),
+            "must not exceed train.buffer_capacity",
+        );
+        check(
+            t.warmup_transitions <= t.buffer_capacity,
+            "train.warmup_transitions",
+            t.warmup_transitions.to_string(),
+            "must not exceed train.buffer_capacity",
+        );
+        self.validate_hyper_parameters(&mut check);
+        if s.layout == LayoutMode::Fixed {
+            self.validate_fixed(&mut errs);
+        }
+        match errs.as_slice() {
+            [] => return Ok(()),
+            [one] => bail!("{one}"),
+            _ => {}
+        }
+        let mut msg = String::new();
+        for e in &errs {
+            let _ = writeln!(msg, "  - {e}");
+        }
+        bail!("{} bad value(s):\n{}", errs.len(), msg.trim_end())
+    }
+
+    /// Checks every algorithm's hyper-parameters against its [`Interval`], with the reason
+    /// the bound has in the error.
+    fn validate_hyper_parameters(&self, check: &mut impl FnMut(bool, &str, String, &str)) {
+        use Interval as I;
+        const LR: (I, &str) = (
+            I::open_closed(0.0, 1.0),
+            "a learning rate; above 1 Adam moves every weight by more than its scale per step",
+        );
+        const GAMMA: (I, &str) = (I::closed(0.0, 1.0), "a discount factor");
+        const TAU: (I, &str) = (I::open_closed(0.0, 1.0), "the share of the online weights a target takes per update");
+        const PROB: (I, &str) = (I::closed(0.0, 1.0), "a probability");
+        const CLIP: (I, &str) = (I::at_least(0.0), "a gradient-norm limit, 0 turns clipping off");
+        const ALPHA: (I, &str) = (
+            I::open_closed(0.0, 100.0),
+            "the entropy temperature; above 100 alpha times the entropy (at most ln 5 = 1.6 nats) outweighs every reward term of eq. 8",
+        );
+        const ENTROPY_RATIO: (I, &str) =
+            (I::open_closed(0.0, 1.0), "the target entropy as a share of the uniform policy's ln 5");
+        const GUMBEL: (I, &str) = (
+            I::closed(0.01, 100.0),
+            "below 0.01 the Gumbel-softmax gradients (which scale with 1 / temperature) blow up; above 100 its samples are uniform whatever the logits",
+        );
+        const LOGIT_REG: (I, &str) = (
+            I::closed(0.0, 1.0),
+            "the logit penalty (openai/maddpg: 1e-3); above 1 it outweighs the critic's gradient",
+        );
+        const ENTROPY_COEF: (I, &str) = (
+            I::closed(0.0, 10.0),
+            "the entropy bonus; above 10 the entropy (at most ln 5 = 1.6 nats) outweighs any advantage of standardised rewards",
+        );
+        const LAMBDA: (I, &str) = (I::closed(0.0, 1.0), "the TD(lambda) weight");
+        const HIDDEN: (usize, usize, &str) = (1, 4096, "units per hidden layer");
+        const DECAY: (u64, &str) = (1, "a schedule length in transitions");
+        let (a, d, c, v) = (&self.masac, &self.maddpg, &self.coma, &self.vdn);
+        // An f32 compares by its shortest decimal form, so `0.01` meets a bound of 0.01.
+        let f = |x: f32| (x.to_string().parse().unwrap_or(f64::NAN), x.to_string());
+        let g = |x: f64| (x, x.to_string());
+        let reals = [
+            ("masac.lr", g(a.lr), LR),
+            ("masac.gamma", f(a.gamma), GAMMA),
+            ("masac.tau", f(a.tau), TAU),
+            ("masac.init_alpha", f(a.init_alpha), ALPHA),
+            ("masac.target_entropy_ratio", f(a.target_entropy_ratio), ENTROPY_RATIO),
+            ("masac.grad_clip_norm", f(a.grad_clip_norm), CLIP),
+            ("maddpg.lr", g(d.lr), LR),
+            ("maddpg.gamma", f(d.gamma), GAMMA),
+            ("maddpg.tau", f(d.tau), TAU),
+            ("maddpg.gumbel_temperature", f(d.gumbel_temperature), GUMBEL),
+            ("maddpg.logit_reg", f(d.logit_reg), LOGIT_REG),
+            ("maddpg.grad_clip_norm", f(d.grad_clip_norm), CLIP),
+            ("coma.lr_actor", g(c.lr_actor), LR),
+            ("coma.lr_critic", g(c.lr_critic), LR),
+            ("coma.gamma", f(c.gamma), GAMMA),
+            ("coma.tau", f(c.tau), TAU),
+            ("coma.entropy_coef", f(c.entropy_coef), ENTROPY_COEF),
+            ("coma.td_lambda", f(c.td_lambda), LAMBDA),
+            ("coma.epsilon_start", f(c.epsilon_start), PROB),
+            ("coma.epsilon_end", f(c.epsilon_end), PROB),
+            ("coma.grad_clip_norm", f(c.grad_clip_norm), CLIP),
+            ("vdn.lr", g(v.lr), LR),
+            ("vdn.gamma", f(v.gamma), GAMMA),
+            ("vdn.tau", f(v.tau), TAU),
+            ("vdn.epsilon_start", f(v.epsilon_start), PROB),
+            ("vdn.epsilon_end", f(v.epsilon_end), PROB),
+            ("vdn.grad_clip_norm", f(v.grad_clip_norm), CLIP),
+        ];
+        for (key, (value, text), (range, why)) in reals {
+            check(range.contains(value), key, text, &format!("must be in {range}: {why}"));
+        }
+        for (key, value) in [
+            ("masac.hidden", a.hidden),
+            ("maddpg.hidden", d.hidden),
+            ("coma.hidden", c.hidden),
+            ("vdn.hidden", v.hidden),
+        ] {
+            let (lo, hi, why) = HIDDEN;
+            check((lo..=hi).contains(&value), key, value.to_string(), &format!("must be in {lo}..={hi}: {why}"));
+        }
+        for (key, value, hi, why) in [
+            ("coma.rollout_steps", c.rollout_steps, 100_000, "lockstep steps per on-policy update"),
+            ("coma.critic_passes", c.critic_passes, 100, "sweeps of the critic fit per rollout; each costs a full fit"),
+        ] {
+            check((1..=hi).contains(&value), key, value.to_string(), &format!("must be in 1..={hi}: {why}"));
+        }
+        for (key, value) in [
+            ("coma.epsilon_anneal_transitions", c.epsilon_anneal_transitions),
+            ("vdn.epsilon_decay_transitions", v.epsilon_decay_transitions),
+        ] {
+            let (lo, why) = DECAY;
+            check(value >= lo, key, value.to_string(), &format!("must be at least {lo}: {why}"));
+        }
+    }
+
+    fn validate_fixed(&self, errs: &mut Vec<String>) {
+        let f = &self.fixed_layout;
+        let s = &self.scenario;
+        let size = self.arena.size_m;
+        let mut count = |key: &str, got: usize, want: usize, what: &str| {
+            if got != want {
+                errs.push(format!(
+                    "fixed_layout.{key} has {got} entries: scenario.layout = \"fixed\" needs one per {what} ({want})"
+                ));
+            }
+        };
+        count("uav_starts", f.uav_starts.len(), s.uavs, "UAV");
+        count("tasks", f.tasks.len(), s.tasks, "task");
+        count("obstacles", f.obstacles.len(), s.obstacles, "obstacle");
+        let inside = |p: &[f32]| p.iter().take(2).all(|v| v.is_finite() && *v >= 0.0 && *v <= size);
+        for (key, pts) in [
+            ("uav_starts", f.uav_starts.iter().map(|p| &p[..]).collect::<Vec<_>>()),
+            ("tasks", f.tasks.iter().map(|p| &p[..]).collect()),
+            ("obstacles", f.obstacles.iter().map(|p| &p[..]).collect()),
+            ("base", vec![&f.base[..]]),
+        ] {
+            for (i, p) in pts.iter().enumerate() {
+                if !inside(p) {
+                    errs.push(format!(
+                        "fixed_layout.{key}[{i}] = {p:?}: x and y must lie in [0, arena.size_m = {size}]"
+                    ));
+                }
+            }
+        }
+        for (i, o) in f.obstacles.iter().enumerate() {
+            if !(o[2].is_finite() && o[2] > 0.0) {
+                errs.push(format!("fixed_layout.obstacles[{i}] radius = {}: must be > 0 m", o[2]));
+            }
+        }
+    }
+}
+
+/// An interval of allowed values, shown in errors as `(0, 1]`, `[0, 10]` or `[0, inf)`; only
+/// finite values are inside.
+#[derive(Debug, Clone, Copy)]
+struct Interval {
+    lo: f64,
+    lo_open: bool,
+    hi: f64,
+}
+
+impl Interval {
+    /// `[lo, hi]`.
+    const fn closed(lo: f64, hi: f64) -> Self {
+        Self { lo, lo_open: false, hi }
+    }
+
+    /// `(lo, hi]`.
+    const fn open_closed(lo: f64, hi: f64) -> Self {
+        Self { lo, lo_open: true, hi }
+    }
+
+    /// `[lo, inf)`.
+    const fn at_least(lo: f64) -> Self {
+        Self { lo, lo_open: false, hi: f64::INFINITY }
+    }
+
+    fn contains(self, v: f64) -> bool {
+        v.is_finite() && (v > self.lo || (!self.lo_open && v == self.lo)) && v <= self.hi
+    }
+}
+
+impl std::fmt::Display for Interval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let open = if self.lo_open { "(" } else { "[" };
+        match self.hi.is_finite() {
+            true => write!(f, "{open}{}, {}]", self.lo, self.hi),
+            false => write!(f, "{open}{}, inf)", self.lo),
+        }
+    }
+}

@@ -1,0 +1,488 @@
+//! Run configuration: serde + TOML, validated with errors that name the key and what is allowed.
+//!
+//! Every section has defaults equal to `configs/paper.toml` (the embedded default config), so a
+//! file only needs the keys it changes. Unknown keys are errors; the bounds of every value are
+//! in `bounds.rs`.
+
+mod bounds;
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+
+use crate::algo::Algorithm;
+use crate::algo::coma::ComaConfig;
+use crate::algo::critic_state::CriticState;
+use crate::algo::maddpg::MaddpgConfig;
+use crate::algo::masac::MasacConfig;
+use crate::algo::vdn::VdnConfig;
+use crate::env::{EnvParams, Layout, LayoutMode};
+
+/// Speed of light, m/s.
+const SPEED_OF_LIGHT: f64 = 299_792_458.0;
+
+/// The paper's setting, embedded in the binary: the default when no `--config` is given.
+pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
+
+/// One `KEY=VALUE` override (`--set`, a sweep's grid point): a dotted config key and a TOML
+/// value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    /// Dotted key, e.g. `masac.tau`, `train.envs` or `algorithm`.
+    pub key: String,
+    /// The value.
+    pub value: toml::Value,
+}
+
+impl Setting {
+    /// The setting of `key` to the TOML value written `text` (`0.005`, `true`, `"fixed"`,
+    /// `[1, 2]`); a bare word that is no TOML value, such as `vdn` or `rollout`, is a string.
+    pub fn new(key: &str, text: &str) -> Self {
+        let value = toml::from_str::<toml::Table>(&format!("v = {text}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(text.to_string()));
+        Self { key: key.to_string(), value }
+    }
+}
+
+impl std::str::FromStr for Setting {
+    type Err = String;
+
+    /// Parses `KEY=VALUE`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text.split_once('=') {
+            Some((key, value)) if !key.trim().is_empty() => Ok(Self::new(key.trim(), value.trim())),
+            _ => Err(format!("`{text}` is not KEY=VALUE (for example masac.tau=0.005)")),
+        }
+    }
+}
+
+/// A whole run configuration (one TOML file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// The algorithm `train` runs: `masac` (the paper's), `maddpg`, `coma` or `vdn`.
+    pub algorithm: Algorithm,
+    /// Counts of UAVs, tasks and obstacles, episode length, layout mode.
+    pub scenario: Scenario,
+    /// The arena and flight altitude.
+    pub arena: Arena,
+    /// Point-mass dynamics of the 5 actions.
+    pub dynamics: Dynamics,
+    /// What a UAV senses.
+    pub sensing: Sensing,
+    /// Task points.
+    pub task: TaskCfg,
+    /// Obstacles and their safety buffer.
+    pub obstacle: ObstacleCfg,
+    /// UAV-UAV safety and crash distances.
+    pub collision: Collision,
+    /// Friis free-space link to the base station (eqs. 3-7).
+    pub comm: Comm,
+    /// Reward weights (eq. 8).
+    pub reward: Reward,
+    /// The scene used when `scenario.layout = "fixed"`.
+    pub fixed_layout: FixedLayout,
+    /// The training loop (Algorithm 1).
+    pub train: Train,
+    /// MA-SAC hyper-parameters (paper section 4.3, Table 2).
+    pub masac: MasacConfig,
+    /// MADDPG hyper-parameters (baseline).
+    pub maddpg: MaddpgConfig,
+    /// COMA hyper-parameters (baseline).
+    pub coma: ComaConfig,
+    /// VDN hyper-parameters (baseline).
+    pub vdn: VdnConfig,
+}
+
+/// Counts and episode length (paper Table 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// Number of UAVs N.
+    pub uavs: usize,
+    /// Number of task points M (at most N: one task per UAV, eqs. 10-11).
+    pub tasks: usize,
+    /// Number of circular obstacles K.
+    pub obstacles: usize,
+    /// Steps per episode.
+    pub max_steps: usize,
+    /// How each episode's layout is chosen.
+    pub layout: LayoutMode,
+}
+
+/// The arena.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Arena {
+    /// Side of the square arena, m.
+    pub size_m: f32,
+    /// Flight altitude h above the base station, m (eq. 3).
+    pub altitude_m: f32,
+}
+
+/// Point-mass dynamics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Dynamics {
+    /// Time slot delta, s (eq. 6).
+    pub dt_s: f32,
+    /// Acceleration of the four moving actions, m/s^2.
+    pub accel_mps2: f32,
+    /// Speed limit, m/s.
+    pub max_speed_mps: f32,
+    /// Fraction of velocity lost per step, in [0, 1).
+    pub drag: f32,
+    /// Extra fraction of velocity removed by "hover", in [0, 1].
+    pub hover_brake: f32,
+}
+
+/// Sensing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Sensing {
+    /// Range within which obstacles (their buffer edge) and other UAVs are sensed, m.
+    pub radius_m: f32,
+}
+
+/// Task points.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskCfg {
+    /// A free UAV whose path in a step passes within this range completes the task, m.
+    pub radius_m: f32,
+    /// Minimum distance between task points, and from tasks to UAV starts, in sampled layouts, m.
+    pub min_separation_m: f32,
+}
+
+/// Obstacles.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ObstacleCfg {
+    /// Smallest sampled obstacle radius, m.
+    pub radius_min_m: f32,
+    /// Largest sampled obstacle radius, m.
+    pub radius_max_m: f32,
+    /// Safety buffer around each obstacle, m.
+    pub buffer_m: f32,
+}
+
+/// UAV-UAV distances.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Collision {
+    /// Below this distance two UAVs get the collision-risk penalty, m.
+    pub uav_safety_m: f32,
+    /// Below this distance (at any time within a step) two UAVs crash, m.
+    pub uav_crash_m: f32,
+}
+
+/// Friis free-space link (eqs. 3-7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Comm {
+    /// Carrier frequency, Hz (lambda = c / f).
+    pub carrier_hz: f64,
+    /// Transmit antenna gain G_T, linear.
+    pub tx_gain: f64,
+    /// Receive antenna gain G_R, linear.
+    pub rx_gain: f64,
+    /// System loss factor beta (>= 1), linear.
+    pub system_loss: f64,
+    /// Receiver sensitivity P_R, W.
+    pub rx_power_w: f64,
+}
+
+/// Reward weights (eq. 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Reward {
+    /// R_F, once per completed task.
+    pub task_completion: f32,
+    /// Weight of R_L = -w * min_j L_ij / arena size.
+    pub distance_weight: f32,
+    /// R_c per step at full intrusion into an obstacle buffer.
+    pub obstacle_buffer_penalty: f32,
+    /// R_c per step at full intrusion into another UAV's safety distance.
+    pub uav_safety_penalty: f32,
+    /// R_c once at a crash.
+    pub crash_penalty: f32,
+    /// Reward lost per joule of communication energy.
+    pub energy_weight_per_j: f32,
+}
+
+/// The lockstep training loop (paper Algorithm 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Train {
+    /// Finished episodes over all environments (the paper: 50,000).
+    pub episodes: usize,
+    /// Environments stepping in lockstep.
+    pub envs: usize,
+    /// Transitions per gradient update (the paper: not given).
+    pub batch_size: usize,
+    /// Updates start once the buffer holds this many transitions (Algorithm 1, line 11).
+    pub warmup_transitions: usize,
+    /// Gradient updates per lockstep step (of `envs` transitions).
+    pub updates_per_step: usize,
+    /// Replay capacity in transitions (Table 2: 1,000,000).
+    pub buffer_capacity: usize,
+    /// Episodes per row of the training log (the paper averages per 1,000).
+    pub log_every_episodes: usize,
+    /// Episodes between two checkpoints (one is also written at the end).
+    pub checkpoint_every_episodes: usize,
+    /// The global state of the centralized critics (MA-SAC, MADDPG, COMA): `observations`
+    /// (every UAV's observation concatenated, the paper's) or `entities` (each entity once,
+    /// see [`crate::algo::critic_state`]).
+    pub critic_state: CriticState,
+    /// Parameter sharing: one actor (and one critic, or one Q network) shared by all UAVs,
+    /// with a one-hot UAV id in its input, instead of one network per UAV (every algorithm;
+    /// COMA's critic is shared either way).
+    pub share_params: bool,
+}
+
+impl Default for Train {
+    fn default() -> Self {
+        Self {
+            episodes: 50_000,
+            envs: 64,
+            batch_size: 128,
+            warmup_transitions: 10_000,
+            updates_per_step: 6,
+            buffer_capacity: 1_000_000,
+            log_every_episodes: 1000,
+            checkpoint_every_episodes: 10_000,
+            critic_state: CriticState::Observations,
+            share_params: false,
+        }
+    }
+}
+
+/// A hand-placed scene (`scenario.layout = "fixed"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FixedLayout {
+    /// UAV start positions `[x, y]`, one per UAV.
+    pub uav_starts: Vec<[f32; 2]>,
+    /// Task points `[x, y]`, one per task.
+    pub tasks: Vec<[f32; 2]>,
+    /// Obstacles `[x, y, radius]`, one per obstacle.
+    pub obstacles: Vec<[f32; 3]>,
+    /// Base station `[x, y]`.
+    pub base: [f32; 2],
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            algorithm: Algorithm::Masac,
+            scenario: Scenario::default(),
+            arena: Arena::default(),
+            dynamics: Dynamics::default(),
+            sensing: Sensing::default(),
+            task: TaskCfg::default(),
+            obstacle: ObstacleCfg::default(),
+            collision: Collision::default(),
+            comm: Comm::default(),
+            reward: Reward::default(),
+            fixed_layout: FixedLayout::default(),
+            train: Train::default(),
+            masac: MasacConfig::default(),
+            maddpg: MaddpgConfig::default(),
+            coma: ComaConfig::default(),
+            vdn: VdnConfig::default(),
+        }
+    }
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self { uavs: 3, tasks: 3, obstacles: 1, max_steps: 35, layout: LayoutMode::Random }
+    }
+}
+
+impl Default for Arena {
+    fn default() -> Self {
+        Self { size_m: 1000.0, altitude_m: 100.0 }
+    }
+}
+
+impl Default for Dynamics {
+    fn default() -> Self {
+        Self { dt_s: 1.0, accel_mps2: 30.0, max_speed_mps: 60.0, drag: 0.1, hover_brake: 0.5 }
+    }
+}
+
+impl Default for Sensing {
+    fn default() -> Self {
+        Self { radius_m: 200.0 }
+    }
+}
+
+impl Default for TaskCfg {
+    fn default() -> Self {
+        Self { radius_m: 30.0, min_separation_m: 100.0 }
+    }
+}
+
+impl Default for ObstacleCfg {
+    fn default() -> Self {
+        Self { radius_min_m: 60.0, radius_max_m: 120.0, buffer_m: 50.0 }
+    }
+}
+
+impl Default for Collision {
+    fn default() -> Self {
+        Self { uav_safety_m: 40.0, uav_crash_m: 5.0 }
+    }
+}
+
+impl Default for Comm {
+    fn default() -> Self {
+        Self { carrier_hz: 2.4e9, tx_gain: 1.0, rx_gain: 1.0, system_loss: 1.0, rx_power_w: 1.0e-12 }
+    }
+}
+
+impl Default for Reward {
+    fn default() -> Self {
+        Self {
+            task_completion: 100.0,
+            distance_weight: 1.0,
+            obstacle_buffer_penalty: 5.0,
+            uav_safety_penalty: 5.0,
+            crash_penalty: 100.0,
+            energy_weight_per_j: 100.0,
+        }
+    }
+}
+
+impl Default for FixedLayout {
+    fn default() -> Self {
+        Self {
+            uav_starts: vec![[250.0, 100.0], [500.0, 100.0], [750.0, 100.0]],
+            tasks: vec![[200.0, 850.0], [500.0, 900.0], [800.0, 800.0]],
+            obstacles: vec![[500.0, 500.0, 100.0]],
+            base: [500.0, 0.0],
+        }
+    }
+}
+
+impl Config {
+    /// Parses and validates a TOML text; `origin` names it in error messages.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
+        let cfg: Config = toml::from_str(text).with_context(|| format!("cannot parse config {origin}"))?;
+        cfg.validate().with_context(|| format!("invalid config {origin}"))?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a TOML file.
+    pub fn from_file(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The embedded paper config.
+    pub fn paper() -> Self {
+        Self::from_toml_str(PAPER_TOML, "configs/paper.toml (embedded)")
+            .expect("the embedded paper config is valid (tested)")
+    }
+
+    /// Loads `path` if given, else the embedded paper config.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        match path {
+            Some(p) => Self::from_file(p),
+            None => Ok(Self::paper()),
+        }
+    }
+
+    /// This config with each setting's dotted key (e.g. `masac.tau` or `algorithm`) set to its
+    /// value, then validated as a whole (so that settings which depend on each other, like
+    /// `train.batch_size` and `train.buffer_capacity`, may change together); an unknown key or
+    /// a bad value is an error that names it.
+    pub fn with_settings(&self, settings: &[Setting]) -> Result<Self> {
+        if settings.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut doc = toml::Value::try_from(self).context("a config always serializes")?;
+        for Setting { key, value } in settings {
+            let mut parts: Vec<&str> = key.split('.').collect();
+            let last = parts.pop().filter(|l| !l.is_empty()).with_context(|| format!("empty config key '{key}'"))?;
+            let mut table = doc.as_table_mut().expect("a config is a table");
+            for part in parts {
+                table = table
+                    .get_mut(part)
+                    .and_then(toml::Value::as_table_mut)
+                    .with_context(|| format!("unknown config section '{part}' in key '{key}'"))?;
+            }
+            let value = match (table.get(last), value) {
+                (None, _) => bail!("unknown config key '{key}'"),
+                // `--set masac.lr=1` means the float 1.0.
+                (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => toml::Value::Float(*i as f64),
+                (Some(_), v) => v.clone(),
+            };
+            table.insert(last.to_string(), value.clone());
+            // Each value alone must fit its key's type, so that a bad one is named.
+            doc.clone().try_into::<Config>().with_context(|| format!("bad value {value} for config key '{key}'"))?;
+        }
+        let cfg: Config = doc.try_into().context("the settings give no valid config")?;
+        let given: Vec<String> = settings.iter().map(|s| format!("{}={}", s.key, s.value)).collect();
+        cfg.validate().with_context(|| format!("invalid config with {}", given.join(" ")))?;
+        Ok(cfg)
+    }
+
+    /// The environment's constants of this config (validated first).
+    ///
+    /// # Errors
+    /// If the config is invalid (see [`Config::validate`]).
+    pub fn env_params(&self) -> Result<EnvParams> {
+        self.validate().context("invalid config")?;
+        let (c, f) = (&self.comm, &self.fixed_layout);
+        let lambda = SPEED_OF_LIGHT / c.carrier_hz;
+        let four_pi_sq = (4.0 * std::f64::consts::PI).powi(2);
+        let friis = four_pi_sq * c.system_loss * c.rx_power_w / (c.tx_gain * c.rx_gain * lambda * lambda);
+        let keep = 1.0 - self.dynamics.drag;
+        Ok(EnvParams {
+            n_uavs: self.scenario.uavs,
+            n_tasks: self.scenario.tasks,
+            n_obstacles: self.scenario.obstacles,
+            max_steps: self.scenario.max_steps,
+            arena: self.arena.size_m,
+            altitude: self.arena.altitude_m,
+            dt: self.dynamics.dt_s,
+            accel: self.dynamics.accel_mps2,
+            max_speed: self.dynamics.max_speed_mps,
+            keep,
+            keep_hover: keep * (1.0 - self.dynamics.hover_brake),
+            sensing: self.sensing.radius_m,
+            task_radius: self.task.radius_m,
+            task_separation: self.task.min_separation_m,
+            obstacle_radius_min: self.obstacle.radius_min_m,
+            obstacle_radius_max: self.obstacle.radius_max_m,
+            buffer: self.obstacle.buffer_m,
+            uav_safety: self.collision.uav_safety_m,
+            uav_crash: self.collision.uav_crash_m,
+            friis: friis as f32,
+            task_reward: self.reward.task_completion,
+            distance_scale: self.reward.distance_weight / self.arena.size_m,
+            buffer_penalty: self.reward.obstacle_buffer_penalty,
+            safety_penalty: self.reward.uav_safety_penalty,
+            crash_penalty: self.reward.crash_penalty,
+            energy_weight: self.reward.energy_weight_per_j,
+            layout: self.scenario.layout,
+            fixed: Layout {
+                uavs: f.uav_starts.clone(),
+                tasks: f.tasks.clone(),
+                obstacles: f.obstacles.clone(),
+                base: f.base,
+            },
+        })
+    }
+
+    /// The config as TOML text (saved next to run artifacts).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a config always serializes")
+    }
+}
