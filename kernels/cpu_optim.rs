@@ -3,7 +3,7 @@
 //! fresh output each. They compute what burn's `Adam` and the tensor-op mix compute, in the same
 //! float order, so the weights are the same to the bit (tested against them in
 //! `tests/cpu_optim.rs`); only Adam moments below the normal floats differ, flushed to zero
-//! (see [`FlushSubnormals`]). On other backends, or for tensors that are not f32, burn's path
+//! (see `FlushSubnormals`). On other backends, or for tensors that are not f32, burn's path
 //! runs.
 //!
 //! On burn-flex a tensor that nothing else holds hands its buffer over without a copy

@@ -7,7 +7,7 @@
 //! device buffer, field-major: each field of [`HostState`] over all environments in turn (see
 //! [`CubeLayout`]), plus each environment's slot in the layout bank. The step reads it and
 //! writes the next state into a fresh buffer; its outputs go to one more flat buffer, field
-//! by field ([`StepOutput`]'s fields in order), which the caller cuts into views without copies.
+//! by field ([`crate::env::StepOutput`]'s fields in order), which the caller cuts into views without copies.
 //! Six storage buffers in all, under WebGPU's minimum of eight per shader stage.
 
 #[cfg(feature = "fusion")]

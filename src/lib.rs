@@ -5,7 +5,7 @@
 //!
 //! The modules import one way, from the ground up: random streams and devices ([`rng`],
 //! [`memory`], [`backend`], [`launches`]); the environment with its own parameter type
-//! ([`env`], [`oracle`], [`eval`], [`log`]); [`replay`] and the algorithms ([`algo`]); the
+//! ([`mod@env`], [`oracle`], [`eval`], [`log`]); [`replay`] and the algorithms ([`algo`]); the
 //! run's configuration ([`config`]); learners and checkpoints ([`checkpoint`]) and the training
 //! loop ([`train`]); run folders ([`run`]), [`compare`] and [`sweep`].
 //!

@@ -8,15 +8,10 @@ pub mod coma;
 /// passes on the CPU (reference: burn's autodiff of the updates' tensor ops).
 #[path = "../../kernels"]
 pub mod kernels {
-    /// MA-SAC's losses and their gradients on the host.
     pub mod cpu_masac;
-    /// The stacked MLPs' forward and backward passes on the host.
     pub mod cpu_mlp;
-    /// Adam and the soft updates in one pass per parameter.
     pub mod cpu_optim;
-    /// VDN's TD gradient on the host.
     pub mod cpu_vdn;
-    /// Reading burn tensors in place on the CPU backends.
     pub mod host;
 }
 pub mod critic_state;

@@ -26,12 +26,11 @@ mod cube;
 /// tensor-op step (`tensor_step`) computes, and tested against it.
 #[path = "../../kernels"]
 pub mod kernels {
-    /// The plain-Rust kernel over host memory.
     pub mod cpu_step;
-    /// The CubeCL kernel on wgpu.
     #[cfg(feature = "wgpu")]
     pub mod wgpu_step;
 }
+mod bank;
 pub mod layout;
 pub mod params;
 pub mod state;
@@ -43,6 +42,7 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 pub use crate::backend::Engine;
 use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
+use bank::{LayoutBank, LayoutKeys, layout_row};
 pub use layout::Layout;
 pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS};
 pub use state::HostState;
@@ -111,83 +111,6 @@ fn fused_step(
     cpu_step::step(p, state, actions, out, scratch, |e, s| {
         auto_reset.then(|| layout_row(p, keys, failures, e, s.resets[e] + 1, Some(&s.layouts[e * len..(e + 1) * len])))
     });
-}
-
-/// Device-side ring of upcoming layouts for the tensor and cube engines: env `e` finds the layout of its
-/// reset `k` at slot `k mod LAYOUT_BANK_DEPTH`.
-struct LayoutBank {
-    /// `[E, depth, F]` on the device.
-    rows: Tensor<3>,
-    /// Host mirror of `rows`.
-    host: Vec<f32>,
-    /// Highest reset counter stored per env.
-    filled: Vec<u64>,
-    /// Steps since the last top-up.
-    since_refill: usize,
-}
-
-/// The layout row of reset `k` of env `e`. If sampling cannot place every object it counts a
-/// failure and reuses `current` (the episode's own layout) or, without one, draws on from
-/// further streams of the same key until a layout fits: never a scene of another size.
-fn layout_row(
-    p: &EnvParams,
-    keys: &LayoutKeys,
-    failures: &mut u64,
-    e: usize,
-    k: u64,
-    current: Option<&[f32]>,
-) -> Vec<f32> {
-    match Layout::sample(p, keys.seeds[e / keys.per_seed], (e % keys.per_seed) as u64, k) {
-        Some(l) => l.to_row(),
-        None => {
-            *failures += 1;
-            current.map(<[f32]>::to_vec).unwrap_or_else(|| {
-                let (seed, env) = (keys.seeds[e / keys.per_seed], (e % keys.per_seed) as u64);
-                // Start-up checks placed 256 layouts of this config, so a few draws suffice.
-                (1..=1024u64)
-                    .find_map(|attempt| Layout::sample(p, seed, env, k ^ (attempt << 40)))
-                    .expect("a config that passes Layout::check_sampling places a layout within 1024 draws")
-                    .to_row()
-            })
-        }
-    }
-}
-
-/// Which layout stream each environment follows: environment `e` is number `e % per_seed` of
-/// seed `seeds[e / per_seed]`, so that a batch of S seeds holds, per seed, exactly the
-/// environments a run of that seed alone has.
-#[derive(Debug, Clone)]
-struct LayoutKeys {
-    seeds: Vec<u64>,
-    per_seed: usize,
-}
-
-impl LayoutBank {
-    fn new(n_envs: usize, len: usize, device: &Device) -> Self {
-        Self {
-            rows: Tensor::zeros([n_envs, LAYOUT_BANK_DEPTH, len], device),
-            host: vec![0.0; n_envs * LAYOUT_BANK_DEPTH * len],
-            filled: vec![0; n_envs],
-            since_refill: 0,
-        }
-    }
-
-    /// Stores the layouts of resets `resets[e] + 1 ..= resets[e] + depth` not stored yet.
-    fn refill(&mut self, p: &EnvParams, keys: &LayoutKeys, failures: &mut u64, resets: &[u64], device: &Device) {
-        let len = p.layout_len();
-        let depth = LAYOUT_BANK_DEPTH as u64;
-        for (e, &k) in resets.iter().enumerate() {
-            for kk in self.filled[e].max(k) + 1..=k + depth {
-                let row = layout_row(p, keys, failures, e, kk, None);
-                let at = (e * LAYOUT_BANK_DEPTH + (kk % depth) as usize) * len;
-                self.host[at..at + len].copy_from_slice(&row);
-            }
-            self.filled[e] = k + depth;
-        }
-        self.rows =
-            Tensor::from_data(TensorData::new(self.host.clone(), [resets.len(), LAYOUT_BANK_DEPTH, len]), device);
-        self.since_refill = 0;
-    }
 }
 
 enum Inner {
