@@ -83,8 +83,8 @@ fn reward_statistics_match_a_direct_computation_per_seed_and_survive_a_checkpoin
         let k = (batch * 131 + s * 17 + r * 7 + c * 3) % 23;
         (k as f32 - 9.0) * (1.0 + 4.0 * s as f32) + 50.0 * c as f32 + 3.0 * batch as f32
     };
-    let mut stats = RewardStats::new(seeds, cols, &dev);
-    let mut solo = RewardStats::new(1, cols, &dev);
+    let mut stats = RewardStats::new(seeds, cols, true, &dev);
+    let mut solo = RewardStats::new(1, cols, true, &dev);
     let mut last = Vec::new();
     for batch in 0..4 {
         let data: Vec<f32> = (0..seeds)
@@ -118,13 +118,73 @@ fn reward_statistics_match_a_direct_computation_per_seed_and_survive_a_checkpoin
     // A checkpoint round trip restores every value and the count.
     let dir = tempfile::tempdir().unwrap();
     stats.save(dir.path()).unwrap();
-    let back = RewardStats::new(seeds, cols, &dev).load(dir.path()).unwrap();
+    let back = RewardStats::new(seeds, cols, true, &dev).load(dir.path()).unwrap();
     assert_eq!(back.read().unwrap(), (mean, var));
     assert_eq!(back.count(), stats.count());
     // A missing or mis-shaped file is an error that names it.
-    let err = RewardStats::new(3, cols, &dev).load(dir.path()).unwrap_err();
+    let err = RewardStats::new(3, cols, true, &dev).load(dir.path()).unwrap_err();
     assert!(format!("{err:#}").contains("reward_stats.json"), "{err:#}");
     let empty = tempfile::tempdir().unwrap();
-    let err = RewardStats::new(seeds, cols, &dev).load(empty.path()).unwrap_err();
+    let err = RewardStats::new(seeds, cols, true, &dev).load(empty.path()).unwrap_err();
     assert!(format!("{err:#}").contains("missing"), "{err:#}");
+}
+
+#[test]
+fn subtracting_the_reward_mean_makes_hovering_worth_more_than_finishing_scaling_does_not() {
+    // Two actions in one state: "finish" ends the episode with one reward of -2 (the last
+    // costly step to a task); "hover" pays -1 and stays, bootstrapped through the time limit
+    // as every learner here does: Q(hover) = r_hover / (1 - gamma). With the raw rewards
+    // finishing is right (-2 > -100). The running statistics come from a stream of both
+    // rewards, as a poor policy's mostly negative rewards are (mean -1.5, std 0.5).
+    let dev = cpu();
+    let gamma = 0.99_f64;
+    let (finish, hover) = (-2.0_f32, -1.0_f32);
+    let stream: Vec<f32> = (0..256).map(|i| if i % 2 == 0 { finish } else { hover }).collect();
+    let rescaled = |shift: bool| -> (f64, f64) {
+        let mut stats = RewardStats::new(1, 1, shift, &dev);
+        stats.standardise(Tensor::<2>::from_data(TensorData::new(stream.clone(), [stream.len(), 1]), &dev));
+        // The two rewards through the updated statistics (a batch of their own would move
+        // them; read them off a batch of the same stream instead).
+        let out = stats
+            .standardise(Tensor::<2>::from_data(TensorData::new(stream.clone(), [stream.len(), 1]), &dev))
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        (f64::from(out[0]), f64::from(out[1]))
+    };
+    let q = |(r_finish, r_hover): (f64, f64)| (r_finish, r_hover / (1.0 - gamma));
+    let (raw_finish, raw_hover) = q((f64::from(finish), f64::from(hover)));
+    assert!(raw_finish > raw_hover, "raw rewards: finishing ({raw_finish}) beats hovering ({raw_hover})");
+    // Today's form: (r - mean) / std turns hovering into +1 per step, worth +100.
+    let (r_f, r_h) = rescaled(true);
+    assert!((r_f + 1.0).abs() < 1e-3 && (r_h - 1.0).abs() < 1e-3, "standardised rewards {r_f}, {r_h}");
+    let (s_finish, s_hover) = q((r_f, r_h));
+    assert!(s_hover > s_finish, "the shift makes hovering ({s_hover}) beat finishing ({s_finish})");
+    // The scale-only form: r / std keeps the order of every return.
+    let (r_f, r_h) = rescaled(false);
+    assert!(
+        (r_f - f64::from(finish) / 0.5).abs() < 1e-2 && (r_h - f64::from(hover) / 0.5).abs() < 1e-2,
+        "{r_f}, {r_h}"
+    );
+    let (c_finish, c_hover) = q((r_f, r_h));
+    assert!(c_finish > c_hover, "scaled: finishing ({c_finish}) still beats hovering ({c_hover})");
+}
+
+#[test]
+fn standardise_rewards_reads_false_true_and_scale() {
+    use uav_marl::algo::stabilize::RewardScaling;
+    use uav_marl::config::{Config, Setting};
+    for (text, want) in
+        [("false", RewardScaling::Raw), ("true", RewardScaling::Standardise), ("scale", RewardScaling::Scale)]
+    {
+        let cfg = Config::paper().with_settings(&[Setting::new("vdn.standardise_rewards", text)]).unwrap();
+        assert_eq!(cfg.vdn.standardise_rewards, want);
+        // And back through the TOML a run folder saves.
+        let again = Config::from_toml_str(&cfg.to_toml(), "saved").unwrap();
+        assert_eq!(again.vdn.standardise_rewards, want);
+    }
+    let err = format!(
+        "{:#}",
+        Config::paper().with_settings(&[Setting::new("coma.standardise_rewards", "shift")]).unwrap_err()
+    );
+    assert!(err.contains("coma.standardise_rewards") && err.contains("\"scale\""), "{err}");
 }

@@ -33,7 +33,7 @@ use super::nets::{
     StackedMlp, descend_clipped, load_module, load_optimizer, others_index, sample, save_part, soft_update_toward,
     state_and_others,
 };
-use super::stabilize::Stabilizers;
+use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::env::NUM_ACTIONS;
@@ -92,7 +92,7 @@ pub struct ComaConfig {
     /// Per-network gradient-norm limit of actors and critic; 0 = off.
     pub grad_clip_norm: f32,
     /// Standardise the rewards with running statistics.
-    pub standardise_rewards: bool,
+    pub standardise_rewards: RewardScaling,
 }
 
 impl Default for ComaConfig {
@@ -114,7 +114,7 @@ impl Default for ComaConfig {
             epsilon_end: 0.01,
             epsilon_anneal_transitions: 100_000,
             grad_clip_norm: 10.0,
-            standardise_rewards: true,
+            standardise_rewards: RewardScaling::Standardise,
         }
     }
 }

@@ -24,7 +24,7 @@ use super::nets::{
     StackedMlp, descend_clipped, gumbel_softmax_st, load_module, load_optimizer, one_hot, policy_entropy, sample,
     save_part, soft_update_toward,
 };
-use super::stabilize::Stabilizers;
+use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::env::NUM_ACTIONS;
@@ -54,7 +54,7 @@ pub struct MaddpgConfig {
     /// Per-network gradient-norm limit of actors and critics; 0 = off.
     pub grad_clip_norm: f32,
     /// Standardise each UAV's reward with running statistics.
-    pub standardise_rewards: bool,
+    pub standardise_rewards: RewardScaling,
 }
 
 impl Default for MaddpgConfig {
@@ -67,7 +67,7 @@ impl Default for MaddpgConfig {
             gumbel_temperature: 1.0,
             logit_reg: 1e-3,
             grad_clip_norm: 0.5,
-            standardise_rewards: false,
+            standardise_rewards: RewardScaling::Raw,
         }
     }
 }

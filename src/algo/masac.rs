@@ -27,7 +27,7 @@ use super::nets::{
     load_optimizer, others_index, per_seed_sum, rows_to_groups, sample, save_part, soft_update_toward,
     state_and_others, to_groups,
 };
-use super::stabilize::Stabilizers;
+use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_masac::{Coefficients, HostBatch, MasacNets, Workspace, masac_grads};
 use crate::algo::kernels::cpu_optim::adam;
@@ -57,7 +57,7 @@ pub struct MasacConfig {
     /// Per-network gradient-norm limit of actors and critics; 0 = off (the paper clips nothing).
     pub grad_clip_norm: f32,
     /// Standardise each UAV's reward with running statistics (off: the paper's raw rewards).
-    pub standardise_rewards: bool,
+    pub standardise_rewards: RewardScaling,
 }
 
 impl Default for MasacConfig {
@@ -71,7 +71,7 @@ impl Default for MasacConfig {
             auto_alpha: true,
             target_entropy_ratio: 0.3,
             grad_clip_norm: 0.0,
-            standardise_rewards: false,
+            standardise_rewards: RewardScaling::Raw,
         }
     }
 }

@@ -7,9 +7,10 @@
 //!   `torch.nn.utils.clip_grad_norm_` computes it for one network; burn's
 //!   `GradientClippingConfig::Norm` clips each parameter tensor on its own, which on a stack
 //!   would mix the UAVs and seeds.
-//! - [`RewardStats`]: EPyMARL's `RunningMeanStd` (`standardise_rewards`): running mean and
-//!   variance updated with every training batch (Chan's parallel formula, a starting count of
-//!   1e-4 with mean 0 and variance 1), rewards standardised as `(r - mean) / sqrt(var)`; one
+//! - [`RewardStats`]: EPyMARL's `RunningMeanStd` (`standardise_rewards = true`): running mean
+//!   and variance updated with every training batch (Chan's parallel formula, a starting count
+//!   of 1e-4 with mean 0 and variance 1), rewards standardised as `(r - mean) / sqrt(var)`, or
+//!   only scaled, `r / sqrt(var)` (`standardise_rewards = "scale"`, see [`RewardScaling`]); one
 //!   set of statistics per seed, kept on the device. The batch variance is the population one,
 //!   so the statistics are exactly those of the whole stream (EPyMARL's unbiased batch variance
 //!   differs by a factor b / (b - 1), 1.008 at batch 128).
@@ -19,6 +20,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::nets::StackedMlp;
 
@@ -42,6 +44,52 @@ pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f
     norm.reshape([groups])
 }
 
+/// How a learner rescales its rewards before it learns from them (`<algo>.standardise_rewards`).
+///
+/// Every learner bootstraps through the step limit, so a constant added to every reward pays
+/// each step an episode goes on: with this task's mostly negative rewards, subtracting their
+/// mean makes a state that has not ended worth more than finishing (DESIGN section 3). Dividing
+/// by a positive factor keeps every comparison of returns, so it cannot change the optimal
+/// policy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RewardScaling {
+    /// The rewards as the environment gives them (`false`).
+    Raw,
+    /// `(r - mean) / std` with running statistics, as EPyMARL's `standardise_rewards` (`true`).
+    Standardise,
+    /// `r / std` with the same running statistics, no mean subtracted (`"scale"`).
+    Scale,
+}
+
+impl Serialize for RewardScaling {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        match self {
+            RewardScaling::Raw => s.serialize_bool(false),
+            RewardScaling::Standardise => s.serialize_bool(true),
+            RewardScaling::Scale => s.serialize_str("scale"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for RewardScaling {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Written {
+            Flag(bool),
+            Word(String),
+        }
+        match Written::deserialize(d)? {
+            Written::Flag(false) => Ok(RewardScaling::Raw),
+            Written::Flag(true) => Ok(RewardScaling::Standardise),
+            Written::Word(w) if w == "scale" => Ok(RewardScaling::Scale),
+            Written::Word(w) => Err(serde::de::Error::custom(format!(
+                "standardise_rewards is false (raw rewards), true ((r - mean) / std) or \"scale\" (r / std), not \"{w}\""
+            ))),
+        }
+    }
+}
+
 /// The starting count of the running statistics (EPyMARL's `RunningMeanStd(epsilon=1e-4)`).
 const START_COUNT: f64 = 1e-4;
 
@@ -55,20 +103,25 @@ pub struct RewardStats {
     var: Tensor<2>,
     /// Samples seen per seed and column (the same for every seed of a batch), plus the start.
     count: f64,
+    /// Whether the mean is subtracted (`Standardise`) or the rewards only scaled (`Scale`).
+    shift: bool,
 }
 
 impl RewardStats {
-    /// Fresh statistics (mean 0, variance 1) for `seeds` seeds and `columns` reward columns.
-    pub fn new(seeds: usize, columns: usize, device: &Device) -> Self {
+    /// Fresh statistics (mean 0, variance 1) for `seeds` seeds and `columns` reward columns,
+    /// standardising rewards when `shift`, else only scaling them.
+    pub fn new(seeds: usize, columns: usize, shift: bool, device: &Device) -> Self {
         Self {
             mean: Tensor::zeros([seeds, columns], device),
             var: Tensor::ones([seeds, columns], device),
             count: START_COUNT,
+            shift,
         }
     }
 
     /// Updates the statistics with `reward` `[S B, K]` (seed-major rows) and returns it
-    /// standardised with the updated statistics, `(r - mean) / sqrt(var)` per seed.
+    /// rescaled with the updated statistics per seed: `(r - mean) / sqrt(var)`, or
+    /// `r / sqrt(var)` without the shift.
     pub fn standardise(&mut self, reward: Tensor<2>) -> Tensor<2> {
         let [sb, k] = reward.dims();
         let s = self.mean.dims()[0];
@@ -84,8 +137,11 @@ impl RewardStats {
         let m2 = self.var.clone() * c as f32 + batch_var * n as f32 + delta.powi_scalar(2) * (c * n / total) as f32;
         self.var = m2 / total as f32;
         self.count = total;
-        let (mean, std) = (self.mean.clone().reshape([s, 1, k]), self.var.clone().sqrt().reshape([s, 1, k]));
-        ((rows - mean) / std).reshape([sb, k])
+        let std = self.var.clone().sqrt().reshape([s, 1, k]);
+        match self.shift {
+            true => ((rows - self.mean.clone().reshape([s, 1, k])) / std).reshape([sb, k]),
+            false => (rows / std).reshape([sb, k]),
+        }
     }
 
     /// Mean and variance `[S, K]` as host vectors (tests, checkpoints).
@@ -104,6 +160,7 @@ impl RewardStats {
             mean: self.mean.clone().narrow(0, start, len),
             var: self.var.clone().narrow(0, start, len),
             count: self.count,
+            shift: self.shift,
         }
     }
 
@@ -114,6 +171,7 @@ impl RewardStats {
             mean: Tensor::cat(parts.iter().map(|p| p.mean.clone()).collect(), 0),
             var: Tensor::cat(parts.iter().map(|p| p.var.clone()).collect(), 0),
             count: parts[0].count,
+            shift: parts[0].shift,
         }
     }
 
@@ -154,6 +212,7 @@ impl RewardStats {
             mean: Tensor::from_data(TensorData::new(mean, [s, k]), &device),
             var: Tensor::from_data(TensorData::new(var, [s, k]), &device),
             count,
+            shift: self.shift,
         })
     }
 }
@@ -170,10 +229,15 @@ pub struct Stabilizers {
 impl Stabilizers {
     /// From config values: `grad_clip_norm` (0 turns clipping off) and `standardise_rewards`
     /// with `columns` reward columns, for `seeds` seeds.
-    pub fn new(grad_clip_norm: f32, standardise_rewards: bool, seeds: usize, columns: usize, device: &Device) -> Self {
+    pub fn new(grad_clip_norm: f32, scaling: RewardScaling, seeds: usize, columns: usize, device: &Device) -> Self {
+        let shift = match scaling {
+            RewardScaling::Raw => None,
+            RewardScaling::Standardise => Some(true),
+            RewardScaling::Scale => Some(false),
+        };
         Self {
             clip: (grad_clip_norm > 0.0).then_some(grad_clip_norm),
-            rewards: standardise_rewards.then(|| RewardStats::new(seeds, columns, device)),
+            rewards: shift.map(|shift| RewardStats::new(seeds, columns, shift, device)),
         }
     }
 

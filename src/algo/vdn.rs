@@ -19,7 +19,7 @@ use super::nets::{
     StackedMlp, descend_clipped, descend_clipped_along, load_module, load_optimizer, save_part, soft_update_toward,
     to_groups,
 };
-use super::stabilize::Stabilizers;
+use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::algo::kernels::cpu_vdn::{VdnBatch, VdnWorkspace, vdn_grads};
@@ -52,7 +52,7 @@ pub struct VdnConfig {
     /// Gradient-norm limit of each UAV's Q network; 0 = off.
     pub grad_clip_norm: f32,
     /// Standardise the team reward with running statistics.
-    pub standardise_rewards: bool,
+    pub standardise_rewards: RewardScaling,
 }
 
 impl Default for VdnConfig {
@@ -66,7 +66,7 @@ impl Default for VdnConfig {
             epsilon_end: 0.05,
             epsilon_decay_transitions: 50_000,
             grad_clip_norm: 10.0,
-            standardise_rewards: true,
+            standardise_rewards: RewardScaling::Standardise,
         }
     }
 }
