@@ -198,7 +198,7 @@ fn host_vdn_update_matches_the_tensor_ops() {
             let mut cfg = VdnConfig { lr: 3e-3, ..VdnConfig::default() };
             if !defaults {
                 cfg.grad_clip_norm = 0.0;
-                cfg.standardise_rewards = uav_marl::algo::stabilize::RewardScaling::Raw;
+                cfg.standardise_rewards = uav_marl::algo::stabilize::RewardScaling::Standardise;
             }
             let what = format!("{name}, VDN, share {share}, defaults {defaults}");
             let batches = batches(&dev, 1, 48, 6);

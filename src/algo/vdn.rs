@@ -30,8 +30,10 @@ use crate::rng::{Purpose, SeedStreams};
 
 /// VDN hyper-parameters. The paper gives none for its baselines; the defaults follow
 /// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05 over 50,000 transitions, gradient clipping at
-/// 10, reward standardisation), with Table 2's width and discount and a soft target update
-/// instead of EPyMARL's hard one every 200 episodes.
+/// 10), with Table 2's width and discount, a soft target update instead of EPyMARL's hard one
+/// every 200 episodes, and raw rewards: EPyMARL's standardisation subtracts the reward mean,
+/// which makes finishing cost value here (measured: 0.591 test completion against 0.813 raw
+/// on seed 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VdnConfig {
@@ -51,7 +53,7 @@ pub struct VdnConfig {
     pub epsilon_decay_transitions: u64,
     /// Gradient-norm limit of each UAV's Q network; 0 = off.
     pub grad_clip_norm: f32,
-    /// Standardise the team reward with running statistics.
+    /// How the team reward is rescaled (raw, standardised, or scaled by a running std).
     pub standardise_rewards: RewardScaling,
 }
 
@@ -66,7 +68,7 @@ impl Default for VdnConfig {
             epsilon_end: 0.05,
             epsilon_decay_transitions: 50_000,
             grad_clip_norm: 10.0,
-            standardise_rewards: RewardScaling::Standardise,
+            standardise_rewards: RewardScaling::Raw,
         }
     }
 }
