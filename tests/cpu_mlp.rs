@@ -15,7 +15,6 @@ use uav_marl::algo::kernels::cpu_mlp::{Activations, StackGrads, backward, forwar
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::nets::StackedMlp;
 use uav_marl::algo::vdn::{Vdn, VdnConfig};
-use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
@@ -26,15 +25,6 @@ use uav_marl::rng::{Purpose, SeedStreams};
 /// parallel threads, so two learners of one test built from one seed would otherwise draw
 /// between another test's draws.
 static SEEDING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-/// The CPU backends of this build.
-fn cpu_devices() -> Vec<(&'static str, Device)> {
-    let mut devices = vec![("ndarray", cpu())];
-    if let Ok(flex) = BackendKind::Flex.device() {
-        devices.push(("flex", flex));
-    }
-    devices
-}
 
 fn values(t: Tensor<3>) -> Vec<f32> {
     t.without_autodiff().into_data().try_into_vec::<f32>().unwrap()

@@ -6,13 +6,9 @@ mod common;
 
 use burn::optim::{AdamConfig, AdamState, AdaptiveMomentumState, GradientsParams, ModuleOptimizer, Optimizer};
 use burn::tensor::TensorData;
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Distribution, Tensor};
 use uav_marl::algo::kernels::cpu_optim::{FusedAdam, adam, soft_update};
 use uav_marl::algo::nets::StackedMlp;
-
-fn devices() -> Vec<(&'static str, Device)> {
-    vec![("flex", Device::flex()), ("ndarray", common::cpu())]
-}
 
 /// The parameters of `net`, flattened.
 fn values(net: &StackedMlp) -> Vec<f32> {
@@ -35,7 +31,7 @@ fn train(mut net: StackedMlp, opt: &mut ModuleOptimizer, x: &Tensor<3>, steps: u
 
 #[test]
 fn fused_adam_equals_burns_adam_to_the_bit() {
-    for (name, device) in devices() {
+    for (name, device) in common::cpu_devices() {
         let ad = device.clone().autodiff();
         device.seed(11);
         let start = StackedMlp::new(3, 7, 16, 5, &ad);
@@ -61,7 +57,7 @@ fn fused_adam_equals_burns_adam_to_the_bit() {
 
 #[test]
 fn fused_soft_update_equals_the_tensor_mix_to_the_bit() {
-    for (name, device) in devices() {
+    for (name, device) in common::cpu_devices() {
         let target = Tensor::<3>::random([4, 6, 5], Distribution::Uniform(-1.0, 1.0), &device);
         let online = Tensor::<3>::random([4, 6, 5], Distribution::Uniform(-1.0, 1.0), &device.clone().autodiff());
         for tau in [0.001f32, 0.25, 1.0] {
@@ -100,7 +96,7 @@ fn fused_soft_update_equals_the_tensor_mix_to_the_bit() {
 #[test]
 #[cfg(target_arch = "x86_64")]
 fn subnormal_moments_flush_to_zero_and_leave_the_weights_as_burns() {
-    for (name, device) in devices() {
+    for (name, device) in common::cpu_devices() {
         let t = |v: Vec<f32>| Tensor::<1>::from_data(TensorData::new(v, [4]), &device);
         let tiny = 1e-39f32; // subnormal
         assert!(tiny > 0.0 && tiny < f32::MIN_POSITIVE);

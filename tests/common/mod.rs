@@ -7,6 +7,15 @@ use uav_marl::env::LayoutMode;
 use uav_marl::env::{BatchedEnv, Engine, HostState, StepOutput};
 use uav_marl::rng::SplitMix64;
 
+/// The CPU backends of this build (ndarray, and flex where built in).
+pub fn cpu_devices() -> Vec<(&'static str, Device)> {
+    let mut devices = vec![("ndarray", cpu())];
+    if let Ok(flex) = uav_marl::backend::BackendKind::Flex.device() {
+        devices.push(("flex", flex));
+    }
+    devices
+}
+
 /// The CPU test device.
 #[allow(deprecated)]
 pub fn cpu() -> Device {
