@@ -87,7 +87,7 @@ def test_arrays_are_not_overwritten_by_the_next_step():
     np.testing.assert_array_equal(obs, kept)
     for now, then in zip((o1, r1, i1["final_obs"]), copies):
         np.testing.assert_array_equal(now, then)
-    assert obs.flags.owndata or obs.base is not None and not np.shares_memory(obs, o1)
+    assert not np.shares_memory(obs, o1) and not np.shares_memory(o1, i1["final_obs"])
 
 
 def test_no_auto_reset_needs_an_explicit_masked_reset():

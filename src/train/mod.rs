@@ -197,7 +197,14 @@ pub fn train(
     let on_policy = learner.on_policy();
     let p = cfg.env_params()?;
     let layouts = learner.needs_layouts().then(|| p.layout_len());
-    debug_assert_eq!((on_policy, layouts.is_some()), (cfg.algorithm.on_policy(), learner.needs_layouts()));
+    // check_fits estimates from the config what the learner says: the two must agree.
+    debug_assert_eq!(
+        (on_policy, layouts.is_some()),
+        (
+            cfg.algorithm.on_policy(),
+            cfg.algorithm.reads_critic_state() && cfg.train.critic_state == CriticState::Entities
+        )
+    );
     check_fits(cfg, ns, engine)?;
     let mut env = BatchedEnv::with_seeds(&cfg.env_params()?, t.envs, &env_seeds(seeds, &firsts), device, engine)?;
     let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
