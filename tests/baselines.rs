@@ -1,5 +1,5 @@
-//! The baselines' building blocks on hand-made tensors: COMA's counterfactual baseline, VDN's
-//! sum, the straight-through Gumbel-softmax, VDN's epsilon schedule, and every algorithm's
+//! The baselines' building blocks on hand-made tensors: COMA's counterfactual baseline, its
+//! TD(lambda) targets and target-critic pace, VDN's sum, the straight-through Gumbel-softmax, VDN's epsilon schedule, and every algorithm's
 //! save -> load round trip.
 
 mod common;
@@ -7,11 +7,12 @@ mod common;
 use burn::tensor::{Int, Tensor, TensorData};
 use common::*;
 use uav_marl::algo::Algorithm;
-use uav_marl::algo::coma::{Coma, ComaConfig, counterfactual_advantage};
+use uav_marl::algo::coma::{Coma, ComaConfig, counterfactual_advantage, td_lambda_targets};
 use uav_marl::algo::nets::gumbel_softmax_st;
 use uav_marl::algo::vdn::{Vdn, VdnConfig, q_total};
 use uav_marl::checkpoint::{load_learner, new_learner};
 use uav_marl::config::Config;
+use uav_marl::replay::Batch;
 
 fn close(a: &[f32], b: &[f32], tol: f32) {
     assert_eq!(a.len(), b.len());
@@ -37,6 +38,73 @@ fn counterfactual_baseline_is_the_policy_expectation() {
     // Sample 0: baseline 0.1 + 0.4 + 0.9 + 0.8 + 1.0 = 3.2, Q(a=2) = 3 -> -0.2.
     // Sample 1: baseline 0.5 * 0 + 0.5 * 10 = 5, Q(a=0) = 0 -> -5.
     close(&adv, &[-0.2, -5.0], 1e-5);
+}
+
+#[test]
+fn coma_td_lambda_targets_cut_at_episode_ends_and_bootstrap_at_the_rollout_end() {
+    let dev = cpu();
+    let (gamma, lambda) = (0.9, 0.5);
+    // One UAV, 3 steps, 4 environments; every environment gets rewards 1, 2, 3 and next-state
+    // values 10, 20, 30. Env 0 never ends; env 1 terminates at step 0 (then a new episode); env 2
+    // is truncated at step 1 (done, not terminated); env 3 terminates at the last step.
+    let reward: Vec<f32> = (0..3).flat_map(|t| [t as f32 + 1.0; 4]).collect();
+    let next_v: Vec<f32> = reward.iter().map(|r| 10.0 * r).collect();
+    let flags = |v: [f32; 4]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [4]), &dev);
+    let terminated = [flags([0., 1., 0., 0.]), flags([0.; 4]), flags([0., 0., 0., 1.])];
+    let done = [flags([0., 1., 0., 0.]), flags([0., 0., 1., 0.]), flags([0., 0., 0., 1.])];
+    let t3 = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [1, 3, 4]), &dev);
+    let g = td_lambda_targets(t3(reward), t3(next_v), &terminated, &done, gamma, lambda);
+    // Env 0: G2 = 3 + 0.9 * 30 = 30 (the cut bootstraps from V); G1 = 2 + 0.9 (0.5 * 20 + 0.5 * 30)
+    // = 24.5; G0 = 1 + 0.9 (0.5 * 10 + 0.5 * 24.5) = 16.525.
+    // Env 1: G0 = 1 (terminal: neither V nor the next episode's G1 leaks in); G1, G2 as env 0.
+    // Env 2: G1 = 2 + 0.9 * 20 = 20 (truncated: V only, no lambda into the next episode);
+    // G0 = 1 + 0.9 (0.5 * 10 + 0.5 * 20) = 14.5.
+    // Env 3: G2 = 3; G1 = 2 + 0.9 (0.5 * 20 + 0.5 * 3) = 12.35; G0 = 1 + 0.9 (5 + 6.175) = 11.0575.
+    let want = [16.525, 1.0, 14.5, 11.0575, 24.5, 24.5, 20.0, 12.35, 30.0, 30.0, 30.0, 3.0];
+    close(&g.try_into_vec_as::<f32>().unwrap(), &want, 1e-4);
+}
+
+#[test]
+fn coma_target_critic_is_a_hard_copy_at_its_interval() {
+    let dev = cpu();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&text, "smoke").unwrap();
+    cfg.algorithm = Algorithm::Coma;
+    cfg.coma.critic_passes = 1;
+    let mut env = batch(&cfg, 8, 2, uav_marl::env::Engine::Fused);
+    let obs = env.observe();
+    let a = actions(&dev, 8, cfg.scenario.uavs, &vec![3; 8 * cfg.scenario.uavs]);
+    let out = env.step(a.clone());
+    let step = Batch::transition(obs, a, &out);
+    let read = |dir: &std::path::Path, name: &str| std::fs::read(dir.join(format!("{name}.bpk"))).unwrap();
+    // Interval 2: the first one-step rollout leaves the target critic alone, the second copies.
+    cfg.coma.target_update_interval = 2;
+    dev.seed(5);
+    let mut learner = new_learner(&cfg, &[0], &dev).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    learner.save(dir.path()).unwrap();
+    let initial = read(dir.path(), "critic");
+    learner.update(&step);
+    learner.save(dir.path()).unwrap();
+    assert_eq!(read(dir.path(), "target_critic"), initial, "no copy before the interval");
+    assert_ne!(read(dir.path(), "critic"), initial, "the critic took a step");
+    learner.update(&step);
+    learner.save(dir.path()).unwrap();
+    assert_eq!(read(dir.path(), "target_critic"), read(dir.path(), "critic"), "a copy at the interval");
+    // The counters travel with the checkpoint: a restored learner copies at the same step.
+    let mut back = load_learner(&cfg, &[0], &dev, dir.path(), false).unwrap();
+    back.update(&step);
+    let again = tempfile::tempdir().unwrap();
+    back.save(again.path()).unwrap();
+    assert_ne!(read(again.path(), "target_critic"), read(again.path(), "critic"), "one step after a copy");
+    // Interval 0: the soft update moves the target a little after every rollout.
+    cfg.coma.target_update_interval = 0;
+    dev.seed(5);
+    let mut soft = new_learner(&cfg, &[0], &dev).unwrap();
+    soft.update(&step);
+    soft.save(dir.path()).unwrap();
+    let (target, critic) = (read(dir.path(), "target_critic"), read(dir.path(), "critic"));
+    assert!(target != initial && target != critic, "soft update: between the initial and the new critic");
 }
 
 #[test]

@@ -11,17 +11,21 @@
 //!   UAV's own, standardised with running statistics when asked;
 //! - critic target: the TD(lambda) return `G_t = r_t + gamma (1 - term_t) [(1 - lambda c_t) V_{t+1}
 //!   + lambda c_t G_{t+1}]` with `V_{t+1} = sum_a pi_i(a|o'_i) Q'(X', a'_-i, a, i)` (`a'_-i` drawn
-//!   from the current policies, `Q'` a soft-updated target critic), `c_t = 0` where an episode
-//!   ended (the environment reset) and at the rollout's end;
+//!   from the current policies, `Q'` the target critic: soft-updated once per rollout, or a hard
+//!   copy of the critic every `target_update_interval` critic steps as the references), `c_t = 0`
+//!   where an episode ended (the environment reset) and at the rollout's end
+//!   ([`td_lambda_targets`]);
 //! - critic fit: one gradient step per lockstep step, the latest first (pymarl), or one on the
 //!   whole rollout (EPyMARL), `critic_passes` sweeps;
 //! - advantage: `A_i = Q(X, a_-i, a_i, i) - sum_a pi_i(a|o_i) Q(X, a_-i, a, i)` with the values
 //!   each step saw before its critic update, optionally scaled per UAV by its root mean square;
-//! - actor loss: `-log pi_i(a_i|o_i) A_i - c H(pi_i)`, with an entropy bonus c.
+//! - actor loss: `-log(pi_i(a_i|o_i) + 1e-10) A_i - c H(pi_i)`, with an entropy bonus c, averaged
+//!   over the UAVs still working (alive and without a task) when `mask_inactive`, as the
+//!   references mask dead agents, else over all.
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use burn::module::Module;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::softmax;
@@ -36,7 +40,7 @@ use super::nets::{
 use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
-use crate::env::NUM_ACTIONS;
+use crate::env::{NUM_ACTIONS, OBS_WORKING};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
@@ -63,8 +67,12 @@ pub struct ComaConfig {
     pub lr_critic: f64,
     /// Discount factor.
     pub gamma: f32,
-    /// Soft update ratio of the target critic, once per rollout.
+    /// Soft update ratio of the target critic, once per rollout (when
+    /// `target_update_interval` is 0).
     pub tau: f32,
+    /// Critic gradient steps between hard copies of the critic into the target critic, checked
+    /// after each rollout's fit (pymarl and EPyMARL: 200); 0 = the soft update by `tau`.
+    pub target_update_interval: u64,
     /// Hidden units per layer (two hidden layers).
     pub hidden: usize,
     /// Weight of the entropy bonus.
@@ -93,6 +101,9 @@ pub struct ComaConfig {
     pub grad_clip_norm: f32,
     /// Standardise the rewards with running statistics.
     pub standardise_rewards: RewardScaling,
+    /// Leave UAVs that no longer work (crashed, or holding their task) out of the policy
+    /// gradient and the entropy term: their actions change nothing.
+    pub mask_inactive: bool,
 }
 
 impl Default for ComaConfig {
@@ -102,6 +113,7 @@ impl Default for ComaConfig {
             lr_critic: 5e-4,
             gamma: 0.99,
             tau: 0.01,
+            target_update_interval: 0,
             hidden: 128,
             entropy_coef: 0.03,
             td_lambda: 0.8,
@@ -115,6 +127,7 @@ impl Default for ComaConfig {
             epsilon_anneal_transitions: 100_000,
             grad_clip_norm: 10.0,
             standardise_rewards: RewardScaling::Standardise,
+            mask_inactive: false,
         }
     }
 }
@@ -137,8 +150,57 @@ pub struct Coma {
     rollout: Vec<(Batch, Tensor<1>)>,
     /// The current exploration floor.
     epsilon: f32,
+    /// Critic gradient steps so far, and their count at the last hard target copy.
+    counters: CriticCounters,
     stabilizers: Stabilizers,
     rng: SeedStreams,
+}
+
+/// The critic's step counts that pace the hard target copies (saved with the checkpoint).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+struct CriticCounters {
+    /// Critic gradient steps taken.
+    steps: u64,
+    /// `steps` at the last hard copy into the target critic.
+    last_copy: u64,
+}
+
+/// File of a COMA checkpoint that holds its [`CriticCounters`].
+const COUNTERS_FILE: &str = "critic_counters.json";
+
+/// TD(lambda) critic targets of a rollout, computed backwards from its last step:
+/// `G_t = r_t + gamma (1 - term_t) [(1 - lambda c_t) V_{t+1} + lambda c_t G_{t+1}]` with
+/// `c_t = 1 - done_t` and `c_{T-1} = 0` (the rollout's cut bootstraps from `V`). `reward` and
+/// `next_v` (the value of each step's next state) are `[N, T, E]`; `terminated[t]` and `done[t]`
+/// (terminated or truncated: the environment reset after step t) are `[E]`. Returns `[N, T, E]`.
+pub fn td_lambda_targets(
+    reward: Tensor<3>,
+    next_v: Tensor<3>,
+    terminated: &[Tensor<1>],
+    done: &[Tensor<1>],
+    gamma: f32,
+    lambda: f32,
+) -> Tensor<3> {
+    let [n, steps, e] = reward.dims();
+    let mut g: Option<Tensor<2>> = None;
+    let mut returns = Vec::with_capacity(steps);
+    for t in (0..steps).rev() {
+        let at = |x: &Tensor<3>| x.clone().narrow(1, t, 1).reshape([n, e]);
+        let not_term = (terminated[t].clone().neg() + 1.0).reshape([1, e]);
+        let v = at(&next_v);
+        let follow = match g {
+            Some(next_g) => {
+                let cont = (done[t].clone().neg() + 1.0).reshape([1, e]) * lambda;
+                v.clone() * (cont.clone().neg() + 1.0) + next_g * cont
+            }
+            None => v,
+        };
+        let ret = at(&reward) + follow * not_term * gamma;
+        returns.push(ret.clone());
+        g = Some(ret);
+    }
+    returns.reverse();
+    Tensor::stack::<3>(returns, 1).reshape([n, steps, e])
 }
 
 /// The counterfactual advantage `Q(a_i) - sum_a pi(a) Q(a)` from per-action values `q`
@@ -171,6 +233,7 @@ impl Coma {
             critic_opt: adam(),
             rollout: Vec::new(),
             epsilon: cfg.epsilon_start,
+            counters: CriticCounters::default(),
             stabilizers: Stabilizers::new(
                 cfg.grad_clip_norm,
                 cfg.standardise_rewards,
@@ -194,6 +257,7 @@ impl Coma {
             m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
             m.critic_opt = load_optimizer(dir, "critic_opt", m.critic_opt)?;
             m.stabilizers = m.stabilizers.clone().load(dir)?;
+            m.counters = load_counters(dir)?;
         }
         Ok(m)
     }
@@ -227,6 +291,18 @@ impl Coma {
         if self.epsilon > 0.0 { p * (1.0 - self.epsilon) + self.epsilon / NUM_ACTIONS as f32 } else { p }
     }
 
+    /// Moves the target critic toward the critic after a rollout's fit: a hard copy once
+    /// `target_update_interval` critic steps have passed since the last, or the soft update.
+    fn update_target(&mut self) {
+        let interval = self.cfg.target_update_interval;
+        if interval == 0 {
+            soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        } else if self.counters.steps - self.counters.last_copy >= interval {
+            self.target_critic = self.critic.valid();
+            self.counters.last_copy = self.counters.steps;
+        }
+    }
+
     /// One critic gradient step on rows `x` `[N, B, in]` with taken actions `own` `[N, B, 1]`
     /// and targets `y` `[N, B, 1]`; returns the values `[N, B, 5]` before the step and the loss.
     fn critic_step(&mut self, x: Tensor<3>, own: &Tensor<3, Int>, y: &Tensor<3>) -> (Tensor<3>, Tensor<1>) {
@@ -235,6 +311,7 @@ impl Coma {
         let loss = (q_all.gather(2, own.clone().autodiff()) - y.clone().autodiff()).powi_scalar(2).mean();
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, loss.clone(), clip);
+        self.counters.steps += 1;
         (q_before, loss.without_autodiff())
     }
 
@@ -298,43 +375,35 @@ impl Coma {
         let next_q = Self::values(&self.target_critic, self.critic_input(&next_obs, layout.as_ref(), next_a));
         let next_v = (next_p * next_q).sum_dim(2).reshape([n, steps, e]);
         let reward = reward.swap_dims(0, 1).reshape([n, steps, e]);
-        // TD(lambda) returns, backwards through the rollout.
+        let terminated: Vec<Tensor<1>> = rollout.iter().map(|(b, _)| b.terminated.clone()).collect();
+        let done: Vec<Tensor<1>> = rollout.iter().map(|(_, d)| d.clone()).collect();
         let (gamma, lambda) = (self.cfg.gamma, self.cfg.td_lambda);
-        let mut g: Option<Tensor<2>> = None;
-        let mut returns = Vec::with_capacity(steps);
-        for t in (0..steps).rev() {
-            let (batch, done) = &rollout[t];
-            let at = |x: &Tensor<3>| x.clone().narrow(1, t, 1).reshape([n, e]);
-            let not_term = (batch.terminated.clone().neg() + 1.0).reshape([1, e]);
-            let v = at(&next_v);
-            let follow = match g {
-                Some(next_g) => {
-                    let cont = (done.clone().neg() + 1.0).reshape([1, e]) * lambda;
-                    v.clone() * (cont.clone().neg() + 1.0) + next_g * cont
-                }
-                None => v,
-            };
-            let ret = at(&reward) + follow * not_term * gamma;
-            returns.push(ret.clone());
-            g = Some(ret);
-        }
-        returns.reverse();
-        let y = Tensor::stack::<3>(returns, 1).reshape([n, steps * e, 1]);
+        let y = td_lambda_targets(reward, next_v, &terminated, &done, gamma, lambda).reshape([n, steps * e, 1]);
         let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
         let x = self.critic_input(&obs, layout.as_ref(), actions);
         let (q_now, critic_loss) = self.fit_critic(&x, &own, &y, steps);
-        // Actors: counterfactual advantages (constants) weight the log-probabilities.
-        let p = self.policy(self.actor.forward(obs.swap_dims(0, 1).autodiff()));
-        let logp = p.clone().log();
+        // Actors: counterfactual advantages (constants) weight the log-probabilities, averaged
+        // over the UAV-steps that count (all, or those of working UAVs).
+        let obs = obs.swap_dims(0, 1); // [N, T E, D]
+        let weight = if self.cfg.mask_inactive {
+            let working = obs.clone().narrow(2, OBS_WORKING, 1); // [N, T E, 1]
+            let per_uav = working.clone().sum_dim(1).clamp_min(1.0); // [N, 1, 1]
+            working / per_uav
+        } else {
+            Tensor::full([n, steps * e, 1], 1.0 / (steps * e) as f32, &obs.device())
+        };
+        let p = self.policy(self.actor.forward(obs.autodiff()));
+        let logp = (p.clone() + 1e-10).log();
         let adv = counterfactual_advantage(q_now, p.clone().without_autodiff(), own.clone()); // [N, T E, 1]
         let adv =
             if self.cfg.scale_advantage { adv.clone() / (adv.powi_scalar(2).mean_dim(1).sqrt() + 1e-6) } else { adv };
-        let entropy = (p * logp.clone()).sum_dim(2).neg().mean_dim(1).reshape([n]); // [N]
-        let pg = (logp.gather(2, own.autodiff()) * adv.autodiff()).mean_dim(1).sum().neg();
+        let weight = weight.autodiff();
+        let entropy = ((p * logp.clone()).sum_dim(2).neg() * weight.clone()).sum_dim(1).reshape([n]); // [N]
+        let pg = (logp.gather(2, own.autodiff()) * adv.autodiff() * weight).sum().neg();
         let actor_loss = pg - entropy.clone().sum() * self.cfg.entropy_coef;
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_loss.clone(), clip);
-        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        self.update_target();
         let device = critic_loss.device();
         UpdateStats {
             critic_loss,
@@ -403,6 +472,20 @@ impl Learner for Coma {
         save_part(dir, "target_critic", |p| self.target_critic.clone().save_file(p))?;
         save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
         save_part(dir, "critic_opt", |p| self.critic_opt.save(p))?;
+        let path = dir.join(COUNTERS_FILE);
+        std::fs::write(&path, serde_json::to_string(&self.counters)?)
+            .with_context(|| format!("writing {}", path.display()))?;
         self.stabilizers.save(dir)
     }
+}
+
+/// The critic counters of a COMA checkpoint in `dir`; zero for a checkpoint written before they
+/// were saved (its target critic was soft-updated); a malformed file is an error naming it.
+fn load_counters(dir: &Path) -> Result<CriticCounters> {
+    let path = dir.join(COUNTERS_FILE);
+    if !path.exists() {
+        return Ok(CriticCounters::default());
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("cannot load checkpoint file {}", path.display()))
 }

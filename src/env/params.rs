@@ -12,6 +12,8 @@ pub const NUM_ACTIONS: usize = 5;
 pub const HOVER: usize = 4;
 /// Number of separately reported reward terms: R_F, R_L, R_c and E_com (joules).
 pub const NUM_TERMS: usize = 4;
+/// Index of the working flag in a UAV's observation (1 while it is alive and holds no task).
+pub const OBS_WORKING: usize = 4;
 /// Number of per-episode info values: tasks completed, crashed UAVs, energy (J), steps, return.
 pub const NUM_INFO: usize = 5;
 
