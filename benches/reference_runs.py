@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import platform
 import sys
 import time
 
@@ -32,6 +31,9 @@ import torch
 
 import uav_marl
 from uav_marl.benchmarl import GROUP, UavMarlTask
+
+sys.path.insert(0, str(pathlib.Path(__file__).parent))
+from reference_result import parse_set, write_result  # noqa: E402
 
 ALGORITHMS = ("masac", "maddpg", "vdn", "qmix", "mappo", "ippo", "iql", "isac")
 ON_POLICY = ("mappo", "ippo")
@@ -94,7 +96,7 @@ def experiment(args, out: pathlib.Path, restore: str | None):
     model = MlpConfig.get_from_yaml()
     model.num_cells = [WIDTH, WIDTH]
     changed["model.num_cells"] = {"value": [WIDTH, WIDTH], "why": "Table 2: 128 units"}
-    task_config = {"set": dict(s.split("=", 1) for s in args.set)} if args.set else {}
+    task_config = {"set": parse_set(args.set)} if args.set else {}
     exp = Experiment(
         task=UavMarlTask(config=task_config),
         algorithm_config=algorithm_config(args.algo),
@@ -156,30 +158,26 @@ def main() -> None:
     start = time.time()
     exp.run()
     wall = time.time() - start
-    metrics = uav_marl.evaluate(greedy_policy(exp), seed=args.seed, episodes=args.eval_episodes, set=None if not args.set else dict(s.split("=", 1) for s in args.set))
+    metrics = uav_marl.evaluate(greedy_policy(exp), seed=args.seed, episodes=args.eval_episodes, set=parse_set(args.set))
     import benchmarl
     import torchrl
 
-    result = {
-        "command": " ".join(sys.argv),
-        "reference": f"BenchMARL {getattr(benchmarl, '__version__', '1.5')} {args.algo}",
-        "versions": {"benchmarl": getattr(benchmarl, "__version__", "?"), "torchrl": torchrl.__version__, "torch": torch.__version__, "python": platform.python_version()},
-        "seed": args.seed,
-        "frames": exp.total_frames,
-        "iterations": exp.n_iters_performed,
-        "wall_s": round(wall, 1),
-        "changed_from_defaults": changed,
-        "test": metrics,
-    }
-    # A resumed run adds its parts' wall times.
-    parts_file = args.out / "parts.json"
-    parts = json.loads(parts_file.read_text()) if restore and parts_file.exists() else []
-    parts.append({"frames": exp.total_frames, "wall_s": round(wall, 1)})
-    parts_file.write_text(json.dumps(parts))
-    result["wall_s"] = round(sum(p["wall_s"] for p in parts), 1)
-    result["parts"] = parts
-    (args.out / "result.json").write_text(json.dumps(result, indent=1))
-    print(json.dumps({"algo": args.algo, "seed": args.seed, "frames": exp.total_frames, "wall_s": round(wall, 1), **metrics}))
+    version = getattr(benchmarl, "__version__", "?")
+    result = write_result(
+        args.out,
+        {
+            "reference": f"BenchMARL {version} {args.algo}",
+            "versions": {"benchmarl": version, "torchrl": torchrl.__version__, "torch": torch.__version__},
+            "seed": args.seed,
+            "iterations": exp.n_iters_performed,
+            "changed_from_defaults": changed,
+            "test": metrics,
+        },
+        resumed=restore is not None,
+        frames=exp.total_frames,
+        wall_s=wall,
+    )
+    print(json.dumps({"algo": args.algo, "seed": args.seed, "frames": result["frames"], "wall_s": result["wall_s"], **metrics}))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,38 @@
+"""The result files that the reference-run scripts (`reference_runs.py`, `epymarl_runs.py`) share.
+
+`OUT/parts.json` lists each part of a run (a fresh start, then one per `--resume`) with the frames
+it reached and its wall time; `OUT/result.json` is one run's record: the command, versions,
+settings changed from the reference's defaults and why, wall time over all parts, and the test
+metrics of `uav_marl.evaluate`.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import platform
+import sys
+
+
+def write_result(out: pathlib.Path, result: dict, *, resumed: bool, frames: int, wall_s: float) -> dict:
+    """Adds this part to `OUT/parts.json` (kept only when `resumed`), sums the parts' wall times
+    into `result["wall_s"]`, writes `OUT/result.json` and returns the result."""
+    parts_file = out / "parts.json"
+    parts = json.loads(parts_file.read_text()) if resumed and parts_file.exists() else []
+    parts.append({"frames": frames, "wall_s": round(wall_s, 1)})
+    parts_file.write_text(json.dumps(parts))
+    result = {"command": " ".join(sys.argv), **result, "python": platform.python_version()}
+    result["frames"] = frames
+    result["wall_s"] = round(sum(p["wall_s"] for p in parts), 1)
+    result["parts"] = parts
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def parse_set(pairs: list[str]) -> dict | None:
+    """`--set KEY=VALUE` arguments as the dict `uav_marl.VecEnv(set=...)` takes (None when empty);
+    a pair without `=` is an error naming it."""
+    bad = [p for p in pairs if "=" not in p]
+    if bad:
+        raise SystemExit(f"--set takes KEY=VALUE, not {bad[0]!r}")
+    return dict(p.split("=", 1) for p in pairs) or None
