@@ -20,7 +20,7 @@ model EPyMARL saved (every `--save-every` frames, its time step recorded), loade
 own agent class and run greedily by `uav_marl.evaluate` on the 500 held-out test layouts of
 `--seed` with eval's metric definitions. With `--resume` a run goes on from its last saved model
 (EPyMARL restores the networks and optimizers; an off-policy algorithm's replay buffer starts
-empty again).
+empty again), or only scores it again when the run had finished.
 """
 
 from __future__ import annotations
@@ -201,8 +201,10 @@ def main() -> None:
         print(f"note: no saved model in {args.out}; starting afresh", file=sys.stderr)
     changed = settings(args)
     start = time.time()
-    if resume_from is None or int(resume_from.name) < args.episodes * HORIZON:
+    finished = args.out / "trained.json"  # written once EPyMARL has run to t_max
+    if not (args.resume and finished.is_file()):
         train(root, args, changed, resume_from)
+        finished.write_text(json.dumps({"t_max": args.episodes * HORIZON}))
     wall = time.time() - start
     saved = model_dirs(args.out)
     if not saved:
@@ -211,17 +213,19 @@ def main() -> None:
     probe = uav_marl.VecEnv(None, num_envs=1, seed=args.seed, set=parse_set(args.set))
     cfg = merged_config(root, args.algo, changed)
     policy = greedy_policy(root, cfg, model, probe.num_uavs, probe.obs_dim)
-    metrics = uav_marl.evaluate(policy, seed=args.seed, episodes=args.eval_episodes, set=parse_set(args.set))
+    metrics, episodes = uav_marl.evaluate(policy, seed=args.seed, episodes=args.eval_episodes, set=parse_set(args.set), return_episodes=True)
     result = write_result(
         args.out,
         {
             "reference": f"EPyMARL {commit[:7]} {args.algo}",
             "versions": {"epymarl": commit, "torch": torch.__version__, "uav_marl": metadata.version("uav_marl")},
             "seed": args.seed,
+            "set": parse_set(args.set),
             "scored_model": str(model),
             "changed_from_defaults": changed,
             "test": metrics,
         },
+        episodes,
         resumed=resume_from is not None,
         frames=int(model.name),
         wall_s=wall,

@@ -3,7 +3,8 @@
 `OUT/parts.json` lists each part of a run (a fresh start, then one per `--resume`) with the frames
 it reached and its wall time; `OUT/result.json` is one run's record: the command, versions,
 settings changed from the reference's defaults and why, wall time over all parts, and the test
-metrics of `uav_marl.evaluate`.
+metrics of `uav_marl.evaluate`; `OUT/test_episodes.csv` has its per-episode rows (what
+`reference_table.py` turns into a marl-eval file).
 """
 
 from __future__ import annotations
@@ -14,9 +15,14 @@ import platform
 import sys
 
 
-def write_result(out: pathlib.Path, result: dict, *, resumed: bool, frames: int, wall_s: float) -> dict:
+EPISODE_COLUMNS = ("completed", "crashes", "energy_j", "steps", "return")
+
+
+def write_result(out: pathlib.Path, result: dict, episodes, *, resumed: bool, frames: int, wall_s: float) -> dict:
     """Adds this part to `OUT/parts.json` (kept only when `resumed`), sums the parts' wall times
-    into `result["wall_s"]`, writes `OUT/result.json` and returns the result."""
+    into `result["wall_s"]`, writes `OUT/result.json` and the test episodes' rows `[episodes, 5]`
+    (`EPISODE_COLUMNS`, as `uav_marl.evaluate(..., return_episodes=True)` gives them) to
+    `OUT/test_episodes.csv`, and returns the result."""
     parts_file = out / "parts.json"
     parts = json.loads(parts_file.read_text()) if resumed and parts_file.exists() else []
     parts.append({"frames": frames, "wall_s": round(wall_s, 1)})
@@ -26,6 +32,8 @@ def write_result(out: pathlib.Path, result: dict, *, resumed: bool, frames: int,
     result["wall_s"] = round(sum(p["wall_s"] for p in parts), 1)
     result["parts"] = parts
     (out / "result.json").write_text(json.dumps(result, indent=1))
+    lines = [",".join(EPISODE_COLUMNS)] + [",".join(f"{v:g}" for v in row) for row in episodes]
+    (out / "test_episodes.csv").write_text("\n".join(lines) + "\n")
     return result
 
 

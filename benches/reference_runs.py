@@ -158,7 +158,7 @@ def main() -> None:
     start = time.time()
     exp.run()
     wall = time.time() - start
-    metrics = uav_marl.evaluate(greedy_policy(exp), seed=args.seed, episodes=args.eval_episodes, set=parse_set(args.set))
+    metrics, episodes = uav_marl.evaluate(greedy_policy(exp), seed=args.seed, episodes=args.eval_episodes, set=parse_set(args.set), return_episodes=True)
     import benchmarl
     import torchrl
 
@@ -169,10 +169,12 @@ def main() -> None:
             "reference": f"BenchMARL {version} {args.algo}",
             "versions": {"benchmarl": version, "torchrl": torchrl.__version__, "torch": torch.__version__},
             "seed": args.seed,
+            "set": parse_set(args.set),
             "iterations": exp.n_iters_performed,
             "changed_from_defaults": changed,
             "test": metrics,
         },
+        episodes,
         resumed=restore is not None,
         frames=exp.total_frames,
         wall_s=wall,

@@ -8,7 +8,7 @@ use burn::tensor::{Int, Tensor, TensorData};
 use common::*;
 use uav_marl::algo::Algorithm;
 use uav_marl::algo::coma::{Coma, ComaConfig, counterfactual_advantage, td_lambda_targets};
-use uav_marl::algo::nets::gumbel_softmax_st;
+use uav_marl::algo::nets::{StackedMlp, gumbel_softmax_st};
 use uav_marl::algo::vdn::{Vdn, VdnConfig, q_total};
 use uav_marl::checkpoint::{load_learner, new_learner};
 use uav_marl::config::Config;
@@ -105,6 +105,52 @@ fn coma_target_critic_is_a_hard_copy_at_its_interval() {
     soft.save(dir.path()).unwrap();
     let (target, critic) = (read(dir.path(), "target_critic"), read(dir.path(), "critic"));
     assert!(target != initial && target != critic, "soft update: between the initial and the new critic");
+}
+
+#[test]
+fn coma_mask_leaves_uavs_that_no_longer_work_out_of_the_actor_update() {
+    let dev = cpu();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&text, "smoke").unwrap();
+    cfg.algorithm = Algorithm::Coma;
+    cfg.coma.critic_passes = 1;
+    let n = cfg.scenario.uavs;
+    let mut env = batch(&cfg, 8, 3, uav_marl::env::Engine::Fused);
+    let obs = env.observe();
+    let a = actions(&dev, 8, n, &(0..8 * n as i64).map(|k| k % 5).collect::<Vec<_>>());
+    let out = env.step(a.clone());
+    // UAV 1 no longer works in any row (its working flag cleared), the others do.
+    let [e, _, d] = obs.dims();
+    let mut values = obs.try_into_vec_as::<f32>().unwrap();
+    for row in 0..e {
+        values[(row * n + 1) * d + uav_marl::env::OBS_WORKING] = 0.0;
+    }
+    let obs = Tensor::<3>::from_data(TensorData::new(values, [e, n, d]), &dev);
+    let step = Batch::transition(obs.clone(), a, &out);
+    let probe = obs.swap_dims(0, 1);
+    // Each UAV's actor logits on the batch, from a saved learner.
+    let hidden = cfg.coma.hidden;
+    let logits = |dir: &std::path::Path| {
+        let actor = StackedMlp::per_agent(n, n, false, d, hidden, 5, &dev);
+        let actor = uav_marl::algo::nets::load_module(dir, "actor", actor).unwrap();
+        let l = actor.forward(probe.clone());
+        (0..n).map(|i| l.clone().narrow(0, i, 1).try_into_vec_as::<f32>().unwrap()).collect::<Vec<_>>()
+    };
+    let mut changed = |mask: bool| {
+        cfg.coma.mask_inactive = mask;
+        dev.seed(7);
+        let mut learner = new_learner(&cfg, &[0], &dev).unwrap();
+        let before = tempfile::tempdir().unwrap();
+        learner.save(before.path()).unwrap();
+        learner.update(&step);
+        let after = tempfile::tempdir().unwrap();
+        learner.save(after.path()).unwrap();
+        logits(before.path()).into_iter().zip(logits(after.path())).map(|(b, a)| b != a).collect::<Vec<bool>>()
+    };
+    let masked = changed(true);
+    assert!(masked[0] && !masked[1], "masked: only working UAVs' actors move: {masked:?}");
+    let plain = changed(false);
+    assert!(plain[0] && plain[1], "unmasked: every actor moves: {plain:?}");
 }
 
 #[test]
