@@ -113,7 +113,7 @@ impl Default for ComaConfig {
             lr_critic: 5e-4,
             gamma: 0.99,
             tau: 0.01,
-            target_update_interval: 0,
+            target_update_interval: 200,
             hidden: 128,
             entropy_coef: 0.03,
             td_lambda: 0.8,
@@ -127,7 +127,7 @@ impl Default for ComaConfig {
             epsilon_anneal_transitions: 100_000,
             grad_clip_norm: 10.0,
             standardise_rewards: RewardScaling::Standardise,
-            mask_inactive: false,
+            mask_inactive: true,
         }
     }
 }
