@@ -2,7 +2,7 @@
 """EPyMARL's reference implementations trained on uav-marl's task model, scored as `uav-marl eval`.
 
     git clone https://github.com/uoe-agents/epymarl && git -C epymarl checkout cbc38c09588064eab978501d0f12c2cf58fa7fc2
-    pip install sacred pyyaml   # EPyMARL's own requirements beside torch and gymnasium
+    pip install sacred pyyaml "setuptools<81"   # EPyMARL's requirements beside torch and gymnasium
     python benches/epymarl_runs.py --epymarl ./epymarl --algo coma --seed 0 --out runs/ref/epymarl_coma_0
     python benches/epymarl_runs.py --epymarl ./epymarl --algo coma --seed 0 --out runs/ref/epymarl_coma_0 --resume
 
@@ -18,9 +18,12 @@ project's budget and Table 2 need it (each change is recorded with its reason in
 35-step limit, no CUDA, models saved for scoring and `--resume`. The policy scored is the last
 model EPyMARL saved (every `--save-every` frames, its time step recorded), loaded into EPyMARL's
 own agent class and run greedily by `uav_marl.evaluate` on the 500 held-out test layouts of
-`--seed` with eval's metric definitions. With `--resume` a run goes on from its last saved model
-(EPyMARL restores the networks and optimizers; an off-policy algorithm's replay buffer starts
-empty again), or only scores it again when the run had finished.
+`--seed` with eval's metric definitions. With `--resume` a run goes on from its last saved model,
+also to a larger `--episodes` than before, or only scores it again when the run had finished
+its budget; `--score-only` scores the last saved model without training. EPyMARL reloads the
+agent, the critic or mixer and the optimizers; its COMA copies the target critic from the
+critic on load, and its reward statistics and an off-policy replay buffer start afresh. A
+part killed before it finished adds no wall time to `parts.json`.
 """
 
 from __future__ import annotations
@@ -189,6 +192,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config keys, as the CLI's --set")
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--resume", action="store_true", help="go on from the last saved model in --out")
+    ap.add_argument("--score-only", action="store_true", help="score the last saved model in --out, no training")
     args = ap.parse_args()
     root = args.epymarl.resolve()
     commit = checkout_commit(root)
@@ -196,13 +200,17 @@ def main() -> None:
         print(f"warning: EPyMARL checkout at {commit}, not the pinned {PINNED}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     previous = model_dirs(args.out)
+    if previous and not (args.resume or args.score_only):
+        raise SystemExit(f"{args.out} holds an earlier run's models: go on with --resume, score with --score-only, or use another --out")
     resume_from = previous[-1] if args.resume and previous else None
     if args.resume and resume_from is None:
         print(f"note: no saved model in {args.out}; starting afresh", file=sys.stderr)
     changed = settings(args)
     start = time.time()
     finished = args.out / "trained.json"  # written once EPyMARL has run to t_max
-    if not (args.resume and finished.is_file()):
+    done_t_max = json.loads(finished.read_text())["t_max"] if finished.is_file() else 0
+    trains = not (args.score_only or (args.resume and done_t_max >= args.episodes * HORIZON))
+    if trains:
         train(root, args, changed, resume_from)
         finished.write_text(json.dumps({"t_max": args.episodes * HORIZON}))
     wall = time.time() - start
@@ -226,7 +234,8 @@ def main() -> None:
             "test": metrics,
         },
         episodes,
-        resumed=resume_from is not None,
+        resumed=resume_from is not None or args.score_only,
+        trained=trains,
         frames=int(model.name),
         wall_s=wall,
     )

@@ -18,16 +18,26 @@ import sys
 EPISODE_COLUMNS = ("completed", "crashes", "energy_j", "steps", "return")
 
 
-def write_result(out: pathlib.Path, result: dict, episodes, *, resumed: bool, frames: int, wall_s: float) -> dict:
-    """Adds this part to `OUT/parts.json` (kept only when `resumed`), sums the parts' wall times
+def write_result(
+    out: pathlib.Path, result: dict, episodes, *, resumed: bool, frames: int, wall_s: float, trained: bool = True
+) -> dict:
+    """Adds this part to `OUT/parts.json` (kept only when `resumed`; no part when it only scored,
+    `trained` false), sums the parts' wall times
     into `result["wall_s"]`, writes `OUT/result.json` and the test episodes' rows `[episodes, 5]`
     (`EPISODE_COLUMNS`, as `uav_marl.evaluate(..., return_episodes=True)` gives them) to
     `OUT/test_episodes.csv`, and returns the result."""
     parts_file = out / "parts.json"
     parts = json.loads(parts_file.read_text()) if resumed and parts_file.exists() else []
-    parts.append({"frames": frames, "wall_s": round(wall_s, 1)})
+    if trained:
+        parts.append({"frames": frames, "wall_s": round(wall_s, 1)})
     parts_file.write_text(json.dumps(parts))
-    result = {"command": " ".join(sys.argv), **result, "python": platform.python_version()}
+    command = " ".join(sys.argv)
+    result = {"command": command, **result, "python": platform.python_version()}
+    earlier = out / "result.json"
+    if not trained and earlier.is_file():
+        # A run scored again keeps the command that trained it.
+        result["command"] = json.loads(earlier.read_text()).get("command", command)
+        result["scored_by"] = command
     result["frames"] = frames
     result["wall_s"] = round(sum(p["wall_s"] for p in parts), 1)
     result["parts"] = parts

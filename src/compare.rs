@@ -92,15 +92,20 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
     // The base config is kept beside the runs; a rerun must use the same one.
     let base = o.out.join("config.toml");
     let text = o.cfg.to_toml();
-    // Compared as configs, so that keys added since (with their defaults) do not count.
-    let same = |old: &str| Config::from_toml_str(old, "the comparison's config").is_ok_and(|c| c == o.cfg);
+    // Compared as configs, so that keys added since count only where they change behaviour.
     match std::fs::read_to_string(&base) {
-        Ok(old) if !same(&old) => bail!(
-            "{} holds a comparison with another config ({}); use another --out or the same config",
-            o.out.display(),
-            base.display()
-        ),
-        Ok(_) => {}
+        Ok(old) => {
+            let old = Config::from_run_toml(&old, &base.display().to_string())?;
+            if old != o.cfg {
+                bail!(
+                    "{} holds a comparison with another config ({}: {}, where this one has the values in \
+                     parentheses); use another --out or the same config",
+                    o.out.display(),
+                    base.display(),
+                    old.differences(&o.cfg).join(", ")
+                );
+            }
+        }
         Err(_) => std::fs::write(&base, &text).with_context(|| format!("writing {}", base.display()))?,
     }
     let total = o.algorithms.len() * o.seeds.len();

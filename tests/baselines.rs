@@ -44,24 +44,45 @@ fn counterfactual_baseline_is_the_policy_expectation() {
 fn coma_td_lambda_targets_cut_at_episode_ends_and_bootstrap_at_the_rollout_end() {
     let dev = cpu();
     let (gamma, lambda) = (0.9, 0.5);
-    // One UAV, 3 steps, 4 environments; every environment gets rewards 1, 2, 3 and next-state
-    // values 10, 20, 30. Env 0 never ends; env 1 terminates at step 0 (then a new episode); env 2
-    // is truncated at step 1 (done, not terminated); env 3 terminates at the last step.
-    let reward: Vec<f32> = (0..3).flat_map(|t| [t as f32 + 1.0; 4]).collect();
+    // Two UAVs, 3 steps, 4 environments. UAV 0 gets rewards 1, 2, 3 and next-state values 10,
+    // 20, 30 in every environment; UAV 1 gets twice those plus the environment's index (so a
+    // mixed-up axis shows). Env 0 never ends; env 1 terminates at step 0 (then a new episode);
+    // env 2 is truncated at step 1 (done, not terminated); env 3 terminates at the last step.
+    let uav0: Vec<f32> = (0..3).flat_map(|t| [t as f32 + 1.0; 4]).collect();
+    let uav1: Vec<f32> = uav0.iter().enumerate().map(|(k, r)| 2.0 * r + (k % 4) as f32).collect();
+    let reward: Vec<f32> = uav0.iter().chain(&uav1).copied().collect();
     let next_v: Vec<f32> = reward.iter().map(|r| 10.0 * r).collect();
     let flags = |v: [f32; 4]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [4]), &dev);
     let terminated = [flags([0., 1., 0., 0.]), flags([0.; 4]), flags([0., 0., 0., 1.])];
     let done = [flags([0., 1., 0., 0.]), flags([0., 0., 1., 0.]), flags([0., 0., 0., 1.])];
-    let t3 = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [1, 3, 4]), &dev);
-    let g = td_lambda_targets(t3(reward), t3(next_v), &terminated, &done, gamma, lambda);
-    // Env 0: G2 = 3 + 0.9 * 30 = 30 (the cut bootstraps from V); G1 = 2 + 0.9 (0.5 * 20 + 0.5 * 30)
-    // = 24.5; G0 = 1 + 0.9 (0.5 * 10 + 0.5 * 24.5) = 16.525.
+    let t3 = |v: Vec<f32>| Tensor::<3>::from_data(TensorData::new(v, [2, 3, 4]), &dev);
+    let g = td_lambda_targets(t3(reward.clone()), t3(next_v.clone()), &terminated, &done, gamma, lambda);
+    // UAV 0, env 0: G2 = 3 + 0.9 * 30 = 30 (the cut bootstraps from V); G1 = 2 + 0.9 (0.5 * 20 +
+    // 0.5 * 30) = 24.5; G0 = 1 + 0.9 (0.5 * 10 + 0.5 * 24.5) = 16.525.
     // Env 1: G0 = 1 (terminal: neither V nor the next episode's G1 leaks in); G1, G2 as env 0.
     // Env 2: G1 = 2 + 0.9 * 20 = 20 (truncated: V only, no lambda into the next episode);
     // G0 = 1 + 0.9 (0.5 * 10 + 0.5 * 20) = 14.5.
     // Env 3: G2 = 3; G1 = 2 + 0.9 (0.5 * 20 + 0.5 * 3) = 12.35; G0 = 1 + 0.9 (5 + 6.175) = 11.0575.
-    let want = [16.525, 1.0, 14.5, 11.0575, 24.5, 24.5, 20.0, 12.35, 30.0, 30.0, 30.0, 3.0];
-    close(&g.try_into_vec_as::<f32>().unwrap(), &want, 1e-4);
+    let want0 = [16.525, 1.0, 14.5, 11.0575, 24.5, 24.5, 20.0, 12.35, 30.0, 30.0, 30.0, 3.0];
+    // UAV 1, by the same recursion on its own numbers (r, V at step t, env k).
+    let (r, v) = (|t: usize, k: usize| reward[12 + 4 * t + k], |t: usize, k: usize| next_v[12 + 4 * t + k]);
+    let mut want1 = [0.0f32; 12];
+    for k in 0..4 {
+        let term = |t: usize| terminated[t].clone().try_into_vec_as::<f32>().unwrap()[k];
+        let end = |t: usize| done[t].clone().try_into_vec_as::<f32>().unwrap()[k];
+        let mut next = 0.0;
+        for t in (0..3).rev() {
+            let cont = if t == 2 { 0.0 } else { lambda * (1.0 - end(t)) };
+            let g = r(t, k) + gamma * (1.0 - term(t)) * ((1.0 - cont) * v(t, k) + cont * next);
+            want1[4 * t + k] = g;
+            next = g;
+        }
+    }
+    // By hand, UAV 1 env 0 (rewards 2, 4, 6, values 20, 40, 60): G2 = 6 + 0.9 * 60 = 60, G1 = 4 +
+    // 0.9 (0.5 * 40 + 0.5 * 60) = 49, G0 = 2 + 0.9 (0.5 * 20 + 0.5 * 49) = 33.05.
+    assert!((want1[0] - 33.05).abs() < 1e-4 && (want1[4] - 49.0).abs() < 1e-4, "{want1:?}");
+    let want: Vec<f32> = want0.iter().chain(&want1).copied().collect();
+    close(&g.try_into_vec_as::<f32>().unwrap(), &want, 1e-3);
 }
 
 #[test]
@@ -88,15 +109,18 @@ fn coma_target_critic_is_a_hard_copy_at_its_interval() {
     learner.save(dir.path()).unwrap();
     assert_eq!(read(dir.path(), "target_critic"), initial, "no copy before the interval");
     assert_ne!(read(dir.path(), "critic"), initial, "the critic took a step");
-    learner.update(&step);
-    learner.save(dir.path()).unwrap();
-    assert_eq!(read(dir.path(), "target_critic"), read(dir.path(), "critic"), "a copy at the interval");
-    // The counters travel with the checkpoint: a restored learner copies at the same step.
+    // The counters travel with the checkpoint: a learner restored after one critic step copies
+    // at its second, as the uninterrupted one does.
     let mut back = load_learner(&cfg, &[0], &dev, dir.path(), false).unwrap();
-    back.update(&step);
-    let again = tempfile::tempdir().unwrap();
-    back.save(again.path()).unwrap();
-    assert_ne!(read(again.path(), "target_critic"), read(again.path(), "critic"), "one step after a copy");
+    for l in [&mut learner, &mut back] {
+        l.update(&step);
+        let after = tempfile::tempdir().unwrap();
+        l.save(after.path()).unwrap();
+        assert_eq!(read(after.path(), "target_critic"), read(after.path(), "critic"), "a copy at the interval");
+        l.update(&step);
+        l.save(after.path()).unwrap();
+        assert_ne!(read(after.path(), "target_critic"), read(after.path(), "critic"), "one step after a copy");
+    }
     // Interval 0: the soft update moves the target a little after every rollout.
     cfg.coma.target_update_interval = 0;
     dev.seed(5);

@@ -16,6 +16,27 @@ fn paper_file_equals_the_defaults() {
 }
 
 #[test]
+fn a_run_written_before_a_behaviour_key_keeps_its_former_behaviour() {
+    // A run's config.toml from before the COMA keys existed: everything but those two lines.
+    let written = Config::paper().to_toml();
+    let old: String = written
+        .lines()
+        .filter(|l| !l.starts_with("target_update_interval") && !l.starts_with("mask_inactive"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_ne!(old, written);
+    let run = Config::from_run_toml(&old, "runs/old/config.toml").unwrap();
+    assert_eq!((run.coma.target_update_interval, run.coma.mask_inactive), (0, false));
+    // A config file a user writes takes today's defaults for what it leaves out.
+    let user = Config::from_toml_str(&old, "mine.toml").unwrap();
+    assert_eq!((user.coma.target_update_interval, user.coma.mask_inactive), (200, true));
+    // A run that names the keys keeps them; the differences name both.
+    assert_eq!(Config::from_run_toml(&written, "runs/new/config.toml").unwrap(), Config::paper());
+    let diff = run.differences(&user);
+    assert_eq!(diff, ["coma.mask_inactive = false (true)", "coma.target_update_interval = 0 (200)"], "{diff:?}");
+}
+
+#[test]
 fn config_round_trips_through_toml() {
     let cfg = Config::paper();
     assert_eq!(Config::from_toml_str(&cfg.to_toml(), "round trip").unwrap(), cfg);

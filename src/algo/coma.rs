@@ -19,9 +19,10 @@
 //!   whole rollout (EPyMARL), `critic_passes` sweeps;
 //! - advantage: `A_i = Q(X, a_-i, a_i, i) - sum_a pi_i(a|o_i) Q(X, a_-i, a, i)` with the values
 //!   each step saw before its critic update, optionally scaled per UAV by its root mean square;
-//! - actor loss: `-log(pi_i(a_i|o_i) + 1e-10) A_i - c H(pi_i)`, with an entropy bonus c, averaged
-//!   over the UAVs still working (alive and without a task) when `mask_inactive`, as the
-//!   references mask dead agents, else over all.
+//! - actor loss: `-log(pi_i(a_i|o_i) + 1e-10) A_i - c H(pi_i)`, with an entropy bonus c, each
+//!   UAV's terms averaged over the rollout's rows, or with `mask_inactive` over the rows where
+//!   it still works (alive and without a task: the actions of the others change nothing), and
+//!   summed over the UAVs.
 
 use std::path::Path;
 
@@ -101,8 +102,10 @@ pub struct ComaConfig {
     pub grad_clip_norm: f32,
     /// Standardise the rewards with running statistics.
     pub standardise_rewards: RewardScaling,
-    /// Leave UAVs that no longer work (crashed, or holding their task) out of the policy
-    /// gradient and the entropy term: their actions change nothing.
+    /// Average each UAV's policy-gradient and entropy terms over the rows where it still works
+    /// (not crashed, no task yet), leaving out the rows whose actions change nothing. The
+    /// references have no such flag: on SMAC a dead agent can only take the no-op, which gives
+    /// it a zero log-probability and entropy, though its rows still count in their mean.
     pub mask_inactive: bool,
 }
 
@@ -382,25 +385,26 @@ impl Coma {
         let own = actions.clone().swap_dims(0, 1).unsqueeze_dim::<3>(2).int(); // [N, T E, 1]
         let x = self.critic_input(&obs, layout.as_ref(), actions);
         let (q_now, critic_loss) = self.fit_critic(&x, &own, &y, steps);
-        // Actors: counterfactual advantages (constants) weight the log-probabilities, averaged
-        // over the UAV-steps that count (all, or those of working UAVs).
+        // Actors: counterfactual advantages (constants) weight the log-probabilities, each UAV's
+        // terms averaged over its rows that count (all, or those where it still works).
         let obs = obs.swap_dims(0, 1); // [N, T E, D]
-        let weight = if self.cfg.mask_inactive {
-            let working = obs.clone().narrow(2, OBS_WORKING, 1); // [N, T E, 1]
-            let per_uav = working.clone().sum_dim(1).clamp_min(1.0); // [N, 1, 1]
-            working / per_uav
+        let counts = if self.cfg.mask_inactive {
+            obs.clone().narrow(2, OBS_WORKING, 1) // [N, T E, 1]
         } else {
-            Tensor::full([n, steps * e, 1], 1.0 / (steps * e) as f32, &obs.device())
+            Tensor::ones([n, steps * e, 1], &obs.device())
         };
+        let weight = (counts.clone() / counts.clone().sum_dim(1).clamp_min(1.0)).autodiff();
         let p = self.policy(self.actor.forward(obs.autodiff()));
         let logp = (p.clone() + 1e-10).log();
         let adv = counterfactual_advantage(q_now, p.clone().without_autodiff(), own.clone()); // [N, T E, 1]
         let adv =
             if self.cfg.scale_advantage { adv.clone() / (adv.powi_scalar(2).mean_dim(1).sqrt() + 1e-6) } else { adv };
-        let weight = weight.autodiff();
-        let entropy = ((p * logp.clone()).sum_dim(2).neg() * weight.clone()).sum_dim(1).reshape([n]); // [N]
+        let entropy = (p * logp.clone()).sum_dim(2).neg(); // [N, T E, 1]
+        let per_uav = (entropy.clone() * weight.clone()).sum_dim(1).reshape([n]); // [N]
         let pg = (logp.gather(2, own.autodiff()) * adv.autodiff() * weight).sum().neg();
-        let actor_loss = pg - entropy.clone().sum() * self.cfg.entropy_coef;
+        let actor_loss = pg - per_uav.sum() * self.cfg.entropy_coef;
+        // Reported: the mean entropy over the UAV-steps that count.
+        let entropy = (entropy.without_autodiff() * counts.clone()).sum() / counts.sum().clamp_min(1.0);
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_loss.clone(), clip);
         self.update_target();
@@ -409,7 +413,7 @@ impl Coma {
             critic_loss,
             actor_loss: Some(actor_loss.without_autodiff()),
             alpha: None,
-            entropy: Some(entropy.without_autodiff().mean()),
+            entropy: Some(entropy),
             epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device)),
             q_mean: None,
         }

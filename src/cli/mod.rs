@@ -120,7 +120,11 @@ impl PolicyArgs {
         for s in &run.set {
             name += &format!(" --set {}={}", s.key, s.value);
         }
-        Ok((Config::load(path.as_deref())?.with_settings(&run.set)?, name))
+        let cfg = match (&run.config, &path) {
+            (None, Some(stored)) => Config::from_run_file(stored)?,
+            _ => Config::load(path.as_deref())?,
+        };
+        Ok((cfg.with_settings(&run.set)?, name))
     }
 
     /// The checkpoint's learner, if any.

@@ -121,7 +121,11 @@ pub fn train(args: TrainArgs) -> Result<()> {
         args.resume.is_none() || args.run.set.is_empty(),
         "--set cannot change the config of a resumed run (its config.toml); start a new run with --out"
     );
-    let mut cfg = Config::load(args.run.config.as_deref().or(run_config.as_deref()))?.with_settings(&args.run.set)?;
+    let mut cfg = match (&args.run.config, &run_config) {
+        (None, Some(stored)) => Config::from_run_file(stored)?,
+        (given, _) => Config::load(given.as_deref())?,
+    }
+    .with_settings(&args.run.set)?;
     if let Some(algo) = args.algo {
         anyhow::ensure!(
             args.resume.is_none() || algo == cfg.algorithm,

@@ -369,12 +369,75 @@ impl Default for FixedLayout {
     }
 }
 
+/// Keys added after runs were first written whose default changes what an algorithm does:
+/// section, key, and the value (TOML) that a run written before the key existed behaved by.
+pub const LEGACY_VALUES: &[(&str, &str, &str)] =
+    &[("coma", "target_update_interval", "0"), ("coma", "mask_inactive", "false")];
+
 impl Config {
     /// Parses and validates a TOML text; `origin` names it in error messages.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self> {
         let cfg: Config = toml::from_str(text).with_context(|| format!("cannot parse config {origin}"))?;
         cfg.validate().with_context(|| format!("invalid config {origin}"))?;
         Ok(cfg)
+    }
+
+    /// Parses and validates the config that a run wrote (its `config.toml`, a whole config):
+    /// a key of [`LEGACY_VALUES`] that the text lacks predates the run's writing, and takes the
+    /// value that reproduces what the run did, not today's default (with a note on stderr).
+    pub fn from_run_toml(text: &str, origin: &str) -> Result<Self> {
+        let mut doc: toml::Table = toml::from_str(text).with_context(|| format!("cannot parse config {origin}"))?;
+        for &(section, key, value) in LEGACY_VALUES {
+            let Some(table) = doc.get_mut(section).and_then(toml::Value::as_table_mut) else { continue };
+            if !table.contains_key(key) {
+                eprintln!(
+                    "note: {origin} predates {section}.{key}; the run keeps its former behaviour ({section}.{key} = {value})"
+                );
+                let parsed: toml::Table = toml::from_str(&format!("v = {value}")).expect("a literal TOML value");
+                table.insert(key.to_string(), parsed["v"].clone());
+            }
+        }
+        let cfg: Config =
+            toml::Value::Table(doc).try_into().with_context(|| format!("cannot parse config {origin}"))?;
+        cfg.validate().with_context(|| format!("invalid config {origin}"))?;
+        Ok(cfg)
+    }
+
+    /// The dotted keys whose values differ between this config and `other`, each as
+    /// `key = this (other)`.
+    pub fn differences(&self, other: &Config) -> Vec<String> {
+        fn flat(prefix: &str, v: &toml::Value, out: &mut std::collections::BTreeMap<String, String>) {
+            match v {
+                toml::Value::Table(t) => {
+                    for (k, v) in t {
+                        flat(&if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") }, v, out);
+                    }
+                }
+                // Most keys are f32: shown as f32, 0.8 reads 0.8 rather than 0.800000011920929.
+                toml::Value::Float(f) => {
+                    out.insert(prefix.to_string(), (*f as f32).to_string());
+                }
+                other => {
+                    out.insert(prefix.to_string(), other.to_string());
+                }
+            }
+        }
+        let [mut a, mut b] = [Default::default(), Default::default()];
+        flat("", &toml::Value::try_from(self).expect("a config always serializes"), &mut a);
+        flat("", &toml::Value::try_from(other).expect("a config always serializes"), &mut b);
+        let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+        let none = "(none)".to_string();
+        keys.into_iter()
+            .filter(|k| a.get(*k) != b.get(*k))
+            .map(|k| format!("{k} = {} ({})", a.get(k).unwrap_or(&none), b.get(k).unwrap_or(&none)))
+            .collect()
+    }
+
+    /// [`Config::from_run_toml`] of a run's `config.toml` file.
+    pub fn from_run_file(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
+        Self::from_run_toml(&text, &path.display().to_string())
     }
 
     /// Reads, parses and validates a TOML file.
