@@ -70,8 +70,17 @@ def experiment(args, out: pathlib.Path, restore: str | None):
         setattr(cfg, key, value)
         changed[key] = {"value": value, "why": why}
 
-    frames = args.frames or args.episodes * 35
-    change("max_n_frames", frames, f"{args.episodes} episodes of at most 35 steps (the project's budget)")
+    # TorchRL's collector rounds each batch up to a multiple of the environments (6,000 frames
+    # become 6,016 with 64), while BenchMARL counts iterations and checkpoints in the frames it
+    # was given: with a batch that is not a multiple, no checkpoint is ever written (the
+    # interval is never hit) and the last iteration finds the collector exhausted. So the batch
+    # is a whole number of lockstep steps and the budget a whole number of batches.
+    key = "on_policy_collected_frames_per_batch" if args.algo in ON_POLICY else "off_policy_collected_frames_per_batch"
+    batch = -(-getattr(cfg, key) // ENVS) * ENVS
+    change(key, batch, f"a whole number of lockstep steps of {ENVS} environments ({getattr(cfg, key)} rounded up)")
+    budget = args.frames or args.episodes * 35
+    frames = -(-budget // batch) * batch
+    change("max_n_frames", frames, f"{budget} frames ({args.episodes} episodes of at most 35 steps, the project's budget) rounded up to whole batches")
     change("gamma", 0.99, "Table 2")
     change("sampling_device", "cpu", "no GPU")
     change("train_device", "cpu", "no GPU")
@@ -79,7 +88,6 @@ def experiment(args, out: pathlib.Path, restore: str | None):
     if args.algo in ON_POLICY:
         change("on_policy_n_envs_per_worker", ENVS, "train.envs")
     else:
-        batch = cfg.off_policy_collected_frames_per_batch
         change("off_policy_n_envs_per_worker", ENVS, "train.envs")
         steps = max(1, round(batch * UPDATES_PER_FRAME))
         change("off_policy_n_optimizer_steps", steps, "the project's 6 updates per 64 transitions")
@@ -89,7 +97,7 @@ def experiment(args, out: pathlib.Path, restore: str | None):
     change("loggers", ["csv"], "no wandb")
     change("create_json", False, "the result is result.json")
     change("save_folder", str(out), "--out")
-    change("checkpoint_interval", 20 * (cfg.on_policy_collected_frames_per_batch if args.algo in ON_POLICY else cfg.off_policy_collected_frames_per_batch), "--resume")
+    change("checkpoint_interval", args.checkpoint_every * batch, "--resume (--checkpoint-every batches)")
     change("checkpoint_at_end", True, "the scored policy")
     if restore:
         cfg.restore_file = restore
@@ -145,6 +153,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="training seed, and the test layouts' seed")
     ap.add_argument("--episodes", type=int, default=50_000, help="the budget in episodes (frames = episodes x 35)")
     ap.add_argument("--frames", type=int, help="a frame budget instead (smoke runs)")
+    ap.add_argument("--checkpoint-every", type=int, default=20, help="collection batches between checkpoints")
     ap.add_argument("--eval-episodes", type=int, default=500)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config keys, as the CLI's --set")
     ap.add_argument("--out", type=pathlib.Path, required=True)

@@ -43,6 +43,8 @@ def main() -> None:
     print("| reference | seed | frames | training | test completion | all tasks done | crash | return |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for run in args.runs:
+        if run.is_file():
+            continue  # a shell glob's log files
         result_file = run / "result.json"
         if not (result_file.is_file() and (run / "test_episodes.csv").is_file()):
             print(f"note: {run} has no result.json and test_episodes.csv; skipped", file=sys.stderr)
