@@ -21,6 +21,15 @@ fn close(a: &[f32], b: &[f32], tol: f32) {
     }
 }
 
+/// The smoke config with COMA, one critic sweep per rollout.
+fn smoke_coma() -> Config {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
+    let mut cfg = Config::from_toml_str(&text, "smoke").unwrap();
+    cfg.algorithm = Algorithm::Coma;
+    cfg.coma.critic_passes = 1;
+    cfg
+}
+
 #[test]
 fn counterfactual_baseline_is_the_policy_expectation() {
     let dev = cpu();
@@ -88,10 +97,7 @@ fn coma_td_lambda_targets_cut_at_episode_ends_and_bootstrap_at_the_rollout_end()
 #[test]
 fn coma_target_critic_is_a_hard_copy_at_its_interval() {
     let dev = cpu();
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&text, "smoke").unwrap();
-    cfg.algorithm = Algorithm::Coma;
-    cfg.coma.critic_passes = 1;
+    let mut cfg = smoke_coma();
     let mut env = batch(&cfg, 8, 2, uav_marl::env::Engine::Fused);
     let obs = env.observe();
     let a = actions(&dev, 8, cfg.scenario.uavs, &vec![3; 8 * cfg.scenario.uavs]);
@@ -134,10 +140,7 @@ fn coma_target_critic_is_a_hard_copy_at_its_interval() {
 #[test]
 fn coma_mask_leaves_uavs_that_no_longer_work_out_of_the_actor_update() {
     let dev = cpu();
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
-    let mut cfg = Config::from_toml_str(&text, "smoke").unwrap();
-    cfg.algorithm = Algorithm::Coma;
-    cfg.coma.critic_passes = 1;
+    let mut cfg = smoke_coma();
     let n = cfg.scenario.uavs;
     let mut env = batch(&cfg, 8, 3, uav_marl::env::Engine::Fused);
     let obs = env.observe();
