@@ -435,16 +435,19 @@ impl Config {
 
     /// [`Config::from_run_toml`] of a run's `config.toml` file.
     pub fn from_run_file(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
-        Self::from_run_toml(&text, &path.display().to_string())
+        Self::parse_file(path, Self::from_run_toml)
     }
 
     /// Reads, parses and validates a TOML file.
     pub fn from_file(path: &Path) -> Result<Self> {
+        Self::parse_file(path, Self::from_toml_str)
+    }
+
+    /// `parse` of the text of `path`, named by its path; an unreadable file is an error naming it.
+    fn parse_file(path: &Path, parse: fn(&str, &str) -> Result<Self>) -> Result<Self> {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("cannot read config file {}", path.display()))?;
-        Self::from_toml_str(&text, &path.display().to_string())
+        parse(&text, &path.display().to_string())
     }
 
     /// The embedded paper config.
