@@ -4,7 +4,7 @@
 //! same formulas in the same order, and is tested against it (`tests/kernel_vs_tensor.rs`).
 //! The task model itself is documented on [`crate::env`].
 
-use crate::env::params::{ACTION_DIRS, EnvParams, NUM_INFO, NUM_TERMS};
+use crate::env::params::{ACTION_DIRS, EnvParams, NUM_INFO, NUM_TERMS, RewardKind};
 use crate::env::state::HostState;
 
 /// Guards divisions by a squared length that may be zero (a UAV that does not move).
@@ -81,6 +81,46 @@ pub fn closest_approach(r0: [f32; 2], dr: [f32; 2]) -> f32 {
     (c[0] * c[0] + c[1] * c[1]).sqrt()
 }
 
+/// Greedy matching of working UAVs to open tasks: repeatedly the closest remaining (UAV, task)
+/// pair, the lowest `i * M + j` on ties, until no UAV or no task is left. Writes each UAV's
+/// distance to its matched task into `dist` `[N]` (0 for a UAV without one); `cost` is scratch
+/// of `N * M`. Positions are one environment's `[N, 2]` and `[M, 2]`.
+pub fn greedy_match_dist(
+    pos: &[f32],
+    free: &[f32],
+    tasks: &[f32],
+    open: &[f32],
+    cost: &mut Vec<f32>,
+    dist: &mut [f32],
+) {
+    let (n, m) = (free.len(), open.len());
+    cost.clear();
+    for i in 0..n {
+        let (x, y) = (pos[2 * i], pos[2 * i + 1]);
+        cost.extend((0..m).map(|j| {
+            if free[i] != 0.0 && open[j] != 0.0 {
+                ((tasks[2 * j] - x).powi(2) + (tasks[2 * j + 1] - y).powi(2)).sqrt()
+            } else {
+                f32::INFINITY
+            }
+        }));
+    }
+    dist.fill(0.0);
+    for _ in 0..n.min(m) {
+        let (best, at) =
+            cost.iter().enumerate().fold((f32::INFINITY, 0), |b, (at, &c)| if c < b.0 { (c, at) } else { b });
+        if !best.is_finite() {
+            break;
+        }
+        let (i, j) = (at / m, at % m);
+        dist[i] = best;
+        cost[i * m..(i + 1) * m].fill(f32::INFINITY);
+        for row in cost.chunks_exact_mut(m) {
+            row[j] = f32::INFINITY;
+        }
+    }
+}
+
 /// Writes the observations of environment `e` into `out` (`[N, D]`).
 pub fn observe(p: &EnvParams, s: &HostState, e: usize, out: &mut [f32]) {
     let (n, m, k) = (p.n_uavs, p.n_tasks, p.n_obstacles);
@@ -142,6 +182,9 @@ pub struct Scratch {
     claim_dist: Vec<f32>,
     bound_now: Vec<f32>,
     free0: Vec<f32>,
+    match_cost: Vec<f32>,
+    match_dist: Vec<f32>,
+    phi0: Vec<f32>,
 }
 
 /// Advances every environment one step with `actions` `[E, N]` (values 0..5; any other value
@@ -165,9 +208,25 @@ pub fn step(
     scratch.claim_dist.resize(n, f32::INFINITY);
     scratch.bound_now.resize(n, 0.0);
     scratch.free0.resize(n, 0.0);
+    scratch.match_dist.resize(n, 0.0);
+    scratch.phi0.resize(n, 0.0);
     let dv = p.accel * p.dt;
     for e in 0..s.n_envs {
         let un = e * n;
+        // 0. The shaping potential of the state the step leaves (assignment kind).
+        if p.reward_kind == RewardKind::Assignment {
+            greedy_match_dist(
+                &s.pos[un * 2..(un + n) * 2],
+                &s.free[un..un + n],
+                &s.task_pos[e * m * 2..(e + 1) * m * 2],
+                &s.task_open[e * m..(e + 1) * m],
+                &mut scratch.match_cost,
+                &mut scratch.match_dist,
+            );
+            for i in 0..n {
+                scratch.phi0[i] = -p.distance_scale * scratch.match_dist[i];
+            }
+        }
         // 1. Dynamics of working UAVs.
         for i in 0..n {
             let a = actions[un + i];
@@ -245,19 +304,47 @@ pub fn step(
                 s.vel[2 * (un + i) + 1] = 0.0;
             }
         }
-        // 5. Rewards (eq. 8) at the new positions.
+        // 5. Rewards (eq. 8, or the team and shaping forms of `reward.kind`) at the new positions.
         let open = &s.task_open[e * m..(e + 1) * m];
         let base = [s.base[2 * e], s.base[2 * e + 1]];
+        let free = &s.free[un..un + n];
+        let pos = &s.pos[un * 2..(un + n) * 2];
+        let dist = |i: usize, j: usize| {
+            ((tasks[2 * j] - pos[2 * i]).powi(2) + (tasks[2 * j + 1] - pos[2 * i + 1]).powi(2)).sqrt()
+        };
+        let (mut team_f, mut team_l) = (0.0, 0.0);
+        match p.reward_kind {
+            RewardKind::Nearest => {}
+            RewardKind::Coverage => {
+                let covered: f32 = (0..m)
+                    .filter(|&j| open[j] != 0.0)
+                    .map(|j| (0..n).filter(|&i| free[i] != 0.0).map(|i| dist(i, j)).fold(f32::INFINITY, f32::min))
+                    .filter(|d| d.is_finite())
+                    .sum();
+                let completed: f32 = scratch.bound_now.iter().sum();
+                team_f = p.task_reward * completed / n as f32;
+                team_l = -p.distance_scale * covered / n as f32;
+            }
+            RewardKind::Assignment => {
+                greedy_match_dist(pos, free, tasks, open, &mut scratch.match_cost, &mut scratch.match_dist);
+            }
+        }
         let mut team = 0.0;
         let mut energy = 0.0;
         for i in 0..n {
-            let (x, y) = (s.pos[2 * (un + i)], s.pos[2 * (un + i) + 1]);
-            let r_f = p.task_reward * scratch.bound_now[i];
-            let nearest = (0..m)
-                .filter(|&j| open[j] != 0.0)
-                .map(|j| ((tasks[2 * j] - x).powi(2) + (tasks[2 * j + 1] - y).powi(2)).sqrt())
-                .fold(f32::INFINITY, f32::min);
-            let r_l = if nearest.is_finite() { -p.distance_scale * nearest * s.free[un + i] } else { 0.0 };
+            let (x, y) = (pos[2 * i], pos[2 * i + 1]);
+            let (r_f, r_l) = match p.reward_kind {
+                RewardKind::Nearest => {
+                    let nearest = (0..m).filter(|&j| open[j] != 0.0).map(|j| dist(i, j)).fold(f32::INFINITY, f32::min);
+                    let r_l = if nearest.is_finite() { -p.distance_scale * nearest * free[i] } else { 0.0 };
+                    (p.task_reward * scratch.bound_now[i], r_l)
+                }
+                RewardKind::Coverage => (team_f, team_l),
+                RewardKind::Assignment => {
+                    let phi1 = -p.distance_scale * scratch.match_dist[i];
+                    (p.task_reward * scratch.bound_now[i], p.shaping_discount * phi1 - scratch.phi0[i])
+                }
+            };
             let buffer: f32 = (0..k)
                 .map(|q| {
                     let dist = ((obst[3 * q] - x).powi(2) + (obst[3 * q + 1] - y).powi(2)).sqrt();

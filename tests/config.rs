@@ -56,6 +56,8 @@ fn bad_values_name_their_key() {
         ("[comm]\nsystem_loss = 0.5", "comm.system_loss"),
         ("[collision]\nuav_safety_m = 1.0", "collision.uav_safety_m"),
         ("[reward]\ncrash_penalty = -1.0", "reward.crash_penalty"),
+        ("[reward]\nshaping_discount = 0.0", "reward.shaping_discount"),
+        ("[reward]\nshaping_discount = 1.01", "reward.shaping_discount"),
         ("[scenario]\nuavs = 40\ntasks = 40\n[task]\nmin_separation_m = 200.0", "too many tasks"),
         ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\ntasks = [[1.0, 2.0]]", "fixed_layout.tasks has 1 entries"),
         ("[scenario]\nlayout = \"fixed\"\n[fixed_layout]\nbase = [5000.0, 0.0]", "fixed_layout.base[0]"),
@@ -131,6 +133,10 @@ fn unknown_keys_and_bad_types_are_errors() {
     assert!(e.contains("uavs"), "{e}");
     let e = err_of("[scenario]\nlayout = \"grid\"");
     assert!(e.contains("random") && e.contains("fixed"), "{e}");
+    let e = err_of("[reward]\nkind = \"closest\"");
+    assert!(e.contains("nearest") && e.contains("coverage") && e.contains("assignment"), "{e}");
+    let cfg = Config::from_toml_str("[reward]\nkind = \"coverage\"", "test.toml").unwrap();
+    assert_eq!(cfg.env_params().unwrap().reward_kind, uav_marl::env::RewardKind::Coverage);
     let e = err_of("algorithm = \"ppo\"");
     assert!(e.contains("masac") && e.contains("maddpg") && e.contains("coma") && e.contains("vdn"), "{e}");
 }

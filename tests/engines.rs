@@ -44,11 +44,45 @@ fn fused_kernel_matches_tensor_reference() {
 }
 
 #[test]
+fn reward_kinds_match_tensor_reference() {
+    // The team (coverage) and shaping (assignment) forms of R_L, on every shape of
+    // `parity_configs`, with random actions over auto-resets; the oracle test below drives
+    // completions under each kind as well.
+    use uav_marl::env::RewardKind;
+    for kind in [RewardKind::Coverage, RewardKind::Assignment] {
+        for (name, mut cfg) in parity_configs() {
+            cfg.reward.kind = kind;
+            let fused = rollout(&cfg, Engine::Fused, 32, 9, 80);
+            let tensor = rollout(&cfg, Engine::Tensor, 32, 9, 80);
+            for (t, (a, b)) in fused.iter().zip(&tensor).enumerate() {
+                assert_close(a, b, 1e-4, &format!("{kind:?} {name} step {t}"));
+            }
+            if cfg.scenario.uavs > 1 {
+                // (One UAV covering one task is paid as eq. 8 pays it.)
+                cfg.reward.kind = RewardKind::Nearest;
+                let eq8 = rollout(&cfg, Engine::Fused, 32, 9, 1);
+                assert_ne!(fused[0][3], eq8[0][3], "{kind:?} {name}: the kind changes the reward terms");
+            }
+        }
+    }
+}
+
+#[test]
 fn oracle_actions_agree_across_engines() {
     // The oracle drives UAVs into tasks, buffers and near each other: binding and penalties
-    // are exercised far more than by random actions.
+    // are exercised far more than by random actions. Under every reward kind (a coverage
+    // completion's R_F is shared, so the team's R_F still counts completions).
+    use uav_marl::env::RewardKind;
     use uav_marl::oracle::{OraclePolicy, Policy};
-    for (name, cfg) in [("paper", Config::paper()), ("large", large())] {
+    let kinds = [RewardKind::Nearest, RewardKind::Coverage, RewardKind::Assignment];
+    for (name, mut cfg) in [("paper", Config::paper()), ("large", large())].into_iter().flat_map(|(name, cfg)| {
+        kinds.into_iter().map(move |kind| {
+            let mut cfg = cfg.clone();
+            cfg.reward.kind = kind;
+            (format!("{name} {kind:?}"), cfg)
+        })
+    }) {
+        cfg.train.envs = 32;
         let mut fused = batch(&cfg, 32, 5, Engine::Fused);
         let mut tensor = batch(&cfg, 32, 5, Engine::Tensor);
         let mut oracle = OraclePolicy;

@@ -4,7 +4,8 @@
 mod common;
 
 use common::*;
-use uav_marl::env::{BatchedEnv, Engine, StepOutput};
+use uav_marl::config::Config;
+use uav_marl::env::{BatchedEnv, Engine, RewardKind, StepOutput};
 
 const ENGINES: [Engine; 2] = [Engine::Fused, Engine::Tensor];
 
@@ -39,8 +40,19 @@ fn one_step(
     tasks: &[[f32; 2]],
     acts: &[i64],
 ) -> (BatchedEnv, StepOutput) {
-    let cfg = hand_config(n, m);
-    let mut env = batch(&cfg, 1, 7, engine);
+    one_step_with(engine, &hand_config(n, m), uavs, tasks, acts)
+}
+
+/// [`one_step`] on a given config (of `hand_config`'s layout).
+fn one_step_with(
+    engine: Engine,
+    cfg: &Config,
+    uavs: &[[f32; 4]],
+    tasks: &[[f32; 2]],
+    acts: &[i64],
+) -> (BatchedEnv, StepOutput) {
+    let n = cfg.scenario.uavs;
+    let mut env = batch(cfg, 1, 7, engine);
     let s = hand_state(&env, uavs, tasks, [600.0, 500.0, 80.0]);
     env.load(s);
     let out = env.step(actions(&cpu(), 1, n, acts));
@@ -310,6 +322,124 @@ fn episode_energy_is_the_sum_of_slot_energies() {
                 near(ep[2], energy, "episode energy E_com-i = sum_n P_T[n] delta (eq. 6)");
                 assert_eq!((ep[0], ep[3]), (1.0, 4.0));
             }
+        }
+    }
+}
+
+/// `hand_config(2, 2)` with `reward.kind = kind`.
+fn kind_config(kind: RewardKind) -> Config {
+    let mut cfg = hand_config(2, 2);
+    cfg.reward.kind = kind;
+    cfg
+}
+
+/// One step under `kind` of two UAVs at rest, with tasks at (400, 100) and (130, 700): UAV 0
+/// from `(x, 100)` thrusts right (30 m), UAV 1 hovers at (900, 900).
+fn thrust_right_from(engine: Engine, kind: RewardKind, x: f32) -> (BatchedEnv, StepOutput) {
+    one_step_with(
+        engine,
+        &kind_config(kind),
+        &[[x, 100.0, 0.0, 0.0], [900.0, 900.0, 0.0, 0.0]],
+        &[[400.0, 100.0], [130.0, 700.0]],
+        &[3, 4],
+    )
+}
+
+#[test]
+fn coverage_reward_pays_every_uav_for_the_team() {
+    for engine in ENGINES {
+        // The scene of `move_distance_reward_and_friis_energy`: UAV 0 moves to (130, 100), UAV 1
+        // hovers at (900, 900). Task 0 at (400, 100) is nearest to UAV 0 (270 m; UAV 1: 943 m),
+        // task 1 at (130, 700) too (600 m; UAV 1: 796 m): covered 870 m, over L = 1000 m and
+        // N = 2 UAVs, paid to both, though UAV 1 is nearest to no task.
+        let (_, out) = thrust_right_from(engine, RewardKind::Coverage, 100.0);
+        let terms = v(&out.terms);
+        for i in 0..2 {
+            near(terms[4 * i], 0.0, &format!("{engine:?} R_F of UAV {i}"));
+            near(terms[4 * i + 1], -0.435, &format!("{engine:?} R_L of UAV {i}"));
+        }
+        near(v2(&out.reward)[1], -0.435 - 100.0 * friis_w(900.0, 900.0), "total of UAV 1");
+        // UAV 0 from (375, 100) thrusts through task 0: the completion's 100 is shared, 50 each,
+        // and only task 1 is left, covered by the one working UAV: |(900,900)-(130,700)| = 795.6 m.
+        let (env, out) = thrust_right_from(engine, RewardKind::Coverage, 375.0);
+        assert_eq!(env.snapshot().task_open, vec![0.0, 1.0], "{engine:?}");
+        let terms = v(&out.terms);
+        let covered = (770.0f64.powi(2) + 200.0f64.powi(2)).sqrt() / 1000.0;
+        for i in 0..2 {
+            near(terms[4 * i], 50.0, &format!("{engine:?} shared R_F of UAV {i}"));
+            near(terms[4 * i + 1], -covered / 2.0, &format!("{engine:?} R_L of UAV {i}"));
+        }
+    }
+}
+
+#[test]
+fn assignment_reward_is_shaping_toward_the_matched_task() {
+    let cfg = kind_config(RewardKind::Assignment);
+    for engine in ENGINES {
+        // Before the step the greedy matching gives UAV 0 task 0 (300 m, the closest pair) and
+        // UAV 1 task 1 (796 m); after it UAV 0 is 270 m from task 0. R_L = 0.99 Phi' - Phi with
+        // Phi = -distance / L.
+        let (_, out) = thrust_right_from(engine, RewardKind::Assignment, 100.0);
+        let terms = v(&out.terms);
+        let d1 = (770.0f64.powi(2) + 200.0f64.powi(2)).sqrt() / 1000.0;
+        near(terms[1], 0.99 * -0.27 + 0.3, &format!("{engine:?} R_L of UAV 0"));
+        near(terms[4 + 1], 0.99 * -d1 + d1, &format!("{engine:?} R_L of UAV 1"));
+        // Both UAVs are nearest to task 0 (50 m and 150 m); the matching gives it to UAV 0 and
+        // task 1 (500 m away) to UAV 1, whose potential is then -0.5 (the nearest task's
+        // distance, 150 m, would give -0.15). Both hover at rest: R_L = -0.01 Phi.
+        let (_, out) = one_step_with(
+            engine,
+            &cfg,
+            &[[100.0, 100.0, 0.0, 0.0], [300.0, 100.0, 0.0, 0.0]],
+            &[[150.0, 100.0], [300.0, 600.0]],
+            &[4, 4],
+        );
+        let terms = v(&out.terms);
+        near(terms[1], 0.01 * 0.05, &format!("{engine:?} R_L of UAV 0, matched at 50 m"));
+        near(terms[4 + 1], 0.01 * 0.5, &format!("{engine:?} R_L of UAV 1, matched at 500 m"));
+        // UAV 0 from (375, 100) completes task 0: its potential goes from -25/1000 to 0 (it no
+        // longer works), so R_L = +0.025 beside R_F = 100, paid to it alone.
+        let (_, out) = thrust_right_from(engine, RewardKind::Assignment, 375.0);
+        let terms = v(&out.terms);
+        near(terms[0], 100.0, &format!("{engine:?} R_F of UAV 0"));
+        near(terms[1], 0.025, &format!("{engine:?} R_L of UAV 0"));
+        near(terms[4], 0.0, &format!("{engine:?} R_F of UAV 1"));
+    }
+}
+
+#[test]
+fn assignment_shaping_telescopes_over_an_episode() {
+    // With shaping discount 1, a UAV's R_L summed over an episode is Phi(s_T) - Phi(s_0), and
+    // Phi(s_T) = 0 once every task is done: the sum is its matched distance at the start / L,
+    // whatever the route (here the oracle's, past the obstacle).
+    use uav_marl::env::kernels::cpu_step::greedy_match_dist;
+    use uav_marl::oracle::{OraclePolicy, Policy};
+    let mut cfg = Config::paper();
+    cfg.reward.kind = RewardKind::Assignment;
+    cfg.reward.shaping_discount = 1.0;
+    for engine in ENGINES {
+        let mut env = batch(&cfg, 1, 3, engine);
+        let s0 = env.snapshot();
+        let mut d0 = vec![0.0; 3];
+        greedy_match_dist(&s0.pos, &s0.free, &s0.task_pos, &s0.task_open, &mut Vec::new(), &mut d0);
+        let mut sums = [0.0f64; 3];
+        let mut obs = env.observe();
+        for t in 0..35 {
+            let out = env.step(OraclePolicy.act(&env, &obs));
+            obs = out.obs.clone();
+            let terms = v(&out.terms);
+            for (i, sum) in sums.iter_mut().enumerate() {
+                *sum += f64::from(terms[4 * i + 1]);
+            }
+            if v1(&out.done)[0] == 1.0 {
+                assert_eq!(v2(&out.episode)[0], 3.0, "{engine:?}: the oracle completes every task (step {t})");
+                break;
+            }
+        }
+        for i in 0..3 {
+            let expect = f64::from(d0[i]) / 1000.0;
+            assert!(expect > 0.05, "UAV {i} starts away from its task");
+            assert!((sums[i] - expect).abs() < 1e-4, "{engine:?} UAV {i}: sum of R_L {} vs {expect}", sums[i]);
         }
     }
 }

@@ -7,12 +7,20 @@ mod common;
 use burn::tensor::{Device, DeviceKind};
 use common::*;
 use uav_marl::config::Config;
-use uav_marl::env::{BatchedEnv, Engine};
+use uav_marl::env::{BatchedEnv, Engine, RewardKind};
 use uav_marl::rng::SplitMix64;
 
 #[test]
 fn wgpu_tensor_engine_matches_ndarray() {
-    let cfg = Config::paper();
+    for kind in [RewardKind::Nearest, RewardKind::Coverage, RewardKind::Assignment] {
+        let mut cfg = Config::paper();
+        cfg.reward.kind = kind;
+        tensor_engine_matches_ndarray(&cfg, &format!("{kind:?}"));
+    }
+}
+
+/// Steps `cfg` with the tensor engine on wgpu and both engines on ndarray, with random actions.
+fn tensor_engine_matches_ndarray(cfg: &Config, what: &str) {
     let (e, n, steps) = (8, cfg.scenario.uavs, 60);
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
     let mut on_gpu = BatchedEnv::new(&cfg.env_params().unwrap(), e, 21, &gpu, Engine::Tensor).unwrap();
@@ -26,11 +34,11 @@ fn wgpu_tensor_engine_matches_ndarray() {
         let g = flat(&on_gpu.step(a_gpu));
         let f = flat(&fused.step(a.clone()));
         let r = flat(&reference.step(a));
-        assert_close(&g, &r, 1e-4, &format!("wgpu vs ndarray tensor ops, step {t}"));
-        assert_close(&g, &f, 1e-4, &format!("wgpu vs ndarray fused kernel, step {t}"));
+        assert_close(&g, &r, 1e-4, &format!("{what}: wgpu vs ndarray tensor ops, step {t}"));
+        assert_close(&g, &f, 1e-4, &format!("{what}: wgpu vs ndarray fused kernel, step {t}"));
         dones += f[4].iter().sum::<f32>();
     }
-    assert!(dones >= 8.0, "the rollout must cover auto-resets ({dones} episode ends)");
+    assert!(dones >= 8.0, "{what}: the rollout must cover auto-resets ({dones} episode ends)");
 }
 
 #[test]
@@ -93,4 +101,16 @@ fn cube_engine_refuses_a_cpu_device() {
         .err()
         .expect("a CPU device is refused");
     assert!(format!("{err:#}").contains("wgpu devices"), "{err:#}");
+}
+
+#[test]
+fn cube_engine_refuses_the_other_reward_kinds() {
+    let gpu = Device::wgpu(DeviceKind::DefaultDevice);
+    for kind in [RewardKind::Coverage, RewardKind::Assignment] {
+        let mut cfg = Config::paper();
+        cfg.reward.kind = kind;
+        let err =
+            BatchedEnv::new(&cfg.env_params().unwrap(), 4, 0, &gpu, Engine::Cube).err().expect("refused").to_string();
+        assert!(err.contains("reward.kind") && err.contains("--engine tensor"), "{kind:?}: {err}");
+    }
 }

@@ -93,6 +93,12 @@ impl Config {
         ] {
             check(nonneg(v), key, v.to_string(), "must be a finite value >= 0 (penalties enter with a minus sign)");
         }
+        check(
+            r.shaping_discount.is_finite() && r.shaping_discount > 0.0 && r.shaping_discount <= 1.0,
+            "reward.shaping_discount",
+            r.shaping_discount.to_string(),
+            "must be in (0, 1] (the learner's discount)",
+        );
         // Geometry: everything must fit in the arena.
         if pos(a.size_m) && o.radius_max_m.is_finite() && nonneg(o.buffer_m) && s.obstacles > 0 {
             let keep_out = o.radius_max_m + o.buffer_m;

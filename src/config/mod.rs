@@ -17,6 +17,7 @@ use crate::algo::critic_state::CriticState;
 use crate::algo::maddpg::MaddpgConfig;
 use crate::algo::masac::MasacConfig;
 use crate::algo::vdn::VdnConfig;
+use crate::env::params::RewardKind;
 use crate::env::{EnvParams, Layout, LayoutMode};
 
 /// Speed of light, m/s.
@@ -211,6 +212,13 @@ pub struct Reward {
     pub crash_penalty: f32,
     /// Reward lost per joule of communication energy.
     pub energy_weight_per_j: f32,
+    /// The distance term's form: `nearest` (eq. 8, the paper's), `coverage` (a team reward
+    /// for covering the open tasks, completions shared) or `assignment` (potential-based
+    /// shaping toward a matched task); see [`crate::env::params::RewardKind`].
+    pub kind: RewardKind,
+    /// Discount of the `assignment` kind's shaping; set it to the learner's discount (Table 2:
+    /// 0.99), so the shaping leaves the optimal policy unchanged.
+    pub shaping_discount: f32,
 }
 
 /// The lockstep training loop (paper Algorithm 1).
@@ -354,6 +362,8 @@ impl Default for Reward {
             uav_safety_penalty: 5.0,
             crash_penalty: 100.0,
             energy_weight_per_j: 100.0,
+            kind: RewardKind::Nearest,
+            shaping_discount: 0.99,
         }
     }
 }
@@ -537,6 +547,8 @@ impl Config {
             safety_penalty: self.reward.uav_safety_penalty,
             crash_penalty: self.reward.crash_penalty,
             energy_weight: self.reward.energy_weight_per_j,
+            reward_kind: self.reward.kind,
+            shaping_discount: self.reward.shaping_discount,
             layout: self.scenario.layout,
             fixed: Layout {
                 uavs: f.uav_starts.clone(),

@@ -9,7 +9,8 @@
 //! `R_i = R_F + R_L + R_c - w_E E_com-i` with `R_L = -w_L min_j L_ij / L` over open tasks (eq. 1),
 //! `R_c` from obstacle-buffer and UAV-safety intrusions (eq. 2) and crashes, and the Friis
 //! transmit power `P_T = (4 pi)^2 d^2 beta P_R / (G_T G_R lambda^2)` over the 3D distance `d` to the
-//! base station (eqs. 3-5), `E_com-i = sum_n P_T[n] delta` (eq. 6). An episode ends when every
+//! base station (eqs. 3-5), `E_com-i = sum_n P_T[n] delta` (eq. 6). `reward.kind` ([`RewardKind`]) replaces `R_L`
+//! with a team coverage term or a potential-based shaping term. An episode ends when every
 //! task is done or no UAV is working (terminated) or at the step limit (truncated); finished
 //! environments reset themselves inside the batch.
 //!
@@ -44,7 +45,7 @@ use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
 use bank::{LayoutBank, LayoutKeys, layout_row};
 pub use layout::Layout;
-pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_WORKING};
+pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_WORKING, RewardKind};
 pub use state::HostState;
 use tensor_step::{StepConsts, TensorState};
 
@@ -183,6 +184,12 @@ impl BatchedEnv {
                 anyhow::ensure!(
                     crate::backend::is_gpu(device),
                     "the cube engine runs on wgpu devices; on CPU backends use the fused engine (--engine fused)"
+                );
+                anyhow::ensure!(
+                    params.reward_kind == RewardKind::Nearest,
+                    "reward.kind = {:?} runs on the fused (CPU) and tensor engines; the cube engine computes eq. 8 \
+                     only: on wgpu use --engine tensor",
+                    params.reward_kind
                 );
                 let mut bank = LayoutBank::new(n_envs, params.layout_len(), device);
                 bank.refill(&params, &keys, &mut failures, &state.resets, device);

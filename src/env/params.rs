@@ -27,6 +27,25 @@ pub enum LayoutMode {
     Fixed,
 }
 
+/// Which distance term `R_L` (and how `R_F`) each UAV is paid (`reward.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RewardKind {
+    /// Eq. 8, the paper's: each working UAV pays its distance to the nearest open task, and
+    /// the UAV that completes a task gets `R_F`.
+    #[default]
+    Nearest,
+    /// A team reward: every UAV is paid `-w_L / (L N)` times the sum, over the open tasks, of
+    /// each task's distance to its nearest working UAV, and `R_F / N` for every task completed
+    /// in the step by anyone (so the team's sum is of eq. 8's scale).
+    Coverage,
+    /// Potential-based shaping (Ng et al. 1999): `R_L = gamma Phi_i(s') - Phi_i(s)` with
+    /// `Phi_i = -w_L / L` times the distance from UAV i to the task a greedy matching of
+    /// working UAVs to open tasks gives it (0 when it has none, crashed or holds a task);
+    /// `R_F` as eq. 8. Any potential leaves the optimal policy unchanged.
+    Assignment,
+}
+
 /// Constants of one scenario, in SI units, ready for the step (built from a run's config by
 /// `Config::env_params`).
 #[derive(Debug, Clone)]
@@ -83,6 +102,10 @@ pub struct EnvParams {
     pub crash_penalty: f32,
     /// Reward per joule.
     pub energy_weight: f32,
+    /// The distance term's form.
+    pub reward_kind: RewardKind,
+    /// Discount `gamma` of the assignment kind's shaping (the learner's discount).
+    pub shaping_discount: f32,
     /// Layout mode.
     pub layout: LayoutMode,
     /// The fixed scene (used when `layout` is `Fixed`).

@@ -8,7 +8,7 @@
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use super::StepOutput;
-use super::params::{ACTION_DIRS, EnvParams, HOVER, NUM_ACTIONS};
+use super::params::{ACTION_DIRS, EnvParams, HOVER, NUM_ACTIONS, RewardKind};
 use super::state::HostState;
 use crate::env::kernels::cpu_step::EPS;
 
@@ -162,6 +162,41 @@ fn segment_point_dist(a: Tensor<4>, b: Tensor<4>, q: Tensor<4>) -> Tensor<3> {
     norm(c).squeeze_dim(3)
 }
 
+/// Distances `[E, N, M]` from each UAV at `pos` `[E, N, 2]` to each task.
+fn task_distances(pos: Tensor<3>, task_pos: Tensor<3>) -> Tensor<3> {
+    norm(task_pos.unsqueeze_dim::<4>(1) - pos.unsqueeze_dim::<4>(2)).squeeze_dim::<3>(3)
+}
+
+/// The greedy matching of `cpu_step::greedy_match_dist` as tensor ops: each UAV's distance to
+/// its matched task `[E, N]` (0 without one), from positions, working flags and open flags.
+fn greedy_match_dist(
+    c: &StepConsts,
+    pos: Tensor<3>,
+    free: Tensor<2>,
+    task_pos: Tensor<3>,
+    open: Tensor<2>,
+) -> Tensor<2> {
+    let [e, n, _] = pos.dims();
+    let m = task_pos.dims()[1];
+    let d = task_distances(pos, task_pos);
+    let pair = free.clone().unsqueeze_dim::<3>(2) * open.unsqueeze_dim::<3>(1);
+    let mut cost = d.clone().mask_where(pair.equal_elem(0.0), d.full_like(BIG));
+    let mut dist = free.zeros_like();
+    for _ in 0..n.min(m) {
+        let (best, at) = cost.clone().reshape([e, n * m]).min_dim_with_indices(1); // [E, 1]
+        let valid = best.clone().lower_elem(BIG * 0.5).float();
+        let row = at.clone().div_scalar(m as i64).reshape([e, 1, 1]);
+        let col = at.remainder_scalar(m as i64).reshape([e, 1, 1]);
+        let row_hit = c.uav_ids_int.clone().expand([e, n, 1]).equal(row.expand([e, n, 1])); // [E, N, 1]
+        let col_hit = c.task_ids_int.clone().expand([e, 1, m]).equal(col.expand([e, 1, m])); // [E, 1, M]
+        let matched = row_hit.clone().float().squeeze_dim::<2>(2) * valid.clone();
+        dist = dist + matched * (best * valid);
+        let taken = row_hit.expand([e, n, m]).bool_or(col_hit.expand([e, n, m]));
+        cost = cost.clone().mask_where(taken, cost.full_like(BIG));
+    }
+    dist
+}
+
 /// Observations `[E, N, D]` of a state (order documented on [`crate::env`]).
 pub fn observe(p: &EnvParams, c: &StepConsts, s: &TensorState) -> Tensor<3> {
     let [e, n, _] = s.pos.dims();
@@ -239,6 +274,11 @@ pub fn step(
 ) -> (TensorState, StepOutput) {
     let [e, n, _] = s.pos.dims();
     let (m, k) = (p.n_tasks, p.n_obstacles);
+    // 0. The shaping potential of the state the step leaves (assignment kind).
+    let phi0 = (p.reward_kind == RewardKind::Assignment).then(|| {
+        greedy_match_dist(c, s.pos.clone(), s.free.clone(), s.task_pos.clone(), s.task_open.clone())
+            * (-p.distance_scale)
+    });
     // 1. Dynamics of working UAVs.
     let onehot = actions
         .unsqueeze_dim::<3>(2)
@@ -300,17 +340,31 @@ pub fn step(
     let crashed = s.crashed.clone().max_pair(crash_now.clone());
     let free = free0.clone() * (crash_now.clone().neg() + 1.0) * (bound_now.clone().neg() + 1.0);
     let vel = vel * free.clone().unsqueeze_dim(2);
-    // 5. Rewards (eq. 8).
-    let r_f = bound_now * p.task_reward;
-    let to_tasks = s.task_pos.clone().unsqueeze_dim::<4>(1) - pos.clone().unsqueeze_dim::<4>(2);
-    let task_d = norm(to_tasks).squeeze_dim::<3>(3);
-    let nearest = task_d
-        .clone()
-        .mask_where(task_open.clone().unsqueeze_dim::<3>(1).expand([e, n, m]).equal_elem(0.0), task_d.full_like(BIG))
-        .min_dim(2)
-        .squeeze_dim::<2>(2);
+    // 5. Rewards (eq. 8, or the team and shaping forms of `reward.kind`).
     let has_open = task_open.clone().sum_dim(1).greater_elem(0.0).float(); // [E, 1]
-    let r_l = nearest * (-p.distance_scale) * free.clone() * has_open.clone();
+    let (r_f, r_l) = match p.reward_kind {
+        RewardKind::Nearest => {
+            let task_d = task_distances(pos.clone(), s.task_pos.clone());
+            let closed = task_open.clone().unsqueeze_dim::<3>(1).expand([e, n, m]).equal_elem(0.0);
+            let nearest = task_d.clone().mask_where(closed, task_d.full_like(BIG)).min_dim(2).squeeze_dim::<2>(2);
+            (bound_now * p.task_reward, nearest * (-p.distance_scale) * free.clone() * has_open.clone())
+        }
+        RewardKind::Coverage => {
+            let task_d = task_distances(pos.clone(), s.task_pos.clone());
+            let idle = free.clone().unsqueeze_dim::<3>(2).expand([e, n, m]).equal_elem(0.0);
+            let nearest_uav = task_d.clone().mask_where(idle, task_d.full_like(BIG)).min_dim(1).squeeze_dim::<2>(1); // [E, M]
+            let counted = task_open.clone() * nearest_uav.clone().lower_elem(BIG * 0.5).float();
+            let covered = (nearest_uav * counted).sum_dim(1); // [E, 1]
+            let completed = bound_now.sum_dim(1); // [E, 1]
+            let share = |t: Tensor<2>| t.expand([e, n]);
+            (share(completed * p.task_reward / n as f32), share(covered * (-p.distance_scale) / n as f32))
+        }
+        RewardKind::Assignment => {
+            let dist = greedy_match_dist(c, pos.clone(), free.clone(), s.task_pos.clone(), task_open.clone());
+            let phi1 = dist * (-p.distance_scale);
+            (bound_now * p.task_reward, phi1 * p.shaping_discount - phi0.expect("computed for this kind"))
+        }
+    };
     let mut risk = free.zeros_like();
     if k > 0 && p.buffer > 0.0 {
         let centres = s.obstacles.clone().narrow(2, 0, 2).unsqueeze_dim::<4>(1);
