@@ -31,18 +31,69 @@ pub struct Counts {
 }
 
 /// Where a training starts: a learner restored from a checkpoint with the counts it had reached,
-/// or a fresh one at zero.
+/// a fresh one at zero, or one initialized from another run at zero.
 pub struct Resume {
     /// The learner (networks, targets, temperature, optimizer states).
     pub learner: Box<dyn Learner>,
     /// Its counts, one per seed.
     pub counts: Vec<Counts>,
+    /// Whether the replay warm-up is collected by uniformly random actions (a fresh learner);
+    /// a restored or initialized learner collects it with its own policy.
+    pub random_warmup: bool,
 }
+
+/// The config keys that set the shapes of a learner's networks (besides `<algorithm>.hidden`):
+/// a checkpoint loads only into networks of the same values.
+const SHAPE_KEYS: [&str; 6] =
+    ["algorithm", "scenario.uavs", "scenario.tasks", "scenario.obstacles", "train.share_params", "train.critic_state"];
 
 impl Resume {
     /// A fresh learner of `cfg.algorithm` for `seeds` at zero.
     pub fn fresh(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Self> {
-        Ok(Self { learner: new_learner(cfg, seeds, device)?, counts: vec![Counts::default(); seeds.len()] })
+        Ok(Self {
+            learner: new_learner(cfg, seeds, device)?,
+            counts: vec![Counts::default(); seeds.len()],
+            random_warmup: true,
+        })
+    }
+
+    /// The learner of the last checkpoint of the one-seed run folder `run` (networks, targets,
+    /// temperature, optimizer states and reward statistics), to train a new run of `cfg` from,
+    /// with the counts at zero: `train --init-from`. The networks must have the same shapes:
+    /// a difference in a key that sets them is an error naming the key and both values.
+    pub fn init_from(cfg: &Config, seeds: &[u64], device: &Device, run: &Path) -> Result<Self> {
+        anyhow::ensure!(seeds.len() == 1, "--init-from starts one seed from one run's learner, not {}", seeds.len());
+        anyhow::ensure!(
+            !run.join("batch").exists(),
+            "{} is a batch of several seeds: pass one seed's folder ({}/seed_S)",
+            run.display(),
+            run.display()
+        );
+        let stored = run.join("config.toml");
+        anyhow::ensure!(stored.is_file(), "{} is not a run folder (no config.toml)", run.display());
+        let source = Config::from_run_file(&stored)?;
+        let hidden = format!("{}.hidden", cfg.algorithm.name());
+        let shape: Vec<String> = cfg
+            .differences(&source)
+            .into_iter()
+            .filter(|d| {
+                let key = d.split(" = ").next().unwrap_or_default();
+                SHAPE_KEYS.contains(&key) || key == hidden
+            })
+            .collect();
+        anyhow::ensure!(
+            shape.is_empty(),
+            "--init-from {}: its networks have other shapes: {} (this run's value, then that run's); \
+             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state and the width",
+            run.display(),
+            shape.join(", ")
+        );
+        recover_checkpoint(run)?;
+        let ckpt = run.join("checkpoint");
+        anyhow::ensure!(ckpt.join("meta.json").is_file(), "{} has no checkpoint to initialize from", run.display());
+        let learner = load_learner(cfg, seeds, device, &ckpt, false)
+            .with_context(|| format!("initializing from {}", ckpt.display()))?;
+        Ok(Self { learner, counts: vec![Counts::default()], random_warmup: false })
     }
 }
 
@@ -250,7 +301,7 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device)
     let transitions = meta["transitions"].as_u64().unwrap_or(0);
     let seconds = meta["seconds"].as_f64().unwrap_or(0.0);
     let counts = episodes.into_iter().map(|episodes| Counts { episodes, updates, transitions, seconds }).collect();
-    Ok(Resume { learner, counts })
+    Ok(Resume { learner, counts, random_warmup: false })
 }
 
 /// The checksum of one checkpoint file as `meta.json` records it: `xxh3:` and the 64-bit XXH3

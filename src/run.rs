@@ -29,6 +29,9 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Continue from the folder's last checkpoint instead of starting fresh.
     pub resume: bool,
+    /// Start from the learner of this run folder's last checkpoint (`train --init-from`), at
+    /// zero counts, instead of a fresh one.
+    pub init_from: Option<PathBuf>,
     /// Episodes to reach.
     pub episodes: usize,
     /// Seed of the layouts, the initialization and all sampling (see [`crate::rng`]).
@@ -67,6 +70,7 @@ impl RunOptions {
             cfg,
             out,
             resume: matches!(status, Status::Partial(_)),
+            init_from: None,
             episodes,
             seed,
             engine,
@@ -257,6 +261,13 @@ fn check_options(o: &RunOptions) -> Result<()> {
     anyhow::ensure!(o.mcap_every != Some(0), "--mcap-every must be at least 1");
     anyhow::ensure!(o.mcap_episodes >= 1, "--mcap-episodes must be at least 1");
     anyhow::ensure!(o.eval_episodes >= 1, "--eval-episodes must be at least 1");
+    if let Some(source) = &o.init_from {
+        let same = match (source.canonicalize(), o.out.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => source == &o.out,
+        };
+        anyhow::ensure!(!same, "--init-from {} is the output folder: pass another --out", source.display());
+    }
     Ok(())
 }
 
@@ -282,6 +293,13 @@ fn open_log(o: &RunOptions, start: u64) -> Result<std::fs::File> {
             .with_context(|| format!("cannot append to {}", csv_path.display()))
     } else {
         std::fs::write(out.join("config.toml"), o.cfg.to_toml()).context("writing config.toml")?;
+        if let Some(source) = &o.init_from {
+            let from = serde_json::json!({
+                "run": source.display().to_string(),
+                "episodes": checkpoint_episodes(source),
+            });
+            std::fs::write(out.join("init_from.json"), format!("{from:#}\n")).context("writing init_from.json")?;
+        }
         let mut f =
             std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
         writeln!(f, "{}", LogRow::CSV_HEADER)?;
@@ -300,8 +318,12 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
     for o in opts {
         check_options(o)?;
         anyhow::ensure!(
-            o.cfg == first.cfg && o.episodes == first.episodes && o.engine == first.engine && o.resume == first.resume,
-            "the runs of one batch must share config, episodes, engine and --resume"
+            o.cfg == first.cfg
+                && o.episodes == first.episodes
+                && o.engine == first.engine
+                && o.resume == first.resume
+                && o.init_from == first.init_from,
+            "the runs of one batch must share config, episodes, engine, --resume and --init-from"
         );
     }
     let seeds: Vec<u64> = opts.iter().map(|o| o.seed).collect();
@@ -313,9 +335,10 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
     let (cfg, episodes, target) = (&first.cfg, first.episodes, first.episodes as u64);
     // Before any network, environment or buffer is built.
     crate::train::check_fits(cfg, seeds.len(), first.engine)?;
-    let mut resume = match first.resume {
-        true => read_checkpoint(cfg, &batch_dir, &seeds, device)?,
-        false => Resume::fresh(cfg, &seeds, device)?,
+    let mut resume = match (first.resume, &first.init_from) {
+        (true, _) => read_checkpoint(cfg, &batch_dir, &seeds, device)?,
+        (false, Some(source)) => Resume::init_from(cfg, &seeds, device, source)?,
+        (false, None) => Resume::fresh(cfg, &seeds, device)?,
     };
     if opts.len() > 1 {
         // A seed whose own checkpoint reached the target finished before the batch's last

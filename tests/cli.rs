@@ -262,3 +262,57 @@ fn absurd_seed_lists_are_refused_at_once_and_write_nothing() {
     assert!(!out_dir.exists(), "nothing is written for a refused training");
     assert!(start.elapsed().as_secs() < 20, "refused within seconds ({:?})", start.elapsed());
 }
+
+#[test]
+fn init_from_starts_a_new_run_from_another_runs_learner() {
+    use uav_marl::checkpoint::{Resume, load_learner};
+    use uav_marl::env::{Engine, RewardKind};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let (cfg_s, a_s, b_s) = (cfg_path.to_str().unwrap(), a.to_str().unwrap(), b.to_str().unwrap());
+    let quick = ["--episodes", "100", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", a_s][..], &quick].concat());
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    // The learner it starts from is the source's: the same greedy actions, at zero counts, with
+    // the warm-up collected by that policy; seed 1 alone would start elsewhere.
+    let cfg = uav_marl::config::Config::from_file(&cfg_path).unwrap();
+    let mut other = cfg.clone();
+    other.reward.kind = RewardKind::Coverage;
+    let device = common::cpu();
+    let init = Resume::init_from(&other, &[1], &device, &a).unwrap();
+    assert!(!init.random_warmup);
+    assert_eq!(init.counts[0].episodes, 0);
+    let source = load_learner(&cfg, &[0], &device, &a.join("checkpoint"), true).unwrap();
+    let fresh = Resume::fresh(&other, &[1], &device).unwrap();
+    let obs = common::batch(&cfg, 64, 3, Engine::Fused).observe();
+    let acts = |l: &dyn uav_marl::algo::Learner| l.act(obs.clone(), false).try_into_vec_as::<i64>().unwrap();
+    assert_eq!(acts(init.learner.as_ref()), acts(source.as_ref()));
+    assert_ne!(acts(fresh.learner.as_ref()), acts(source.as_ref()), "a fresh seed-1 learner acts otherwise");
+    // Through the command line, under another reward kind.
+    let res = uav_marl(
+        &[&["train", "--config", cfg_s, "--init-from", a_s, "--set", "reward.kind=coverage", "--out", b_s][..], &quick]
+            .concat(),
+    );
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let from: serde_json::Value = serde_json::from_slice(&std::fs::read(b.join("init_from.json")).unwrap()).unwrap();
+    assert_eq!(from["run"], a_s);
+    assert!(from["episodes"].as_u64().unwrap() >= 100, "{from}");
+    assert!(b.join("eval.json").is_file());
+    // Refused: networks of another shape (naming the key and both values), the source as the
+    // output folder, a batch of seeds, a folder without a run.
+    let c = dir.path().join("c");
+    let c_s = c.to_str().unwrap();
+    let refusals: [(&[&str], &str); 4] = [
+        (&["--init-from", a_s, "--set", "scenario.obstacles=0", "--out", c_s], "scenario.obstacles = 0 (1)"),
+        (&["--init-from", a_s, "--out", a_s], "is the output folder"),
+        (&["--init-from", a_s, "--seeds", "0..2", "--out", c_s], "cannot be used with"),
+        (&["--init-from", dir.path().to_str().unwrap(), "--out", c_s], "not a run folder"),
+    ];
+    for (extra, want) in refusals {
+        let res = uav_marl(&[&["train", "--config", cfg_s][..], extra, &quick].concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(want), "{extra:?}: {err}");
+    }
+    assert!(!c.exists(), "a refused run writes nothing");
+}

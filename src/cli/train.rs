@@ -35,6 +35,13 @@ pub struct TrainArgs {
     /// config.toml, up to the same episode count; metrics.csv is appended to.
     #[arg(long)]
     resume: Option<PathBuf>,
+    /// Start a new run (counts at zero) from the learner in this run folder's last checkpoint:
+    /// its networks, targets, temperature, optimizer states and reward statistics, under this
+    /// run's config (another reward or schedule, say). The networks must have the same shapes
+    /// (team, tasks, obstacles, sharing, critic state, width); the replay warm-up is collected
+    /// by the loaded policy. One seed; a batched run's seed is its folder `RUN/seed_S`.
+    #[arg(long, conflicts_with_all = ["resume", "seeds"])]
+    init_from: Option<PathBuf>,
     /// Train several seeds as one batch (MA-SAC): a range `A..B` (B excluded), `A..=B`, or a
     /// list `0,3,7`. Each seed gets the folder `<out>/seed_<s>` with everything a one-seed run
     /// writes (and the same numbers as that seed trained alone); `<out>/batch/checkpoint` holds
@@ -160,6 +167,7 @@ pub fn train(args: TrainArgs) -> Result<()> {
         cfg,
         out: out.clone(),
         resume: args.resume.is_some(),
+        init_from: args.init_from,
         seed,
         engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
         eval_episodes: args.eval_episodes,

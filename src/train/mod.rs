@@ -190,6 +190,7 @@ pub fn train(
     let target = episodes as u64;
     let firsts: Vec<u64> = resume.counts.iter().map(|c| c.episodes).collect();
     let base = resume.counts[0];
+    let random_warmup_wanted = resume.random_warmup;
     let mut learner = resume.learner;
     if firsts.iter().all(|&f| f >= target) {
         return Ok(learner);
@@ -214,10 +215,10 @@ pub fn train(
     let warmup_actions = SeedStreams::new(seeds, Purpose::Warmup);
     warmup_actions.restart(&firsts);
     // Updates start once the buffer holds the warm-up transitions (Algorithm 1, line 11), which
-    // random actions collect; after a resume the restored policy collects them (the buffer is
-    // not saved). On-policy learners keep no buffer.
+    // random actions collect; after a resume (or from `--init-from`) the restored policy
+    // collects them (the buffer is not saved). On-policy learners keep no buffer.
     let warmup = if on_policy { 0 } else { t.warmup_transitions };
-    let random_warmup = if firsts[0] == 0 { warmup } else { 0 };
+    let random_warmup = if random_warmup_wanted { warmup } else { 0 };
     let mut buffer = (!on_policy).then(|| replay_buffer(cfg, seeds, &firsts, (n, d), layouts, device));
     let bar = progress_bar(progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
     let start = Instant::now();

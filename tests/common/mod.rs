@@ -183,6 +183,7 @@ pub fn run_options(
         cfg: cfg.clone(),
         out: out.to_path_buf(),
         resume: false,
+        init_from: None,
         episodes,
         seed,
         engine,
