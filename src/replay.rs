@@ -27,6 +27,9 @@ pub struct Batch {
     /// `[B, L]` layout rows of the episodes the rows belong to (metres), where the critics build
     /// their state from them (see [`crate::algo::critic_state`]); `None` otherwise.
     pub layout: Option<Tensor<2>>,
+    /// `[B, N]` an expert's actions for the same observations (the oracle's, as floats, while
+    /// the actors imitate it: `train.imitation_episodes`); `None` otherwise.
+    pub expert: Option<Tensor<2>>,
 }
 
 impl Batch {
@@ -39,12 +42,18 @@ impl Batch {
             next_obs: out.next_obs.clone(),
             terminated: out.terminated.clone(),
             layout: None,
+            expert: None,
         }
     }
 
     /// This batch with the episodes' layout rows `layout` `[B, L]` (when given).
     pub fn with_layout(self, layout: Option<Tensor<2>>) -> Self {
         Self { layout, ..self }
+    }
+
+    /// This batch with an expert's actions `expert` `[B, N]` for its observations (when given).
+    pub fn with_expert(self, expert: Option<Tensor<2, Int>>) -> Self {
+        Self { expert: expert.map(|a| a.float()), ..self }
     }
 }
 
@@ -125,6 +134,8 @@ pub struct ReplayBuffer {
     terminated: Field,
     /// `[S, capacity, L]`, kept where the learner's critics need the layout rows.
     layout: Option<Field>,
+    /// `[S, capacity, N]`, kept while the actors imitate an expert.
+    expert: Option<Field>,
     streams: SeedStreams,
     device: Device,
     n: usize,
@@ -162,16 +173,19 @@ impl ReplayBuffer {
     /// sample indices) for `n` UAVs with `d` observation values each, in segments that
     /// `device` can hold.
     pub fn new(capacity: usize, n: usize, d: usize, streams: SeedStreams, device: &Device) -> Self {
-        Self::alloc(capacity, n, d, None, streams, device, crate::memory::max_tensor_bytes(device))
+        Self::alloc(capacity, n, d, None, false, streams, device, crate::memory::max_tensor_bytes(device))
     }
 
-    /// The fields for `layout` layout values per transition (none when `None`), in segments of
-    /// at most `max_bytes` (at least one transition each).
+    /// The fields for `layout` layout values per transition (none when `None`) and, when
+    /// `expert`, an expert's actions, in segments of at most `max_bytes` (at least one
+    /// transition each).
+    #[allow(clippy::too_many_arguments)]
     fn alloc(
         capacity: usize,
         n: usize,
         d: usize,
         layout: Option<usize>,
+        expert: bool,
         streams: SeedStreams,
         device: &Device,
         max_bytes: u64,
@@ -188,6 +202,7 @@ impl ReplayBuffer {
             next_obs: field(n * d),
             terminated: field(1),
             layout: layout.map(field),
+            expert: expert.then(|| field(n)),
             streams,
             device: device.clone(),
             n,
@@ -203,25 +218,42 @@ impl ReplayBuffer {
     /// This (empty) buffer also keeping each transition's layout row of `len` values (for
     /// critics that build their state from it).
     pub fn keeping_layouts(self, len: usize) -> Self {
-        let max_bytes = self.max_bytes;
-        self.reallocated(Some(len), max_bytes)
+        let (max_bytes, expert) = (self.max_bytes, self.expert.is_some());
+        self.reallocated(Some(len), expert, max_bytes)
+    }
+
+    /// This (empty) buffer also keeping an expert's actions for each transition (while the
+    /// actors imitate it).
+    pub fn keeping_expert(self) -> Self {
+        let (max_bytes, layout) = (self.max_bytes, self.layout_len());
+        self.reallocated(layout, true, max_bytes)
+    }
+
+    /// Whether the buffer keeps an expert's actions ([`ReplayBuffer::keeping_expert`]).
+    pub fn keeps_expert(&self) -> bool {
+        self.expert.is_some()
+    }
+
+    /// Layout values kept per transition, if any.
+    fn layout_len(&self) -> Option<usize> {
+        self.layout.as_ref().map(|l| l.segments[0].dims()[2])
     }
 
     /// This (empty) buffer with no segment larger than `max_bytes` (the device's limit is the
     /// default; a smaller one splits the ring further).
     pub fn with_segment_limit(self, max_bytes: u64) -> Self {
-        let layout = self.layout.as_ref().map(|l| l.segments[0].dims()[2]);
-        self.reallocated(layout, max_bytes)
+        let (layout, expert) = (self.layout_len(), self.expert.is_some());
+        self.reallocated(layout, expert, max_bytes)
     }
 
     /// This (empty) buffer allocated anew for `layout` layout values per transition in
     /// segments of at most `max_bytes`, its present fields freed first (so that the ring is
     /// never held twice).
-    fn reallocated(self, layout: Option<usize>, max_bytes: u64) -> Self {
+    fn reallocated(self, layout: Option<usize>, expert: bool, max_bytes: u64) -> Self {
         let (capacity, n, d, streams, device) =
             (self.capacity, self.n, self.d, self.streams.clone(), self.device.clone());
         drop(self);
-        Self::alloc(capacity, n, d, layout, streams, &device, max_bytes)
+        Self::alloc(capacity, n, d, layout, expert, streams, &device, max_bytes)
     }
 
     /// Segments each field is split into.
@@ -243,7 +275,7 @@ impl ReplayBuffer {
     /// full).
     ///
     /// # Panics
-    /// If the buffer keeps layout rows and `step` has none.
+    /// If the buffer keeps layout rows or expert actions and `step` has none.
     pub fn push(&mut self, step: &Batch) {
         let (s, n, d) = (self.streams.len(), self.n, self.d);
         let e = step.obs.dims()[0] / s;
@@ -256,6 +288,10 @@ impl ReplayBuffer {
         let layout = self.layout.as_ref().map(|l| {
             let rows = step.layout.clone().expect("a buffer that keeps layout rows is given them");
             per_seed(rows.unsqueeze_dim(2), l.segments[0].dims()[2])
+        });
+        let expert = self.expert.as_ref().map(|_| {
+            let labels = step.expert.clone().expect("a buffer that keeps expert actions is given them");
+            per_seed(labels.unsqueeze_dim(2), n)
         });
         let e_kept = e.min(self.capacity);
         // Only the newest `capacity` rows survive a step larger than the buffer.
@@ -273,7 +309,8 @@ impl ReplayBuffer {
                 (&mut self.terminated, &terminated),
             ];
             let kept_layout = self.layout.as_mut().zip(layout.as_ref());
-            for (field, src) in fields.into_iter().chain(kept_layout) {
+            let kept_expert = self.expert.as_mut().zip(expert.as_ref());
+            for (field, src) in fields.into_iter().chain(kept_layout).chain(kept_expert) {
                 let k = src.dims()[2];
                 field.write(at, &src.clone().slice([0..s, rows.clone(), 0..k]), self.rows);
             }
@@ -320,6 +357,7 @@ impl ReplayBuffer {
             next_obs: pick(&self.next_obs).reshape([s * batch, n, d]),
             terminated: pick(&self.terminated).reshape([s * batch]),
             layout: self.layout.as_ref().map(pick),
+            expert: self.expert.as_ref().map(|f| pick(f)),
         }
     }
 }

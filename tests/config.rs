@@ -74,6 +74,7 @@ fn bad_values_name_their_key() {
         ("[coma]\nepsilon_start = 1.5", "coma.epsilon_start"),
         ("[coma]\nepsilon_anneal_transitions = 0", "coma.epsilon_anneal_transitions"),
         ("[coma]\ncritic_fit = \"sometimes\"", "critic_fit"),
+        ("algorithm = \"vdn\"\n[train]\nimitation_episodes = 100", "only MA-SAC imitates the oracle"),
     ] {
         let e = err_of(toml);
         assert!(e.contains(key), "error for {toml:?} should name {key:?}, got: {e}");

@@ -25,6 +25,7 @@ fn step_batch(values: &[f32], n: usize, d: usize) -> Batch {
         next_obs: Tensor::from_data(TensorData::new(obs, [e, n, d]), &dev),
         terminated: Tensor::from_data(TensorData::new(values.to_vec(), [e]), &dev),
         layout: None,
+        expert: None,
     }
 }
 
@@ -52,15 +53,19 @@ fn replay_ring_overwrites_the_oldest_and_samples_what_it_holds() {
 
 /// A ring split into segments (as on a GPU, whose buffers are capped) holds and samples
 /// exactly what one tensor per field does: the same rows for the same seed, across segment
-/// boundaries, a short last segment, the wrap-around, two seeds and the layout rows.
+/// boundaries, a short last segment, the wrap-around, two seeds, the layout rows and the
+/// expert's actions.
 #[test]
 fn a_segmented_ring_samples_exactly_what_one_tensor_does() {
     let (n, d, cap, e) = (2, 3, 10, 4);
     let streams = || SeedStreams::new(&[3, 8], Purpose::Replay);
-    let whole = ReplayBuffer::new(cap, n, d, streams(), &cpu()).keeping_layouts(5);
+    let whole = ReplayBuffer::new(cap, n, d, streams(), &cpu()).keeping_layouts(5).keeping_expert();
     assert_eq!(whole.segments(), 1, "no limit on the CPU");
     // 3 transitions of the widest field (N D = 6 values, 2 seeds) per 144-byte segment: 3, 3, 3, 1.
-    let split = ReplayBuffer::new(cap, n, d, streams(), &cpu()).keeping_layouts(5).with_segment_limit(4 * 2 * 6 * 3);
+    let split = ReplayBuffer::new(cap, n, d, streams(), &cpu())
+        .keeping_expert()
+        .keeping_layouts(5)
+        .with_segment_limit(4 * 2 * 6 * 3);
     assert_eq!(split.segments(), 4);
     let (mut whole, mut split) = (whole, split);
     for t in 0..7 {
@@ -68,6 +73,8 @@ fn a_segmented_ring_samples_exactly_what_one_tensor_does() {
         let mut step = step_batch(&values, n, d);
         let rows: Vec<f32> = values.iter().flat_map(|&v| (0..5).map(move |c| v + c as f32 / 10.0)).collect();
         step.layout = Some(Tensor::from_data(TensorData::new(rows, [2 * e, 5]), &cpu()));
+        let labels: Vec<f32> = values.iter().flat_map(|&v| (0..n).map(move |i| v + 0.5 + i as f32)).collect();
+        step.expert = Some(Tensor::from_data(TensorData::new(labels, [2 * e, n]), &cpu()));
         whole.push(&step);
         split.push(&step);
         let (a, b) = (whole.sample(64), split.sample(64));
@@ -75,9 +82,12 @@ fn a_segmented_ring_samples_exactly_what_one_tensor_does() {
             (a.obs.flatten::<1>(0, 2), b.obs.flatten::<1>(0, 2)),
             (a.next_obs.flatten::<1>(0, 2), b.next_obs.flatten::<1>(0, 2)),
             (a.actions.flatten::<1>(0, 1), b.actions.flatten::<1>(0, 1)),
-            (a.reward.flatten::<1>(0, 1), b.reward.flatten::<1>(0, 1)),
+            (a.reward.clone().flatten::<1>(0, 1), b.reward.flatten::<1>(0, 1)),
             (a.terminated, b.terminated),
             (a.layout.unwrap().flatten::<1>(0, 1), b.layout.unwrap().flatten::<1>(0, 1)),
+            (a.expert.clone().unwrap().flatten::<1>(0, 1), b.expert.unwrap().flatten::<1>(0, 1)),
+            // The expert's actions stay with their row.
+            (a.expert.unwrap().narrow(1, 0, 1).flatten::<1>(0, 1), a.reward.narrow(1, 0, 1).flatten::<1>(0, 1) + 0.5),
         ];
         for (k, (x, y)) in pairs.into_iter().enumerate() {
             let (x, y) = (x.try_into_vec_as::<f32>().unwrap(), y.try_into_vec_as::<f32>().unwrap());
@@ -174,6 +184,47 @@ fn updates_fit_the_critics_on_a_fixed_batch() {
     assert!(last < 0.5 * first, "critic loss went from {first} to {last}");
     let greedy = learner.act(fixed.obs, false).try_into_vec_as::<i64>().unwrap();
     assert!(greedy.iter().all(|a| (0..5).contains(a)));
+}
+
+#[test]
+fn imitation_fits_the_oracles_actions_on_a_fixed_batch() {
+    use uav_marl::oracle::{OraclePolicy, Policy};
+    let dev = cpu();
+    dev.seed(6);
+    let (n, d) = (3, 27);
+    let mut buf = ReplayBuffer::new(512, n, d, SeedStreams::new(&[6], Purpose::Replay), &dev).keeping_expert();
+    let mut env = batch(&uav_marl::config::Config::paper(), 256, 1, uav_marl::env::Engine::Fused);
+    let mut rng = uav_marl::rng::SplitMix64::new(3);
+    let mut obs = env.observe();
+    for _ in 0..2 {
+        let labels = OraclePolicy.act(&env, &obs);
+        let a = random_actions(&mut rng, &dev, 256, n);
+        let out = env.step(a.clone());
+        buf.push(&Batch::transition(obs, a, &out).with_expert(Some(labels)));
+        obs = out.obs;
+    }
+    let fixed = buf.sample(256);
+    let labels = fixed.expert.clone().unwrap().try_into_vec_as::<f32>().unwrap();
+    let taken = fixed.actions.clone().try_into_vec_as::<f32>().unwrap();
+    assert_ne!(labels, taken, "the labels are the oracle's, not the actions taken");
+    let agreement = |learner: &Masac| {
+        let greedy = learner.act(fixed.obs.clone(), false).try_into_vec_as::<i64>().unwrap();
+        greedy.iter().zip(&labels).filter(|(g, l)| **g as f32 == **l).count() as f32 / labels.len() as f32
+    };
+    let mut learner = Masac::new(MasacConfig::default(), StateView::observations(n, d), false, 0, &dev);
+    let before = agreement(&learner);
+    let first = learner.imitate(&fixed);
+    let (first_ce, alpha) = (first.actor_loss.unwrap().into_scalar::<f32>(), first.alpha.unwrap().into_scalar::<f32>());
+    let mut last_ce = first_ce;
+    for _ in 0..150 {
+        let s = learner.imitate(&fixed);
+        last_ce = s.actor_loss.unwrap().into_scalar::<f32>();
+        assert!(s.critic_loss.into_scalar::<f32>().is_finite());
+        assert_eq!(s.alpha.unwrap().into_scalar::<f32>(), alpha, "imitation holds the temperature");
+    }
+    let after = agreement(&learner);
+    assert!(last_ce < 0.5 * first_ce, "cross-entropy (summed over 3 UAVs) went from {first_ce} to {last_ce}");
+    assert!(before < 0.4 && after > 0.8, "greedy agreement with the oracle: {before} before, {after} after");
 }
 
 #[test]

@@ -83,8 +83,12 @@ fn short_trainings_beat_random() {
     // MA-SAC's critics on the entity state instead of the concatenated observations.
     let mut entities = masac.clone();
     entities.train.critic_state = uav_marl::algo::critic_state::CriticState::Entities;
+    // MA-SAC imitating the oracle (DAgger) for the whole short run: 0.45 here against 0.08.
+    let mut imitating = short(Algorithm::Masac);
+    imitating.train.imitation_episodes = 1500;
     let mut failures = Vec::new();
-    for (cfg, episodes) in [(masac, 5000), (entities, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000)] {
+    let runs = [(masac, 5000), (entities, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000), (imitating, 1500)];
+    for (cfg, episodes) in runs {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
         if !(completion >= random_completion + 0.1 && ret > random_ret) {
             failures.push(format!(

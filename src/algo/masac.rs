@@ -324,6 +324,53 @@ impl Masac {
     /// reference of [`Masac::update_on_host`]). Nothing is read back to the host.
     pub fn update_tensor_ops(&mut self, batch: &Batch) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
+        let clip = self.stabilizers.clip;
+        let (critic_losses, q_now, alpha) = self.fit_critics(batch);
+        // Actors (eq. 13), exact expectation over own actions.
+        let q_min = self.min_twin(q_now);
+        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
+        let p = softmax(logits.clone(), 2);
+        let logp = log_softmax(logits, 2);
+        let actor_losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
+        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
+        // Temperature toward the target entropy.
+        let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff(); // [S N]
+        if self.cfg.auto_alpha {
+            let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
+            let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
+            descend(&mut self.alpha_opt, self.cfg.lr, &mut self.temperature, alpha_loss);
+        }
+        self.soft_update_targets();
+        self.stats(critic_losses, actor_losses, alpha, entropy)
+    }
+
+    /// One update whose actors imitate the expert actions of `batch` ([`Batch::expert`]) by
+    /// cross-entropy `-log pi_i(a_expert | o_i)` instead of eq. 13, the critics fitted as in
+    /// [`Masac::update`] (their targets follow the imitating actors), the temperature held;
+    /// then the soft target updates. Tensor ops on every backend.
+    ///
+    /// # Panics
+    /// If `batch` carries no expert actions.
+    pub fn imitate(&mut self, batch: &Batch) -> UpdateStats {
+        let (n, s) = (self.n, self.seeds());
+        let expert = batch.expert.clone().expect("an imitation batch carries the expert's actions");
+        let (critic_losses, _, alpha) = self.fit_critics(batch);
+        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
+        let logp = log_softmax(logits, 2); // [S N, B, 5]
+        let labels = to_groups(expert.unsqueeze_dim::<3>(2), s).int().autodiff();
+        let actor_losses = logp.clone().gather(2, labels).neg().mean_dim(1); // [S N, 1, 1]
+        let clip = self.stabilizers.clip;
+        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
+        let entropy = (logp.clone().exp() * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff();
+        self.soft_update_targets();
+        self.stats(critic_losses, actor_losses, alpha, entropy)
+    }
+
+    /// The critics' step of [`Masac::update_tensor_ops`] (eqs. 14-15): returns the per-critic
+    /// losses `[S 2N, 1, 1]`, the critics' values before the step `[S 2N, B, 5]` (constants for
+    /// the actors) and alpha `[S N, 1, 1]`.
+    fn fit_critics(&mut self, batch: &Batch) -> (Tensor<3>, Tensor<3>, Tensor<3>) {
+        let (n, s) = (self.n, self.seeds());
         let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([s * n, 1, 1]);
         // Target (eq. 15), without autodiff.
         let next_logits = self.target_actor.forward(to_groups(batch.next_obs.clone(), s)); // [S N, B, 5]
@@ -352,23 +399,24 @@ impl Masac {
         let critic_loss = critic_losses.clone().sum();
         let clip = self.stabilizers.clip;
         descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss, clip);
-        // Actors (eq. 13), exact expectation over own actions.
-        let q_min = self.min_twin(q_now);
-        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
-        let p = softmax(logits.clone(), 2);
-        let logp = log_softmax(logits, 2);
-        let actor_losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
-        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
-        // Temperature toward the target entropy.
-        let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff(); // [S N]
-        if self.cfg.auto_alpha {
-            let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
-            let alpha_loss = (self.temperature.log_alpha.val() * (entropy.clone() - target)).sum();
-            descend(&mut self.alpha_opt, self.cfg.lr, &mut self.temperature, alpha_loss);
-        }
-        // Soft target updates (eqs. 16-17).
+        (critic_losses, q_now, alpha)
+    }
+
+    /// Soft target updates (eqs. 16-17).
+    fn soft_update_targets(&mut self) {
         soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
         soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+    }
+
+    /// The per-seed statistics of a tensor-op update.
+    fn stats(
+        &self,
+        critic_losses: Tensor<3>,
+        actor_losses: Tensor<3>,
+        alpha: Tensor<3>,
+        entropy: Tensor<1>,
+    ) -> UpdateStats {
+        let (n, s) = (self.n, self.seeds());
         UpdateStats {
             critic_loss: per_seed_sum(critic_losses.without_autodiff(), s),
             actor_loss: Some(per_seed_sum(actor_losses.without_autodiff(), s)),
@@ -436,6 +484,10 @@ impl Learner for Masac {
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {
         Masac::update(self, batch)
+    }
+
+    fn imitate(&mut self, batch: &Batch) -> Result<UpdateStats> {
+        Ok(Masac::imitate(self, batch))
     }
 
     fn save(&self, dir: &Path) -> Result<()> {

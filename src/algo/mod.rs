@@ -138,6 +138,13 @@ pub trait Learner {
     /// One gradient update on `batch` (replay samples); nothing is read back to the host.
     fn update(&mut self, batch: &Batch) -> UpdateStats;
 
+    /// One update on replay samples whose actors imitate the batch's expert actions
+    /// ([`Batch::expert`], the oracle's during `train.imitation_episodes`) while the critics
+    /// learn as in [`Learner::update`]; an error for algorithms that cannot.
+    fn imitate(&mut self, _batch: &Batch) -> Result<UpdateStats> {
+        anyhow::bail!("{} cannot imitate the oracle (train.imitation_episodes is for MA-SAC)", self.algorithm().label())
+    }
+
     /// Writes every network, target and optimizer state into `dir` (which must exist).
     fn save(&self, dir: &Path) -> Result<()>;
 

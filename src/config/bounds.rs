@@ -139,6 +139,12 @@ impl Config {
             "must be at least 1: with 0 the replay learners (MA-SAC, MADDPG, VDN) train nothing (COMA ignores it)",
         );
         check(
+            t.imitation_episodes == 0 || self.algorithm == crate::algo::Algorithm::Masac,
+            "train.imitation_episodes",
+            t.imitation_episodes.to_string(),
+            "only MA-SAC imitates the oracle: set it to 0 for the other algorithms",
+        );
+        check(
             t.batch_size <= t.buffer_capacity,
             "train.batch_size",
             t.batch_size.to_string(),

@@ -249,6 +249,11 @@ pub struct Train {
     /// with a one-hot UAV id in its input, instead of one network per UAV (every algorithm;
     /// COMA's critic is shared either way).
     pub share_params: bool,
+    /// Episodes at the start during which MA-SAC's actors imitate the oracle (DAgger): the
+    /// oracle labels every observation and acts for a share of the UAVs that falls from 1 to
+    /// 0 over these episodes, the actors learn its actions by cross-entropy and the critics
+    /// learn as usual; 0 (the default) imitates nothing.
+    pub imitation_episodes: usize,
 }
 
 impl Default for Train {
@@ -264,6 +269,7 @@ impl Default for Train {
             checkpoint_every_episodes: 10_000,
             critic_state: CriticState::Observations,
             share_params: false,
+            imitation_episodes: 0,
         }
     }
 }

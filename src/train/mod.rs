@@ -15,7 +15,7 @@ use crate::checkpoint::{Counts, Resume};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_ACTIONS};
 pub use crate::log::metrics::LogRow;
-use crate::oracle::Policy;
+use crate::oracle::{OraclePolicy, Policy};
 use crate::replay::{self, Batch, ReplayBuffer};
 use crate::rng::{Purpose, SeedStreams};
 
@@ -45,8 +45,13 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
     let on_policy = cfg.algorithm.on_policy();
     let layouts = reads_layouts.then(|| p.layout_len());
     let t = &cfg.train;
-    let replay_bytes =
-        if on_policy { 0 } else { replay::bytes_needed(t.buffer_capacity, seeds, p.n_uavs, p.obs_dim(), layouts) };
+    let replay_bytes = if on_policy {
+        0
+    } else {
+        // While imitating, each transition also keeps the oracle's N actions.
+        let labels = if t.imitation_episodes > 0 { 4 * p.n_uavs * t.buffer_capacity * seeds } else { 0 };
+        replay::bytes_needed(t.buffer_capacity, seeds, p.n_uavs, p.obs_dim(), layouts) + labels as u64
+    };
     crate::memory::ensure_fits(
         &[
             ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
@@ -219,7 +224,15 @@ pub fn train(
     // collects them (the buffer is not saved). On-policy learners keep no buffer.
     let warmup = if on_policy { 0 } else { t.warmup_transitions };
     let random_warmup = if random_warmup_wanted { warmup } else { 0 };
-    let mut buffer = (!on_policy).then(|| replay_buffer(cfg, seeds, &firsts, (n, d), layouts, device));
+    // Imitation of the oracle (DAgger) while the furthest seed has finished fewer than
+    // `train.imitation_episodes` episodes: the oracle labels every observation and acts for
+    // each UAV with probability beta, falling linearly from 1 to 0 over those episodes.
+    let imitation = t.imitation_episodes as u64;
+    let mut furthest = firsts.iter().copied().max().unwrap_or(0);
+    let mut buffer = (!on_policy).then(|| {
+        let buffer = replay_buffer(cfg, seeds, &firsts, (n, d), layouts, device);
+        if furthest < imitation { buffer.keeping_expert() } else { buffer }
+    });
     let bar = progress_bar(progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
     let start = Instant::now();
     let mut obs = env.observe();
@@ -240,17 +253,25 @@ pub fn train(
         phases.add(Phase::Bookkeeping, clock.lap());
         let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
         learner.set_progress(transitions);
-        let actions = if stored < random_warmup {
-            warmup_actions.below([se, n], NUM_ACTIONS as u32, device)
-        } else {
-            learner.act(obs.clone(), true)
+        let imitating = buffer.is_some() && furthest < imitation;
+        let expert = imitating.then(|| OraclePolicy.act(&env, &obs));
+        let actions = match &expert {
+            Some(oracle) => {
+                let beta = 1.0 - furthest as f32 / imitation as f32;
+                let by_oracle = warmup_actions.uniform([se, n], device).lower_elem(beta);
+                learner.act(obs.clone(), true).mask_where(by_oracle, oracle.clone())
+            }
+            None if stored < random_warmup => warmup_actions.below([se, n], NUM_ACTIONS as u32, device),
+            None => learner.act(obs.clone(), true),
         };
         phases.add(Phase::Act, clock.lap());
         // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
         let layout = layouts.map(|_| env.layouts());
         let out = env.step(actions.clone());
         transitions += e as u64;
-        let step = Batch::transition(obs, actions, &out).with_layout(layout);
+        // Once imitation is over, a buffer that keeps expert actions gets the actions taken.
+        let labels = buffer.as_ref().filter(|b| b.keeps_expert()).map(|_| expert.unwrap_or_else(|| actions.clone()));
+        let step = Batch::transition(obs, actions, &out).with_layout(layout).with_expert(labels);
         phases.add(Phase::Step, clock.lap());
         phases.steps += 1;
         match &mut buffer {
@@ -268,7 +289,8 @@ pub fn train(
                 phases.add(Phase::Store, clock.lap());
                 if buffer.len() >= warmup.max(t.batch_size) {
                     for _ in 0..t.updates_per_step {
-                        stats = Some(learner.update(&buffer.sample(t.batch_size)));
+                        let batch = buffer.sample(t.batch_size);
+                        stats = Some(if imitating { learner.imitate(&batch)? } else { learner.update(&batch) });
                         updates += 1;
                         phases.updates += 1;
                     }
@@ -284,6 +306,10 @@ pub fn train(
         }
         episodes_stats.read_into(&mut logs)?;
         let due = Due::of(&logs, target, next_checkpoint);
+        if progress && furthest < imitation && due.furthest >= imitation {
+            bar.println(format!("episode {}: imitation of the oracle ends; MA-SAC goes on alone", due.furthest));
+        }
+        furthest = due.furthest;
         bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());
         if !due.any() {
             continue;
