@@ -73,25 +73,41 @@ impl Resume {
         anyhow::ensure!(stored.is_file(), "{} is not a run folder (no config.toml)", run.display());
         let source = Config::from_run_file(&stored)?;
         let hidden = format!("{}.hidden", cfg.algorithm.name());
-        let shape: Vec<String> = cfg
-            .differences(&source)
-            .into_iter()
-            .filter(|d| {
-                let key = d.split(" = ").next().unwrap_or_default();
-                SHAPE_KEYS.contains(&key) || key == hidden
-            })
-            .collect();
+        let differing = |keys: &[&str]| -> Vec<String> {
+            cfg.differences(&source)
+                .into_iter()
+                .filter(|d| {
+                    let key = d.split(" = ").next().unwrap_or_default();
+                    keys.contains(&key) || key == hidden
+                })
+                .collect()
+        };
+        // The attention actor's weights fit any team: only the critics' sizes follow it.
+        let attention = cfg.algorithm == Algorithm::Masac
+            && cfg.masac.actor == masac::ActorKind::Attention
+            && source.masac.actor == masac::ActorKind::Attention;
+        let shape = if attention { differing(&["algorithm"]) } else { differing(&SHAPE_KEYS) };
         anyhow::ensure!(
-            shape.is_empty(),
+            shape.is_empty() && cfg.masac.actor == source.masac.actor,
             "--init-from {}: its networks have other shapes: {} (this run's value, then that run's); \
-             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state and the width",
+             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width \
+             and masac.actor",
             run.display(),
-            shape.join(", ")
+            if shape.is_empty() { differing(&["masac.actor"]) } else { shape }.join(", ")
         );
+        let critics_differ = attention && !differing(&SHAPE_KEYS).is_empty();
+        if critics_differ {
+            eprintln!(
+                "note: {} has another scenario ({}): only its attention actor is loaded; the critics and the \
+                 temperature start afresh",
+                run.display(),
+                differing(&SHAPE_KEYS).join(", ")
+            );
+        }
         recover_checkpoint(run)?;
         let ckpt = run.join("checkpoint");
         anyhow::ensure!(ckpt.join("meta.json").is_file(), "{} has no checkpoint to initialize from", run.display());
-        let learner = load_learner(cfg, seeds, device, &ckpt, false)
+        let learner = load_learner(cfg, seeds, device, &ckpt, critics_differ)
             .with_context(|| format!("initializing from {}", ckpt.display()))?;
         Ok(Self { learner, counts: vec![Counts::default()], random_warmup: false })
     }
@@ -102,9 +118,9 @@ impl Resume {
 fn check_seeds(cfg: &Config, seeds: &[u64]) -> Result<()> {
     anyhow::ensure!(!seeds.is_empty(), "at least one seed is needed");
     anyhow::ensure!(
-        seeds.len() == 1 || cfg.algorithm.batches_seeds(),
+        seeds.len() == 1 || cfg.batches_seeds(),
         "{} trains one seed at a time; run its seeds one after the other",
-        cfg.algorithm.label()
+        cfg.learner_label()
     );
     Ok(())
 }

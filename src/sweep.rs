@@ -213,7 +213,7 @@ impl Manifest {
         for p in &self.points {
             let cfg = self.config(p)?;
             for chunk in self.seeds.chunks(self.batch_seeds.max(1)) {
-                let batch = (chunk.len() > 1 && cfg.algorithm.batches_seeds()).then(|| {
+                let batch = (chunk.len() > 1 && cfg.batches_seeds()).then(|| {
                     let names: Vec<String> = chunk.iter().map(u64::to_string).collect();
                     out.join(&p.name).join(format!("batch_{}", names.join("_")))
                 });

@@ -316,3 +316,69 @@ fn init_from_starts_a_new_run_from_another_runs_learner() {
     }
     assert!(!c.exists(), "a refused run writes nothing");
 }
+
+#[test]
+fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
+    use uav_marl::checkpoint::{Resume, load_learner};
+    use uav_marl::env::Engine;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let (cfg_s, a_s, b_s) = (cfg_path.to_str().unwrap(), a.to_str().unwrap(), b.to_str().unwrap());
+    let quick = ["--episodes", "100", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let attention = ["--set", "masac.actor=attention"];
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", a_s][..], &attention, &quick].concat());
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let team = |n: &str, m: &str, k: &str, arena: &str| {
+        ["uavs", "tasks", "obstacles"]
+            .iter()
+            .zip([n, m, k])
+            .map(|(key, v)| format!("scenario.{key}={v}"))
+            .chain([format!("arena.size_m={arena}")])
+            .flat_map(|s| ["--set".to_string(), s])
+            .collect::<Vec<String>>()
+    };
+    for (n, m, k, arena) in [("5", "4", "2", "1000"), ("10", "10", "4", "2000")] {
+        let set = team(n, m, k, arena);
+        let set: Vec<&str> = set.iter().map(String::as_str).collect();
+        let res = uav_marl(&[&["eval", "--checkpoint", a_s, "--episodes", "20", "--json"][..], &set].concat());
+        assert!(res.status.success(), "N = {n}: {}", String::from_utf8_lossy(&res.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+        assert_eq!(v["episodes"], 20, "N = {n}: {v}");
+    }
+    // A new run at N = 5 starts from that actor; its critics (sized by the team) start afresh.
+    let set = team("5", "4", "2", "1000");
+    let set: Vec<&str> = set.iter().map(String::as_str).collect();
+    let res = uav_marl(
+        &[&["train", "--config", cfg_s, "--init-from", a_s, "--out", b_s][..], &attention, &set, &quick].concat(),
+    );
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert!(String::from_utf8_lossy(&res.stderr).contains("only its attention actor is loaded"));
+    let mut five = uav_marl::config::Config::from_file(&cfg_path).unwrap();
+    five.masac.actor = uav_marl::algo::masac::ActorKind::Attention;
+    (five.scenario.uavs, five.scenario.tasks, five.scenario.obstacles, five.arena.size_m) = (5, 4, 2, 1000.0);
+    let device = common::cpu();
+    let init = Resume::init_from(&five, &[0], &device, &a).unwrap();
+    let source = load_learner(&five, &[0], &device, &a.join("checkpoint"), true).unwrap();
+    let obs = common::batch(&five, 32, 3, Engine::Fused).observe();
+    let acts = |l: &dyn uav_marl::algo::Learner| l.act(obs.clone(), false).try_into_vec_as::<i64>().unwrap();
+    assert_eq!(acts(init.learner.as_ref()), acts(source.as_ref()));
+    // MLP actors have the team's size: the same start is refused.
+    let res = uav_marl(
+        &[&["train", "--config", cfg_s, "--init-from", a_s, "--set", "masac.actor=mlp", "--out", b_s][..], &quick]
+            .concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("masac.actor = \"mlp\" (\"attention\")"), "{err}");
+    // Several seeds of the attention actor do not train as one batch.
+    let res = uav_marl(
+        &[
+            &["train", "--config", cfg_s, "--seeds", "0..2", "--out", dir.path().join("c").to_str().unwrap()][..],
+            &attention,
+            &quick,
+        ]
+        .concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("one seed at a time"), "{err}");
+}

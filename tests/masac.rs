@@ -281,3 +281,78 @@ fn checkpoint_round_trip_and_clear_errors() {
     );
     assert!(e.contains("cannot load checkpoint file") && e.contains("critic.bpk"), "{e}");
 }
+
+/// Observations `[rows, D]` of `layout` with random values and random 0/1 flags (each entity's
+/// last value), from `seed`.
+fn entity_obs(layout: uav_marl::algo::attention::ObsLayout, rows: usize, seed: u64) -> Vec<f32> {
+    let mut rng = uav_marl::rng::SplitMix64::new(seed);
+    let d = layout.dim();
+    let mut flags = vec![false; d];
+    let mut at = 6;
+    for (count, dim) in [(layout.m, 3), (layout.n - 1, 3), (layout.k, 4)] {
+        for _ in 0..count {
+            flags[at + dim - 1] = true;
+            at += dim;
+        }
+    }
+    (0..rows * d).map(|x| if flags[x % d] { f32::from(rng.below(3) > 0) } else { 2.0 * rng.uniform() - 1.0 }).collect()
+}
+
+#[test]
+fn the_attention_actor_ignores_slot_order_and_masked_entities() {
+    use uav_marl::algo::attention::{AttentionActor, ObsLayout};
+    let dev = cpu();
+    dev.seed(9);
+    let layout = ObsLayout { n: 4, m: 3, k: 2 };
+    let (rows, d) = (64, layout.dim());
+    assert_eq!(d, 8 + 9 + 9 + 8);
+    let net = AttentionActor::new(32, &dev);
+    let obs = entity_obs(layout, rows, 1);
+    let logits = |v: &[f32]| {
+        net.logits(Tensor::from_data(TensorData::new(v.to_vec(), [rows, d]), &dev), layout)
+            .try_into_vec_as::<f32>()
+            .unwrap()
+    };
+    let base = logits(&obs);
+    // Reorder the tasks (blocks of 3 from 6) and the other UAVs (blocks of 3 from 15) of every row.
+    let mut permuted = obs.clone();
+    for row in permuted.chunks_exact_mut(d) {
+        let orig = row.to_vec();
+        for (start, order) in [(6, [2, 0, 1]), (15, [1, 2, 0])] {
+            for (to, &from) in order.iter().enumerate() {
+                row[start + 3 * to..start + 3 * to + 3].copy_from_slice(&orig[start + 3 * from..start + 3 * from + 3]);
+            }
+        }
+    }
+    assert_ne!(permuted, obs);
+    for (a, b) in base.iter().zip(logits(&permuted)) {
+        assert!((a - b).abs() < 1e-5, "permuting slots changed a logit: {a} vs {b}");
+    }
+    // A masked entity's values (a closed task, an unsensed UAV or obstacle) change nothing; an
+    // open one's do.
+    let (mut masked, mut open) = (obs.clone(), obs.clone());
+    let mut changed_masked = 0;
+    for (row_m, row_o) in masked.chunks_exact_mut(d).zip(open.chunks_exact_mut(d)) {
+        for task in 0..3 {
+            let at = 6 + 3 * task;
+            if row_m[at + 2] == 0.0 {
+                row_m[at] += 0.7;
+                changed_masked += 1;
+            } else {
+                row_o[at] += 0.7;
+            }
+        }
+    }
+    assert!(changed_masked > 0);
+    for (a, b) in base.iter().zip(logits(&masked)) {
+        assert!((a - b).abs() < 1e-5, "a closed task's offset changed a logit: {a} vs {b}");
+    }
+    assert!(base.iter().zip(logits(&open)).any(|(a, b)| (a - b).abs() > 1e-4), "open tasks matter");
+    // The same weights serve any team: 1 UAV, no obstacle, and 10 UAVs, 10 tasks, 4 obstacles.
+    for other in [ObsLayout { n: 1, m: 2, k: 0 }, ObsLayout { n: 10, m: 10, k: 4 }] {
+        let v = entity_obs(other, 8, 2);
+        let out = net.logits(Tensor::from_data(TensorData::new(v, [8, other.dim()]), &dev), other);
+        assert_eq!(out.dims(), [8, 5]);
+        assert!(out.try_into_vec_as::<f32>().unwrap().iter().all(|x| x.is_finite()));
+    }
+}

@@ -86,8 +86,19 @@ fn short_trainings_beat_random() {
     // MA-SAC imitating the oracle (DAgger) for the whole short run: 0.45 here against 0.08.
     let mut imitating = short(Algorithm::Masac);
     imitating.train.imitation_episodes = 1500;
+    // MA-SAC with the entity-attention actor (0.36 at 5,000 episodes in a trial run).
+    let mut attention = masac.clone();
+    attention.masac.actor = uav_marl::algo::masac::ActorKind::Attention;
     let mut failures = Vec::new();
-    let runs = [(masac, 5000), (entities, 5000), (maddpg, 5000), (vdn, 8000), (coma, 40_000), (imitating, 1500)];
+    let runs = [
+        (masac, 5000),
+        (entities, 5000),
+        (maddpg, 5000),
+        (vdn, 8000),
+        (coma, 40_000),
+        (imitating, 1500),
+        (attention, 4000),
+    ];
     for (cfg, episodes) in runs {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);
         if !(completion >= random_completion + 0.1 && ret > random_ret) {

@@ -16,6 +16,7 @@
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
+use super::attention::ObsLayout;
 use super::nets::{global_state, to_groups};
 use crate::env::EnvParams;
 
@@ -63,6 +64,12 @@ impl StateView {
     /// The concatenated observations of `n` UAVs with `d` values each (needs no scenario).
     pub fn observations(n: usize, d: usize) -> Self {
         Self { kind: CriticState::Observations, n, d, m: 0, k: 0, inv_arena: 1.0, buffer: 0.0 }
+    }
+
+    /// Where the entity sets lie in one UAV's observation (for a view built with
+    /// [`StateView::new`]; [`StateView::observations`] knows no task or obstacle count).
+    pub fn obs_layout(&self) -> ObsLayout {
+        ObsLayout { n: self.n, m: self.m, k: self.k }
     }
 
     /// Values of the state each UAV's critic sees.

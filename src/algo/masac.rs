@@ -21,6 +21,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::attention::{AttentionActor, ObsLayout};
 use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend, descend_along, descend_clipped, descend_clipped_along, from_groups, load_module,
@@ -58,6 +59,95 @@ pub struct MasacConfig {
     pub grad_clip_norm: f32,
     /// Standardise each UAV's reward with running statistics (off: the paper's raw rewards).
     pub standardise_rewards: RewardScaling,
+    /// The actors' network: `mlp` (the paper's, one MLP per UAV or one shared with
+    /// `train.share_params`) or `attention` (one entity-attention network for every UAV and
+    /// every team size, see [`crate::algo::attention`]; one seed per training).
+    pub actor: ActorKind,
+}
+
+/// Which network MA-SAC's actors are (`masac.actor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActorKind {
+    /// Fixed-slot MLPs over the whole observation (the paper's).
+    #[default]
+    Mlp,
+    /// One entity-attention network shared by all UAVs, independent of N, M and K.
+    Attention,
+}
+
+/// MA-SAC's actors as one module: the stacked MLPs, or the attention network that serves
+/// every group (UAV) alike.
+#[derive(Module, Debug)]
+pub enum Actors {
+    /// Stacked MLPs, one per group or shared ([`StackedMlp`]).
+    Mlp(StackedMlp),
+    /// One [`AttentionActor`] for every group.
+    Attention(AttentionActor),
+}
+
+impl Actors {
+    /// Logits `[G, B, 5]` for the groups' observations `[G, B, D]` of the scenario `layout`.
+    fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
+        match self {
+            Self::Mlp(m) => m.forward(x),
+            Self::Attention(a) => a.forward(x, layout),
+        }
+    }
+
+    /// The stacked MLPs (what the host update and seed stacking serve).
+    ///
+    /// # Panics
+    /// For the attention network (callers check [`Actors::host_serves`] or the seed count).
+    fn mlp(&self) -> &StackedMlp {
+        match self {
+            Self::Mlp(m) => m,
+            Self::Attention(_) => unreachable!("the attention actor trains with tensor ops, one seed at a time"),
+        }
+    }
+
+    /// [`Actors::mlp`], mutably.
+    fn mlp_mut(&mut self) -> &mut StackedMlp {
+        match self {
+            Self::Mlp(m) => m,
+            Self::Attention(_) => unreachable!("the attention actor trains with tensor ops, one seed at a time"),
+        }
+    }
+
+    /// Whether the host update serves these actors and `batch` (stacked MLPs on a CPU backend).
+    fn host_serves(&self, batch: &Batch) -> bool {
+        matches!(self, Self::Mlp(m) if m.host_serves(batch))
+    }
+
+    /// Groups `start .. start + len` of stacked MLPs; the attention network, which serves every
+    /// group, as it is.
+    fn narrow(&self, start: usize, len: usize) -> Self {
+        match self {
+            Self::Mlp(m) => Self::Mlp(m.narrow(start, len)),
+            Self::Attention(a) => Self::Attention(a.clone()),
+        }
+    }
+
+    /// One optimizer step down the gradient of `loss` (in place); the MLPs' norms clipped to
+    /// `clip` when given (the attention network is not clipped).
+    fn descend(&mut self, opt: &mut ModuleOptimizer, lr: f64, loss: Tensor<1>, clip: Option<f32>) {
+        match self {
+            Self::Mlp(m) => descend_clipped(opt, lr, m, loss, clip),
+            Self::Attention(a) => descend(opt, lr, a, loss),
+        }
+    }
+
+    /// Moves this target toward `online` by `tau` (paper eqs. 16-17), in place.
+    fn soft_update_toward(&mut self, online: &Self, tau: f32) {
+        match (self, online) {
+            (Self::Mlp(t), Self::Mlp(o)) => soft_update_toward(t, o, tau),
+            (Self::Attention(t), Self::Attention(o)) => {
+                let current = std::mem::replace(t, o.valid());
+                *t = current.soft_update(&o.valid(), tau);
+            }
+            _ => unreachable!("a target has its online network's kind"),
+        }
+    }
 }
 
 impl Default for MasacConfig {
@@ -72,6 +162,7 @@ impl Default for MasacConfig {
             target_entropy_ratio: 0.3,
             grad_clip_norm: 0.0,
             standardise_rewards: RewardScaling::Raw,
+            actor: ActorKind::Mlp,
         }
     }
 }
@@ -91,12 +182,14 @@ pub struct Masac {
     n: usize,
     /// The critics' global state.
     view: StateView,
+    /// Where the entity sets lie in an observation (the attention actor's input).
+    layout: ObsLayout,
     /// `[N (N - 1)]` the other UAVs of each UAV: `j` for each `i`, `j != i`.
     others: Tensor<1, Int>,
-    actor: StackedMlp,
+    actor: Actors,
     critic: StackedMlp,
     temperature: Temperature,
-    target_actor: StackedMlp,
+    target_actor: Actors,
     target_critic: StackedMlp,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
@@ -116,12 +209,20 @@ impl Masac {
         let ad = device.clone().autodiff();
         let (n, obs_dim) = (view.n, view.d);
         let critic_in = view.dim() + (n - 1) * NUM_ACTIONS;
-        let actor = StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad);
+        let layout = view.obs_layout();
+        let actor = match cfg.actor {
+            ActorKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
+            ActorKind::Attention => {
+                assert_eq!(layout.dim(), obs_dim, "the attention actor needs the scenario's entity counts");
+                Actors::Attention(AttentionActor::new(cfg.hidden, &ad))
+            }
+        };
         let critic = StackedMlp::per_agent(2 * n, n, share, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
         let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
         Self {
             n,
             view,
+            layout,
             others: others_index(n, device),
             target_actor: actor.valid(),
             target_critic: critic.valid(),
@@ -144,17 +245,21 @@ impl Masac {
         let seeds: Vec<u64> = parts.iter().flat_map(|p| p.rng.seeds().to_vec()).collect();
         let cat =
             |f: fn(&Masac) -> &StackedMlp| StackedMlp::cat(&parts.iter().map(|p| f(p).clone()).collect::<Vec<_>>());
+        let cat_actors = |f: fn(&Masac) -> &Actors| {
+            Actors::Mlp(StackedMlp::cat(&parts.iter().map(|p| f(p).mlp().clone()).collect::<Vec<_>>()))
+        };
         let log_alpha = Tensor::cat(parts.iter().map(|p| p.temperature.log_alpha.val()).collect(), 0);
         let first = &parts[0];
         Self {
             cfg: first.cfg.clone(),
             n: first.n,
             view: first.view,
+            layout: first.layout,
             others: first.others.clone(),
-            actor: cat(|p| &p.actor),
+            actor: cat_actors(|p| &p.actor),
             critic: cat(|p| &p.critic),
             temperature: Temperature { log_alpha: Param::from_tensor(log_alpha.detach()) },
-            target_actor: cat(|p| &p.target_actor),
+            target_actor: cat_actors(|p| &p.target_actor),
             target_critic: cat(|p| &p.target_critic),
             actor_opt: adam(),
             critic_opt: adam(),
@@ -174,6 +279,7 @@ impl Masac {
             cfg: self.cfg.clone(),
             n,
             view: self.view,
+            layout: self.layout,
             others: self.others.clone(),
             actor: self.actor.narrow(s * n, n),
             critic: self.critic.narrow(2 * s * n, 2 * n),
@@ -196,7 +302,7 @@ impl Masac {
 
     /// Action probabilities `[S N, B, 5]` of the online actors for observations `[S B, N, D]`.
     pub fn probs(&self, obs: Tensor<3>) -> Tensor<3> {
-        softmax(self.actor.valid().forward(to_groups(obs, self.seeds())), 2)
+        softmax(self.actor.valid().forward(to_groups(obs, self.seeds()), self.layout), 2)
     }
 
     /// Actions `[S E, N]` for observations `[S E, N, D]`: sampled from the policies when
@@ -268,7 +374,7 @@ impl Masac {
             };
             // The parameters' host views end with this block, before the optimizers take them.
             let [actor, target_actor, critic, target_critic] =
-                [&self.actor, &self.target_actor, &self.critic, &self.target_critic].map(StackedMlp::host);
+                [self.actor.mlp(), self.target_actor.mlp(), &self.critic, &self.target_critic].map(StackedMlp::host);
             let nets = MasacNets {
                 actor: actor.params(),
                 target_actor: target_actor.params(),
@@ -280,7 +386,7 @@ impl Masac {
         };
         let (lr, clip, tau) = (self.cfg.lr, self.stabilizers.clip, self.cfg.tau);
         let critic_grads = self.critic.gradients(grads.critic, &device);
-        let actor_grads = self.actor.gradients(grads.actor, &device);
+        let actor_grads = self.actor.mlp().gradients(grads.actor, &device);
         // The critics' step and soft update beside the actors' and the temperature's: they share
         // nothing, so the numbers are those of one after the other.
         let (critic, critic_opt, target_critic) = (&mut self.critic, &mut self.critic_opt, &mut self.target_critic);
@@ -288,7 +394,7 @@ impl Masac {
             descend_clipped_along(critic_opt, lr, critic, critic_grads, clip);
             soft_update_toward(target_critic, critic, tau);
         };
-        let (actor, actor_opt, target_actor) = (&mut self.actor, &mut self.actor_opt, &mut self.target_actor);
+        let (actor, actor_opt, target_actor) = (self.actor.mlp_mut(), &mut self.actor_opt, self.target_actor.mlp_mut());
         let (temperature, alpha_opt, cfg) = (&mut self.temperature, &mut self.alpha_opt, &self.cfg);
         let (entropy, on) = (&grads.entropy, &device);
         let actor_side = move || {
@@ -328,11 +434,11 @@ impl Masac {
         let (critic_losses, q_now, alpha) = self.fit_critics(batch);
         // Actors (eq. 13), exact expectation over own actions.
         let q_min = self.min_twin(q_now);
-        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
+        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff(), self.layout);
         let p = softmax(logits.clone(), 2);
         let logp = log_softmax(logits, 2);
         let actor_losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
-        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
+        self.actor.descend(&mut self.actor_opt, self.cfg.lr, actor_losses.clone().sum(), clip);
         // Temperature toward the target entropy.
         let entropy = (p * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff(); // [S N]
         if self.cfg.auto_alpha {
@@ -355,12 +461,12 @@ impl Masac {
         let (n, s) = (self.n, self.seeds());
         let expert = batch.expert.clone().expect("an imitation batch carries the expert's actions");
         let (critic_losses, _, alpha) = self.fit_critics(batch);
-        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff());
+        let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff(), self.layout);
         let logp = log_softmax(logits, 2); // [S N, B, 5]
         let labels = to_groups(expert.unsqueeze_dim::<3>(2), s).int().autodiff();
         let actor_losses = logp.clone().gather(2, labels).neg().mean_dim(1); // [S N, 1, 1]
         let clip = self.stabilizers.clip;
-        descend_clipped(&mut self.actor_opt, self.cfg.lr, &mut self.actor, actor_losses.clone().sum(), clip);
+        self.actor.descend(&mut self.actor_opt, self.cfg.lr, actor_losses.clone().sum(), clip);
         let entropy = (logp.clone().exp() * logp).sum_dim(2).neg().mean_dim(1).reshape([s * n]).without_autodiff();
         self.soft_update_targets();
         self.stats(critic_losses, actor_losses, alpha, entropy)
@@ -373,7 +479,7 @@ impl Masac {
         let (n, s) = (self.n, self.seeds());
         let alpha = self.temperature.log_alpha.val().exp().without_autodiff().reshape([s * n, 1, 1]);
         // Target (eq. 15), without autodiff.
-        let next_logits = self.target_actor.forward(to_groups(batch.next_obs.clone(), s)); // [S N, B, 5]
+        let next_logits = self.target_actor.forward(to_groups(batch.next_obs.clone(), s), self.layout); // [S N, B, 5]
         let [g, b, _] = next_logits.dims();
         let next_p = softmax(next_logits.clone(), 2);
         let next_logp = log_softmax(next_logits, 2);
@@ -404,7 +510,7 @@ impl Masac {
 
     /// Soft target updates (eqs. 16-17).
     fn soft_update_targets(&mut self) {
-        soft_update_toward(&mut self.target_actor, &self.actor, self.cfg.tau);
+        self.target_actor.soft_update_toward(&self.actor, self.cfg.tau);
         soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
     }
 
@@ -447,12 +553,14 @@ impl Masac {
     }
 
     /// Restores into this (fresh) learner what [`Masac::save`] wrote, optimizer states included
-    /// (to resume training), or only the actors when `policy_only` (evaluation; the rest stays
-    /// freshly initialized); a missing or unreadable part is an error that names the file.
+    /// (to resume training), or only the actors when `policy_only` (evaluation, or a start
+    /// from another scenario's attention actor; the target actors become their copies, the rest
+    /// stays freshly initialized); a missing or unreadable part is an error that names the file.
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
         m.actor = load_module(dir, "actor", m.actor)?;
         if policy_only {
+            m.target_actor = m.actor.valid();
             return Ok(m);
         }
         Ok(Self {

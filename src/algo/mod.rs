@@ -1,6 +1,7 @@
 //! Learning algorithms, one file each, on shared network pieces, behind one [`Learner`]
 //! interface that the training loop, checkpoints and evaluation use.
 
+pub mod attention;
 pub mod coma;
 /// The updates' fused passes (files in `kernels/`), each computing what its burn reference
 /// computes, and tested against it: the optimizer and soft-update passes over the parameters

@@ -183,9 +183,9 @@ pub fn train(args: TrainArgs) -> Result<()> {
         return Ok(());
     };
     anyhow::ensure!(
-        seeds.len() == 1 || options.cfg.algorithm.batches_seeds(),
+        seeds.len() == 1 || options.cfg.batches_seeds(),
         "{} trains one seed at a time: run `train --seed S` per seed, or a sweep",
-        options.cfg.algorithm.label()
+        options.cfg.learner_label()
     );
     uav_marl::train::check_fits(&options.cfg, seeds.len(), options.engine)?;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;

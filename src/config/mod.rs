@@ -515,6 +515,23 @@ impl Config {
         Ok(cfg)
     }
 
+    /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP
+    /// actors; the attention actor trains one seed at a time).
+    pub fn batches_seeds(&self) -> bool {
+        self.algorithm.batches_seeds() && self.masac.actor == crate::algo::masac::ActorKind::Mlp
+    }
+
+    /// A label for this config's learner in messages: the algorithm, with the actor's kind
+    /// where it is not the default.
+    pub fn learner_label(&self) -> String {
+        match (self.algorithm, self.masac.actor) {
+            (crate::algo::Algorithm::Masac, crate::algo::masac::ActorKind::Attention) => {
+                "MA-SAC with the attention actor".to_string()
+            }
+            (algo, _) => algo.label().to_string(),
+        }
+    }
+
     /// The environment's constants of this config (validated first).
     ///
     /// # Errors
