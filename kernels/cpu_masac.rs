@@ -55,6 +55,9 @@ pub struct HostBatch<'a> {
     pub terminated: &'a [f32],
     /// `[S N B]` uniform values in [0, 1) that draw the target actions, group-major.
     pub uniform: &'a [f32],
+    /// `[S B, N]` an expert's actions, which the actors imitate (cross-entropy) instead of
+    /// minimizing eq. 13, when given ([`crate::algo::masac::Masac::imitate`]).
+    pub expert: Option<&'a [f32]>,
 }
 
 /// The scalars of an update.
@@ -69,7 +72,7 @@ pub struct Coefficients<'a> {
 /// What an update computes: the gradients of the summed losses and the per-group statistics.
 #[derive(Debug)]
 pub struct HostGrads {
-    /// Of the actors' summed loss (eq. 13).
+    /// Of the actors' summed loss (eq. 13, or the imitation's cross-entropy).
     pub actor: StackGrads,
     /// Of the critics' summed loss (eq. 14).
     pub critic: StackGrads,
@@ -160,7 +163,10 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     // The actors' loss gradient (eq. 13) against the critics' values before their update.
     let (p, logp) = policy(&ws.logits);
     let q_min = min_twin(&ws.q, seeds, n, b);
-    let (d_logits, actor_losses, entropy) = actor_loss_grad(&p, &logp, &q_min, k.alpha, b);
+    let (d_logits, actor_losses, entropy) = match batch.expert {
+        None => actor_loss_grad(&p, &logp, &q_min, k.alpha, b),
+        Some(expert) => imitation_loss_grad(&p, &logp, expert, seeds, n, b),
+    };
 
     // Phase 3: every network's backward pass.
     let mut critic_grads = StackGrads::zeros(&nets.critic);
@@ -280,6 +286,35 @@ fn critic_loss_grad(q: &[f32], y: &[f32], actions: &[f32], seeds: usize, n: usiz
     }
     losses.iter_mut().for_each(|l| *l *= inv_b);
     (d_q, losses)
+}
+
+/// The gradient `[S N, B, A]` of the actors' summed cross-entropy `sum_g mean_b -log p(a_expert)`
+/// with respect to their logits (`p - onehot(a_expert)` per row), each actor's loss `[S N]` and
+/// each policy's entropy `[S N]`.
+fn imitation_loss_grad(
+    p: &[f32],
+    logp: &[f32],
+    expert: &[f32],
+    seeds: usize,
+    n: usize,
+    b: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut d_logits = vec![0.0; p.len()];
+    let (mut losses, mut entropy) = (vec![0.0; seeds * n], vec![0.0; seeds * n]);
+    let inv_b = 1.0 / b as f32;
+    let rows = p.chunks_exact(A).zip(logp.chunks_exact(A)).zip(d_logits.chunks_exact_mut(A));
+    for (row, ((p, logp), d)) in rows.enumerate() {
+        let (group, r) = (row / b, row % b);
+        let (s, i) = (group / n, group % n);
+        let label = action_index(expert[(s * b + r) * n + i]);
+        for (a, (d, &p)) in d.iter_mut().zip(p).enumerate() {
+            *d = (p - f32::from(a == label)) * inv_b;
+        }
+        losses[group] -= logp[label];
+        entropy[group] -= p.iter().zip(logp).map(|(&p, &l)| p * l).sum::<f32>();
+    }
+    losses.iter_mut().chain(entropy.iter_mut()).for_each(|v| *v *= inv_b);
+    (d_logits, losses, entropy)
 }
 
 /// The gradient `[S N, B, A]` of the actors' summed loss `sum_g mean_b sum_a p(a) [alpha log

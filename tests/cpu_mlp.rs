@@ -175,6 +175,36 @@ fn host_masac_update_matches_the_tensor_ops() {
     }
 }
 
+/// Six imitation updates ([`Masac::imitate`]) on the host and as tensor ops from the same
+/// weights and batches: the same critic losses, cross-entropies, held temperatures and
+/// entropies, and the same policies after, one seed and two batched with sharing.
+#[test]
+fn host_imitation_matches_the_tensor_ops() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
+    let p = Config::paper().env_params().unwrap();
+    for (name, dev) in cpu_devices() {
+        for (kind, share, seeds) in [(CriticState::Observations, false, 1), (CriticState::Entities, true, 2)] {
+            let view = StateView::new(kind, &p);
+            let cfg = MasacConfig { lr: 3e-3, ..MasacConfig::default() };
+            let what = format!("{name}, {kind:?} state, share {share}, {seeds} seeds, imitating");
+            // The expert's actions: the actions taken, each moved on by one.
+            let batches: Vec<Batch> = batches(&dev, seeds, 48, 6)
+                .into_iter()
+                .map(|b| Batch { expert: Some(b.actions.clone().add_scalar(1.0).remainder_scalar(5.0)), ..b })
+                .collect();
+            let probe = batches[0].obs.clone();
+            let (mut on_host, mut tensor_ops) =
+                (learner(&cfg, view, share, seeds, &probe), learner(&cfg, view, share, seeds, &probe));
+            for (t, batch) in batches.iter().enumerate() {
+                let (a, b) = (stats(&on_host.imitate(batch)), stats(&tensor_ops.imitate_tensor_ops(batch)));
+                assert_near(&a, &b, 1e-5, &format!("{what}: update {t} statistics"));
+            }
+            let (a, b) = (values(on_host.probs(probe.clone())), values(tensor_ops.probs(probe)));
+            assert_near(&a, &b, 1e-5, &format!("{what}: policies after the updates"));
+        }
+    }
+}
+
 /// Six VDN updates on the host and as tensor ops from the same weights and batches: the same
 /// losses and greedy team values at every update and the same greedy actions after, with and
 /// without parameter sharing, with VDN's defaults (gradient clipping at 10, reward

@@ -344,6 +344,12 @@ impl Masac {
     /// # Panics
     /// On a GPU device, or for values that are not f32.
     pub fn update_on_host(&mut self, batch: &Batch) -> UpdateStats {
+        self.host_update(batch, false)
+    }
+
+    /// [`Masac::update_on_host`], or with `imitate` [`Masac::imitate`]'s losses (the batch's
+    /// expert actions as the actors' cross-entropy labels, the temperature held).
+    fn host_update(&mut self, batch: &Batch, imitate: bool) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let device = self.others.device();
         assert!(self.actor.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
@@ -359,6 +365,8 @@ impl Masac {
             let actions = HostF32::of(batch.actions.clone());
             let reward = HostF32::of(self.stabilizers.reward(batch.reward.clone()));
             let terminated = HostF32::of(batch.terminated.clone());
+            let expert = imitate
+                .then(|| HostF32::of(batch.expert.clone().expect("an imitation batch carries the expert's actions")));
             let host_batch = HostBatch {
                 seeds: s,
                 n,
@@ -371,6 +379,7 @@ impl Masac {
                 reward: reward.as_slice(),
                 terminated: terminated.as_slice(),
                 uniform: &uniform,
+                expert: expert.as_ref().map(HostF32::as_slice),
             };
             // The parameters' host views end with this block, before the optimizers take them.
             let [actor, target_actor, critic, target_critic] =
@@ -399,7 +408,7 @@ impl Masac {
         let (entropy, on) = (&grads.entropy, &device);
         let actor_side = move || {
             descend_clipped_along(actor_opt, lr, actor, actor_grads, clip);
-            if cfg.auto_alpha {
+            if cfg.auto_alpha && !imitate {
                 // d/d log alpha of `sum_i log alpha_i (H_i - H_target)`.
                 let target = cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
                 let slope = entropy.iter().map(|h| h - target).collect();
@@ -458,6 +467,12 @@ impl Masac {
     /// # Panics
     /// If `batch` carries no expert actions.
     pub fn imitate(&mut self, batch: &Batch) -> UpdateStats {
+        if self.actor.host_serves(batch) { self.host_update(batch, true) } else { self.imitate_tensor_ops(batch) }
+    }
+
+    /// [`Masac::imitate`] as tensor ops differentiated by burn's autodiff (every backend; the
+    /// reference of the host passes' imitation).
+    pub fn imitate_tensor_ops(&mut self, batch: &Batch) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let expert = batch.expert.clone().expect("an imitation batch carries the expert's actions");
         let (critic_losses, _, alpha) = self.fit_critics(batch);
