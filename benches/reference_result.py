@@ -1,7 +1,8 @@
 """The result files that the reference-run scripts (`reference_runs.py`, `epymarl_runs.py`) share.
 
 `OUT/parts.json` lists each part of a run (a fresh start, then one per `--resume`) with the frames
-it reached and its wall time; `OUT/result.json` is one run's record: the command, versions,
+it reached and its wall time; `OUT/part_running.json` is the part under way (kept current while it
+trains), moved into `parts.json` as an interrupted part when a killed run is resumed; `OUT/result.json` is one run's record: the command, versions,
 settings changed from the reference's defaults and why, wall time over all parts, and the test
 metrics of `uav_marl.evaluate`; `OUT/test_episodes.csv` has its per-episode rows (what
 `reference_table.py` turns into a marl-eval file).
@@ -31,6 +32,7 @@ def write_result(
     if trained:
         parts.append({"frames": frames, "wall_s": round(wall_s, 1)})
     parts_file.write_text(json.dumps(parts))
+    (out / RUNNING).unlink(missing_ok=True)
     command = " ".join(sys.argv)
     result = {"command": command, **result, "python": platform.python_version()}
     earlier = out / "result.json"
@@ -45,6 +47,28 @@ def write_result(
     lines = [",".join(EPISODE_COLUMNS)] + [",".join(f"{v:g}" for v in row) for row in episodes]
     (out / "test_episodes.csv").write_text("\n".join(lines) + "\n")
     return result
+
+
+RUNNING = "part_running.json"
+
+
+def note_running_part(out: pathlib.Path, frames: int, wall_s: float) -> None:
+    """Records the part under way (frames reached, wall time so far) in `OUT/part_running.json`,
+    so that a run killed before its end still counts the time it spent."""
+    (out / RUNNING).write_text(json.dumps({"frames": frames, "wall_s": round(wall_s, 1)}))
+
+
+def close_interrupted_part(out: pathlib.Path) -> None:
+    """Moves a killed part's `OUT/part_running.json` into `OUT/parts.json`, marked interrupted
+    (its work after the last checkpoint is lost, its wall time was spent); called on `--resume`."""
+    running = out / RUNNING
+    if not running.is_file():
+        return
+    parts_file = out / "parts.json"
+    parts = json.loads(parts_file.read_text()) if parts_file.exists() else []
+    parts.append({**json.loads(running.read_text()), "interrupted": True})
+    parts_file.write_text(json.dumps(parts))
+    running.unlink()
 
 
 def parse_set(pairs: list[str]) -> dict | None:

@@ -30,10 +30,11 @@ import numpy as np
 import torch
 
 import uav_marl
+from benchmarl.experiment.callback import Callback
 from uav_marl.benchmarl import GROUP, UavMarlTask
 
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from reference_result import parse_set, write_result  # noqa: E402
+from reference_result import close_interrupted_part, note_running_part, parse_set, write_result  # noqa: E402
 
 ALGORITHMS = ("masac", "maddpg", "vdn", "qmix", "mappo", "ippo", "iql", "isac")
 ON_POLICY = ("mappo", "ippo")
@@ -57,6 +58,22 @@ def algorithm_config(name: str):
         "isac": algos.IsacConfig,
     }
     return classes[name].get_from_yaml()
+
+
+class PartProgress(Callback):
+    """Keeps `OUT/part_running.json` current after every collection (BenchMARL pickles its
+    callbacks with the experiment's config, so the experiment itself is left out of the state)."""
+
+    def __init__(self, out: pathlib.Path):
+        super().__init__()
+        self.out = out
+        self.start = time.time()
+
+    def __getstate__(self):
+        return {"out": self.out, "start": self.start, "experiment": None}
+
+    def on_batch_collected(self, batch):
+        note_running_part(self.out, self.experiment.total_frames, time.time() - self.start)
 
 
 def experiment(args, out: pathlib.Path, restore: str | None):
@@ -99,6 +116,7 @@ def experiment(args, out: pathlib.Path, restore: str | None):
     change("save_folder", str(out), "--out")
     change("checkpoint_interval", args.checkpoint_every * batch, "--resume (--checkpoint-every batches)")
     change("checkpoint_at_end", True, "the scored policy")
+    change("keep_checkpoints_num", 2, "a checkpoint holds the 1,000,000-frame replay buffer (1.5 GB); BenchMARL deletes the oldest before it writes the next")
     if restore:
         cfg.restore_file = restore
     model = MlpConfig.get_from_yaml()
@@ -112,6 +130,7 @@ def experiment(args, out: pathlib.Path, restore: str | None):
         critic_model_config=model,
         seed=args.seed,
         config=cfg,
+        callbacks=[PartProgress(out)],
     )
     return exp, changed
 
@@ -161,6 +180,8 @@ def main() -> None:
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     restore = latest_checkpoint(args.out) if args.resume else None
+    if restore is not None:
+        close_interrupted_part(args.out)
     if args.resume and restore is None:
         print(f"note: no checkpoint in {args.out}; starting afresh", file=sys.stderr)
     exp, changed = experiment(args, args.out, restore)
