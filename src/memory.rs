@@ -59,3 +59,21 @@ pub fn ensure_fits(parts: &[(&str, u64, &str)], available: Option<u64>) -> Resul
         knobs.join(" or ")
     )
 }
+
+/// Keeps freed blocks of up to 1 GiB in the process's heap instead of handing them back to the
+/// kernel (glibc's `M_MMAP_THRESHOLD` and `M_TRIM_THRESHOLD`; elsewhere a no-op). burn's CPU
+/// backends allocate every op's output afresh: with glibc's defaults each block over its
+/// sliding threshold is a fresh `mmap` whose pages fault in one by one, about a third of an
+/// attention-actor update at N = 10. Returns whether the allocator took the settings.
+pub fn keep_freed_memory() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: mallopt only changes two thresholds of glibc's allocator; it is called once,
+        // before the training allocates.
+        unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30) == 1 && libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX) == 1 }
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        false
+    }
+}

@@ -9,7 +9,7 @@ use common::tiny_config;
 use uav_marl::checkpoint::{Integrity, verify};
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
-use uav_marl::memory::ensure_fits;
+use uav_marl::memory::{ensure_fits, keep_freed_memory};
 
 fn uav_marl(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_uav-marl")).args(args).output().expect("binary runs")
@@ -91,6 +91,14 @@ fn a_damaged_checkpoint_is_refused_by_name_everywhere_it_is_loaded() {
     let previous = json(eval_of(&out.join("checkpoint.old")));
     assert_eq!(previous["config"], a["config"], "{previous}");
     assert!(out.join("checkpoint.old/meta.json").is_file() && !ckpt.exists(), "nothing was moved");
+}
+
+#[test]
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn the_allocator_takes_the_settings_that_keep_freed_blocks() {
+    // The CLI calls this first; glibc refuses thresholds it cannot honour (and then the
+    // attention actor's update runs about 1.5x slower).
+    assert!(keep_freed_memory());
 }
 
 #[test]

@@ -67,6 +67,16 @@ pub struct AttentionActor {
     out: Linear,
 }
 
+/// `layer` applied to every entity of `x` `[R, count, in]` as one `[R count, in]` matmul: a
+/// `Linear` on a 3-D input broadcasts its weight over R, and its weight gradient then is R
+/// separate outer products `[R, in, out]` summed afterwards (84 MB at R = 1,280 and width 128).
+fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
+    let [r, count, d] = x.dims();
+    let y = layer.forward(x.reshape([r * count, d]));
+    let out = y.dims()[1];
+    y.reshape([r, count, out])
+}
+
 impl AttentionActor {
     /// A fresh network of width `width` on `device` (burn's default initialization).
     pub fn new(width: usize, device: &Device) -> Self {
@@ -94,6 +104,8 @@ impl AttentionActor {
         let width = me.dims()[1];
         let q = self.query.forward(me.clone()).reshape([r, 1, width]);
         let mut at = 6;
+        // The dot products and the weighted sums are element-wise products and sums: as
+        // batched matmuls they would be R tiny [1, W] x [W, count] products, forward and back.
         let mut set = |embedding: &SetEmbedding, count: usize, dim: usize| {
             let start = at;
             at += count * dim;
@@ -102,14 +114,14 @@ impl AttentionActor {
             }
             let feats = obs.clone().narrow(1, start, count * dim).reshape([r, count, dim]);
             // The last value of each entity is its flag: open (tasks) or sensed.
-            let mask = feats.clone().narrow(2, dim - 1, 1).reshape([r, 1, count]);
-            let e = relu(embedding.embed.forward(feats)); // [R, count, W]
-            let keys = self.key.forward(e.clone());
-            let scores = q.clone().matmul(keys.swap_dims(1, 2)) / (width as f32).sqrt(); // [R, 1, count]
+            let mask = feats.clone().narrow(2, dim - 1, 1); // [R, count, 1]
+            let e = relu(per_entity(&embedding.embed, feats)); // [R, count, W]
+            let keys = per_entity(&self.key, e.clone());
+            let scores = (q.clone() * keys).sum_dim(2) / (width as f32).sqrt(); // [R, count, 1]
             let scores = scores.mask_fill(mask.clone().equal_elem(0.0), MASKED);
             // No entity in the set: the summary is zero.
-            let weights = softmax(scores, 2) * mask;
-            weights.matmul(self.value.forward(e)).reshape([r, width])
+            let weights = softmax(scores, 1) * mask;
+            (weights * per_entity(&self.value, e)).sum_dim(1).reshape([r, width])
         };
         let tasks = set(&self.tasks, layout.m, TASK_DIM);
         let uavs = set(&self.uavs, layout.n - 1, UAV_DIM);
