@@ -175,9 +175,12 @@ def main() -> None:
     ap.add_argument("--checkpoint-every", type=int, default=20, help="collection batches between checkpoints")
     ap.add_argument("--eval-episodes", type=int, default=500)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config keys, as the CLI's --set")
+    ap.add_argument("--threads", type=int, help="torch's intra-op threads (default: torch's own; 1 when the cores are shared)")
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--resume", action="store_true", help="go on from the last checkpoint in --out")
     args = ap.parse_args()
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
     restore = latest_checkpoint(args.out) if args.resume else None
     if restore is not None:
@@ -198,6 +201,7 @@ def main() -> None:
         {
             "reference": f"BenchMARL {version} {args.algo}",
             "versions": {"benchmarl": version, "torchrl": torchrl.__version__, "torch": torch.__version__},
+            "torch_threads": torch.get_num_threads(),
             "seed": args.seed,
             "set": parse_set(args.set),
             "iterations": exp.n_iters_performed,

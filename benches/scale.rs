@@ -1,12 +1,16 @@
 //! How the cost grows with the team: N = 3, 5, 10, 20 UAVs (tasks = N; 1, 2, 4, 8 obstacles in
 //! arenas of 1, 1.3, 2 and 2.8 km, about the paper scene's density). Per N: fused environment
 //! steps at E = 1024, and MA-SAC updates at the default batch (128) with the critics on the
-//! concatenated observations and on the entity state, and on the entity state with shared
-//! networks (`train.share_params`); the parameter count and replay bytes per transition are
-//! printed beside. `cargo bench --bench scale` (flex).
+//! concatenated observations and on the entity state, on the entity state with shared networks
+//! (`train.share_params`), and with the entity-attention actor (`masac.actor = "attention"`) on
+//! top; the parameter count and replay bytes per transition are printed beside. `cargo bench
+//! --bench scale` (flex).
 
+use burn::module::Module;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use uav_marl::algo::attention::AttentionActor;
 use uav_marl::algo::critic_state::{CriticState, StateView};
+use uav_marl::algo::masac::ActorKind;
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
@@ -32,11 +36,17 @@ fn scenario(n: usize) -> Config {
 }
 
 /// MA-SAC's parameters (actors and twin critics) with the critics on `view`, one network per
-/// UAV or shared by all UAVs (with `n` id inputs) when `share`.
-fn masac_params(view: &StateView, hidden: usize, share: bool) -> usize {
+/// UAV or shared by all UAVs (with `n` id inputs) when `share`; with `attention`, the one
+/// attention actor instead of the MLP actors.
+fn masac_params(view: &StateView, hidden: usize, share: bool, attention: bool, device: &burn::tensor::Device) -> usize {
     let mlp = |d_in: usize, d_out: usize| d_in * hidden + hidden + hidden * hidden + hidden + hidden * d_out + d_out;
     let (nets, ids) = if share && view.n > 1 { (1, view.n) } else { (view.n, 0) };
-    nets * mlp(view.d + ids, NUM_ACTIONS) + 2 * nets * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS + ids, NUM_ACTIONS)
+    let actors = if attention {
+        AttentionActor::new(hidden, device).num_params()
+    } else {
+        nets * mlp(view.d + ids, NUM_ACTIONS)
+    };
+    actors + 2 * nets * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS + ids, NUM_ACTIONS)
 }
 
 fn random_actions(
@@ -80,22 +90,29 @@ fn bench_scale(c: &mut Criterion) {
             buffer.push(&Batch::transition(obs, a, &out).with_layout(Some(layout)));
             obs = out.obs;
         }
-        let variants =
-            [(CriticState::Observations, false), (CriticState::Entities, false), (CriticState::Entities, true)];
-        for (kind, share) in variants {
+        let variants = [
+            (CriticState::Observations, false, ActorKind::Mlp),
+            (CriticState::Entities, false, ActorKind::Mlp),
+            (CriticState::Entities, true, ActorKind::Mlp),
+            (CriticState::Entities, true, ActorKind::Attention),
+        ];
+        for (kind, share, actor) in variants {
             let mut cfg = cfg.clone();
             cfg.train.critic_state = kind;
             cfg.train.share_params = share;
+            cfg.masac.actor = actor;
             let view = StateView::new(kind, &p);
-            let name = match (kind, share) {
-                (CriticState::Observations, _) => "observations",
-                (_, false) => "entities",
-                (_, true) => "entities_shared",
+            let attention = actor == ActorKind::Attention;
+            let name = match (kind, share, attention) {
+                (_, _, true) => "entities_shared_attention",
+                (CriticState::Observations, _, _) => "observations",
+                (_, false, _) => "entities",
+                (_, true, _) => "entities_shared",
             };
             eprintln!(
                 "N = {n}, critics on {name}: state {} values, MA-SAC parameters {}, replay {} bytes per transition",
                 view.dim(),
-                masac_params(&view, cfg.masac.hidden, share),
+                masac_params(&view, cfg.masac.hidden, share, attention, &device),
                 bytes_needed(1, 1, n, d, view.needs_layouts().then(|| p.layout_len()))
             );
             let mut learner = new_learner(&cfg, &[0], &device).expect("one seed");

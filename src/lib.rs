@@ -7,7 +7,7 @@
 //! [`memory`], [`backend`], [`launches`]); the environment with its own parameter type
 //! ([`mod@env`], [`oracle`], [`eval`], [`log`]); [`replay`] and the algorithms ([`algo`]); the
 //! run's configuration ([`config`]); learners and checkpoints ([`checkpoint`]) and the training
-//! loop ([`train`]); run folders ([`run`]), [`compare`] and [`sweep`].
+//! loop ([`train`]); run folders ([`run`]), a [`curriculum`] over team size, [`compare`] and [`sweep`].
 //!
 //! # Example
 //!
@@ -49,6 +49,7 @@ pub mod backend;
 pub mod checkpoint;
 pub mod compare;
 pub mod config;
+pub mod curriculum;
 pub mod env;
 pub mod eval;
 pub mod launches;

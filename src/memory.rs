@@ -70,7 +70,9 @@ pub fn keep_freed_memory() -> bool {
     {
         // SAFETY: mallopt only changes two thresholds of glibc's allocator; it is called once,
         // before the training allocates.
-        unsafe { libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30) == 1 && libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX) == 1 }
+        unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30) == 1 && libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX) == 1
+        }
     }
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
     {

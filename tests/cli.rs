@@ -382,3 +382,76 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(!res.status.success() && err.contains("one seed at a time"), "{err}");
 }
+
+#[test]
+fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let out = dir.path().join("cur");
+    let (cfg_s, out_s) = (cfg_path.to_str().unwrap(), out.to_str().unwrap());
+    let quick = ["--episodes", "60", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let set = [
+        "masac.actor=attention",
+        "curriculum.uavs=[1]",
+        "curriculum.advance_at=0.05",
+        "curriculum.stage_episodes=400",
+        "train.log_every_episodes=32",
+    ];
+    let set: Vec<&str> = set.iter().flat_map(|s| ["--set", *s]).collect();
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", out_s][..], &set, &quick].concat());
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success(), "{err}");
+    assert!(err.contains("curriculum stage 1/2: 1 UAVs, 1 tasks, 1 obstacles") && err.contains("stage 2/2"), "{err}");
+    assert!(err.contains("reaches train.stop_at_completion = 0.05"), "{err}");
+    // Stage 1: the smoke scene's 2 UAVs, 2 tasks, 1 obstacle at 1 UAV: 1 task, round(0.5) = 1
+    // obstacle, in 500 sqrt(3/5) = 387.3 m; it ends at the first row that reaches 0.05.
+    let stage = out.join("stage1_n1");
+    let stage_cfg = uav_marl::config::Config::from_file(&stage.join("config.toml")).unwrap();
+    assert_eq!((stage_cfg.scenario.uavs, stage_cfg.scenario.tasks, stage_cfg.scenario.obstacles), (1, 1, 1));
+    assert!((stage_cfg.arena.size_m - 387.30).abs() < 0.01, "{}", stage_cfg.arena.size_m);
+    let rows = uav_marl::log::metrics::read_csv(&stage.join("metrics.csv")).unwrap();
+    let last = rows.last().unwrap();
+    assert!(last.completion_rate >= 0.05 && last.episodes < 400, "{last:?}");
+    assert!(rows[..rows.len() - 1].iter().all(|r| r.completion_rate < 0.05), "it ends at the first such row");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("curriculum.json")).unwrap()).unwrap();
+    assert_eq!(record[0]["ended_by"], "curriculum.advance_at", "{record}");
+    assert_eq!(record[0]["episodes"], last.episodes, "{record}");
+    // The scenario itself starts from the stage's actor and trains its own episodes.
+    let from: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("init_from.json")).unwrap()).unwrap();
+    assert!(from["run"].as_str().unwrap().ends_with("stage1_n1"), "{from}");
+    assert!(err.contains("only its attention actor is loaded"), "{err}");
+    assert!(out.join("eval.json").is_file());
+    let final_rows = uav_marl::log::metrics::read_csv(&out.join("metrics.csv")).unwrap();
+    assert!(final_rows.last().unwrap().episodes >= 60);
+    // A finished curriculum resumes to nothing new; a fresh start into its folder is refused;
+    // so are several seeds and the MLP actor.
+    let before = std::fs::read_to_string(stage.join("metrics.csv")).unwrap();
+    let res = uav_marl(&[
+        "train",
+        "--resume",
+        out_s,
+        "--episodes",
+        "60",
+        "--eval-episodes",
+        "10",
+        "--render-at",
+        "0",
+        "--backend",
+        "ndarray",
+    ]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert_eq!(std::fs::read_to_string(stage.join("metrics.csv")).unwrap(), before);
+    let (b, c) = (dir.path().join("b"), dir.path().join("c"));
+    let refusals: [(&[&str], &str); 3] = [
+        (&["--out", out_s], "already holds a curriculum stage"),
+        (&["--seeds", "0,1", "--out", b.to_str().unwrap()], "one seed"),
+        (&["--set", "masac.actor=mlp", "--out", c.to_str().unwrap()], "curriculum.uavs"),
+    ];
+    for (extra, want) in refusals {
+        let res = uav_marl(&[&["train", "--config", cfg_s][..], &set, extra, &quick].concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(want), "{extra:?}: {err}");
+    }
+}

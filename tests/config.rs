@@ -100,6 +100,20 @@ fn absurd_hyper_parameters_are_refused_with_their_reason() {
         ("[masac]\ntau = 0.0", "masac.tau", "the share of the online weights"),
         ("[masac]\ngrad_clip_norm = inf", "masac.grad_clip_norm", "must be in [0, inf)"),
         ("[train]\nupdates_per_step = 0", "train.updates_per_step", "train nothing"),
+        ("[train]\nstop_at_completion = 1.5", "train.stop_at_completion", "between 0 (off) and 1"),
+        ("[curriculum]\nuavs = [1, 2]", "curriculum.uavs = [1, 2]", "masac.actor = \"attention\""),
+        ("[masac]\nactor = \"attention\"\n[curriculum]\nuavs = [2, 1]", "curriculum.uavs", "must rise"),
+        ("[masac]\nactor = \"attention\"\n[curriculum]\nuavs = [3]", "curriculum.uavs", "below scenario.uavs = 3"),
+        (
+            "[masac]\nactor = \"attention\"\n[curriculum]\nuavs = [1]\nadvance_at = 0.0",
+            "curriculum.advance_at",
+            "above 0",
+        ),
+        (
+            "[masac]\nactor = \"attention\"\n[curriculum]\nuavs = [1]\nstage_episodes = 0",
+            "curriculum.stage_episodes",
+            "at least 1",
+        ),
         (
             "[train]\nbatch_size = 2000\nbuffer_capacity = 1000\nwarmup_transitions = 500",
             "train.batch_size",
@@ -146,4 +160,25 @@ fn unknown_keys_and_bad_types_are_errors() {
 fn unreadable_file_is_an_error() {
     let e = format!("{:#}", Config::from_file(std::path::Path::new("/no/such/config.toml")).unwrap_err());
     assert!(e.contains("cannot read config file /no/such/config.toml"), "{e}");
+}
+
+#[test]
+fn a_curriculum_stage_keeps_the_scenarios_proportions_and_density() {
+    let large =
+        Config::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large.toml"))).unwrap();
+    // 10 UAVs, 10 tasks, 4 obstacles (24 objects) in 2 km. At 3 UAVs: 3 tasks, round(1.2) = 1
+    // obstacle, 7 objects, so 2000 sqrt(7/24) = 1080.1 m (the paper's 7 objects in 1 km); at 5:
+    // 5 tasks, 2 obstacles, 2000 sqrt(12/24) = 1414.2 m.
+    for (n, tasks, obstacles, size) in [(3, 3, 1, 1080.12f32), (5, 5, 2, 1414.21)] {
+        let mut cfg = large.clone();
+        cfg.curriculum.advance_at = 0.8;
+        let stage = cfg.curriculum_stage(n);
+        let s = &stage.scenario;
+        assert_eq!((s.uavs, s.tasks, s.obstacles), (n, tasks, obstacles), "N = {n}");
+        assert!((stage.arena.size_m - size).abs() < 0.01, "N = {n}: {}", stage.arena.size_m);
+        assert_eq!(stage.train.stop_at_completion, 0.8);
+        assert!(stage.curriculum.uavs.is_empty());
+        assert_eq!(stage.train, Config { train: stage.train.clone(), ..cfg.clone() }.train);
+        stage.validate().unwrap();
+    }
 }

@@ -177,6 +177,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
         progress: true,
         profile: args.profile,
     };
+    if !options.cfg.curriculum.uavs.is_empty() {
+        anyhow::ensure!(seeds.is_none(), "a curriculum trains one seed: pass --seed S, not --seeds");
+        let run = uav_marl::curriculum::run_curriculum(&options, &device)?;
+        println!("{}", serde_json::to_string(&run.metrics)?);
+        return Ok(());
+    }
     let Some(seeds) = seeds else {
         let run = uav_marl::run::run(&options, &device)?;
         println!("{}", serde_json::to_string(&run.metrics)?);

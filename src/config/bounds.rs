@@ -145,6 +145,47 @@ impl Config {
             "only MA-SAC imitates the oracle: set it to 0 for the other algorithms",
         );
         check(
+            (0.0..=1.0).contains(&t.stop_at_completion),
+            "train.stop_at_completion",
+            t.stop_at_completion.to_string(),
+            "is a completion rate: between 0 (off) and 1",
+        );
+        let c = &self.curriculum;
+        if !c.uavs.is_empty() {
+            let uavs = format!("{:?}", c.uavs);
+            check(
+                self.algorithm == crate::algo::Algorithm::Masac
+                    && self.masac.actor == crate::algo::masac::ActorKind::Attention,
+                "curriculum.uavs",
+                uavs.clone(),
+                "a curriculum over team size needs algorithm = \"masac\" and masac.actor = \"attention\" (the one network that runs at every team size)",
+            );
+            check(
+                c.uavs.windows(2).all(|w| w[0] < w[1]) && c.uavs[0] >= 1 && *c.uavs.last().unwrap() < s.uavs,
+                "curriculum.uavs",
+                uavs.clone(),
+                &format!("must rise from at least 1 and stay below scenario.uavs = {}", s.uavs),
+            );
+            check(
+                s.layout != LayoutMode::Fixed,
+                "curriculum.uavs",
+                uavs,
+                "a fixed layout has one team size: use scenario.layout = \"random\"",
+            );
+            check(
+                c.advance_at > 0.0 && c.advance_at <= 1.0,
+                "curriculum.advance_at",
+                c.advance_at.to_string(),
+                "is a completion rate: above 0, at most 1",
+            );
+            check(
+                c.stage_episodes >= 1,
+                "curriculum.stage_episodes",
+                c.stage_episodes.to_string(),
+                "must be at least 1",
+            );
+        }
+        check(
             t.batch_size <= t.buffer_capacity,
             "train.batch_size",
             t.batch_size.to_string(),

@@ -96,6 +96,31 @@ pub struct Config {
     pub coma: ComaConfig,
     /// VDN hyper-parameters (baseline).
     pub vdn: VdnConfig,
+    /// A curriculum over team size (none by default).
+    pub curriculum: Curriculum,
+}
+
+/// A curriculum over team size: `train` first trains the scenario with fewer UAVs, stage by
+/// stage, each stage starting from the last one's attention actor (`--init-from`), then the
+/// scenario itself. A stage has its tasks and obstacles in the scenario's proportions and an
+/// arena of the scenario's density ([`Config::curriculum_stage`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Curriculum {
+    /// Team sizes trained before the scenario's own, smallest first; empty (the default): no
+    /// curriculum.
+    pub uavs: Vec<usize>,
+    /// A stage ends at its first log row (after any imitation) whose training completion rate
+    /// reaches this value...
+    pub advance_at: f64,
+    /// ...or after this many episodes.
+    pub stage_episodes: usize,
+}
+
+impl Default for Curriculum {
+    fn default() -> Self {
+        Self { uavs: Vec::new(), advance_at: 0.9, stage_episodes: 10_000 }
+    }
 }
 
 /// Counts and episode length (paper Table 2).
@@ -254,6 +279,10 @@ pub struct Train {
     /// 0 over these episodes, the actors learn its actions by cross-entropy and the critics
     /// learn as usual; 0 (the default) imitates nothing.
     pub imitation_episodes: usize,
+    /// Ends the training at its first log row (after any imitation) whose training completion
+    /// rate reaches this value, before `--episodes`; 0 (the default) trains to the end. A
+    /// curriculum's stages end this way at `curriculum.advance_at`.
+    pub stop_at_completion: f64,
 }
 
 impl Default for Train {
@@ -270,6 +299,7 @@ impl Default for Train {
             critic_state: CriticState::Observations,
             share_params: false,
             imitation_episodes: 0,
+            stop_at_completion: 0.0,
         }
     }
 }
@@ -307,6 +337,7 @@ impl Default for Config {
             maddpg: MaddpgConfig::default(),
             coma: ComaConfig::default(),
             vdn: VdnConfig::default(),
+            curriculum: Curriculum::default(),
         }
     }
 }
@@ -513,6 +544,25 @@ impl Config {
         let given: Vec<String> = settings.iter().map(|s| format!("{}={}", s.key, s.value)).collect();
         cfg.validate().with_context(|| format!("invalid config with {}", given.join(" ")))?;
         Ok(cfg)
+    }
+
+    /// The config of the curriculum stage with `n` UAVs: the scenario's tasks and obstacles
+    /// scaled by `n / N` (rounded; at least one task, and one obstacle where the scenario has
+    /// any), the arena's side scaled by the square root of the object count (UAVs, tasks and
+    /// obstacles) so that the density stays, no curriculum of its own, and
+    /// `train.stop_at_completion = curriculum.advance_at`.
+    pub fn curriculum_stage(&self, n: usize) -> Config {
+        let s = &self.scenario;
+        let scaled = |count: usize| (count as f64 * n as f64 / s.uavs as f64).round() as usize;
+        let tasks = scaled(s.tasks).max(1);
+        let obstacles = if s.obstacles > 0 { scaled(s.obstacles).max(1) } else { 0 };
+        let objects = |u: usize, t: usize, k: usize| (u + t + k) as f64;
+        let mut cfg = self.clone();
+        cfg.arena.size_m *= (objects(n, tasks, obstacles) / objects(s.uavs, s.tasks, s.obstacles)).sqrt() as f32;
+        (cfg.scenario.uavs, cfg.scenario.tasks, cfg.scenario.obstacles) = (n, tasks, obstacles);
+        cfg.curriculum = Curriculum::default();
+        cfg.train.stop_at_completion = self.curriculum.advance_at;
+        cfg
     }
 
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP

@@ -74,6 +74,12 @@ fn progress_bar(shown: bool, len: u64, position: u64) -> ProgressBar {
     bar
 }
 
+/// Prints `line` above the progress bar, or on stderr where the bar is not drawn (stderr is
+/// not a terminal).
+fn say(bar: &ProgressBar, line: String) {
+    if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+}
+
 /// The first multiple of `every` after `first`.
 fn first_multiple_after(first: u64, every: usize) -> u64 {
     (first / every as u64 + 1) * every as u64
@@ -307,7 +313,7 @@ pub fn train(
         episodes_stats.read_into(&mut logs)?;
         let due = Due::of(&logs, target, next_checkpoint);
         if progress && furthest < imitation && due.furthest >= imitation {
-            bar.println(format!("episode {}: imitation of the oracle ends; MA-SAC goes on alone", due.furthest));
+            say(&bar, format!("episode {}: imitation of the oracle ends; MA-SAC goes on alone", due.furthest));
         }
         furthest = due.furthest;
         bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());
@@ -322,6 +328,7 @@ pub fn train(
         }
         let seconds = base.seconds + start.elapsed().as_secs_f64();
         let counts = |k: usize| Counts { episodes: due.finished[k], updates, transitions, seconds };
+        let mut stops = due.stops.clone();
         for k in (0..ns).filter(|&k| due.rows[k]) {
             let row = logs[k].row(due.finished[k], m, &losses, k, updates, seconds);
             if ns == 1 {
@@ -333,15 +340,30 @@ pub fn train(
                 ));
             }
             sink.row(k, &row, learner.as_ref())?;
+            // `train.stop_at_completion`: the seed ends at its first row past imitation that
+            // reaches the rate (the oracle's share of the actions would inflate earlier rows).
+            let reached = t.stop_at_completion > 0.0 && row.completion_rate >= t.stop_at_completion;
+            if reached && due.finished[k] >= imitation && !stops[k] {
+                if progress {
+                    say(
+                        &bar,
+                        format!(
+                            "episode {}: training completion {:.3} reaches train.stop_at_completion = {}; the training ends",
+                            due.finished[k], row.completion_rate, t.stop_at_completion
+                        ),
+                    );
+                }
+                stops[k] = true;
+            }
             let log = &mut logs[k];
             log.last_row.clone_from(&log.now);
             log.next_row = after_now(log.next_row, t.log_every_episodes, due.finished[k]);
         }
-        for k in (0..ns).filter(|&k| due.stops[k]) {
+        for k in (0..ns).filter(|&k| stops[k]) {
             sink.finished(k, learner.as_ref(), counts(k))?;
             logs[k].active = false;
         }
-        if due.checkpoint {
+        if due.checkpoint && stops.iter().all(|s| !s) {
             sink.checkpoint(learner.as_ref(), &(0..ns).map(counts).collect::<Vec<_>>())?;
             next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, due.furthest);
         }
