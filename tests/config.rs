@@ -176,9 +176,11 @@ fn a_curriculum_stage_keeps_the_scenarios_proportions_and_density() {
         let s = &stage.scenario;
         assert_eq!((s.uavs, s.tasks, s.obstacles), (n, tasks, obstacles), "N = {n}");
         assert!((stage.arena.size_m - size).abs() < 0.01, "N = {n}: {}", stage.arena.size_m);
-        assert_eq!(stage.train.stop_at_completion, 0.8);
         assert!(stage.curriculum.uavs.is_empty());
-        assert_eq!(stage.train, Config { train: stage.train.clone(), ..cfg.clone() }.train);
+        // Only the stop changes in the training settings.
+        let mut train = cfg.train.clone();
+        train.stop_at_completion = 0.8;
+        assert_eq!(stage.train, train);
         stage.validate().unwrap();
     }
 }
