@@ -443,3 +443,44 @@ fn assignment_shaping_telescopes_over_an_episode() {
         }
     }
 }
+
+/// Every observation value lies inside `EnvParams::obs_bounds` (the Python package's
+/// `observation_space`), on both engines and every parity shape, over random flights that
+/// reach the speed limit, the arena's walls and auto-resets. A speed capped to the limit along
+/// one axis once read 1.0000001 against a bound of 1.
+#[test]
+fn observations_stay_within_their_bounds() {
+    for (name, cfg) in parity_configs() {
+        let p = cfg.env_params().unwrap();
+        let (low, high) = p.obs_bounds();
+        let d = p.obs_dim();
+        assert_eq!((low.len(), high.len()), (d, d), "{name}: one bound pair per observation value");
+        for engine in ENGINES {
+            let (e, n) = (32, p.n_uavs);
+            let mut env = batch(&cfg, e, 11, engine);
+            let mut rng = uav_marl::rng::SplitMix64::new(5);
+            let mut checked = 0usize;
+            for step in 0..150 {
+                // Half of the UAVs hold one thrust direction for 12 steps: the speed limit along
+                // an axis and the walls are reached, not only random jitter.
+                let a: Vec<i64> = (0..e * n)
+                    .map(|i| if i % 2 == 0 { ((i / 2 + step / 12) % 4) as i64 } else { i64::from(rng.below(5)) })
+                    .collect();
+                let out = env.step(actions(&cpu(), e, n, &a));
+                for obs in [v(&out.obs), v(&out.next_obs)] {
+                    for (i, x) in obs.iter().enumerate() {
+                        let c = i % d;
+                        assert!(
+                            (low[c]..=high[c]).contains(x),
+                            "{name} {engine:?}, step {step}: value {c} of the observation is {x}, outside [{}, {}]",
+                            low[c],
+                            high[c]
+                        );
+                    }
+                    checked += obs.len();
+                }
+            }
+            assert_eq!(checked, 150 * 2 * e * n * d);
+        }
+    }
+}

@@ -492,7 +492,8 @@ impl VecEnv {
         Ok(Array3::from_shape_vec((size as usize, size as usize, 3), pixels).expect("sized").into_pyarray(py))
     }
 
-    /// The bounds of each observation value, `(low, high)`, float32 `[D]` each.
+    /// The bounds of each observation value, `(low, high)`, float32 `[D]` each; the computed
+    /// values' bounds are widened by a few float steps for rounding (`uav_marl::env::OBS_ROUNDING`).
     fn observation_bounds<'py>(&self, py: Python<'py>) -> (Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<f32>>) {
         let (low, high) = self.params().obs_bounds();
         (low.into_pyarray(py), high.into_pyarray(py))

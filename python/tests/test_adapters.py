@@ -51,6 +51,8 @@ def test_gymnasium_vector_entry_point():
     obs, _ = envs.reset()
     assert obs.shape == (8, 3, envs.single_observation_space.shape[1])
     np.testing.assert_array_equal(obs, uav_marl.VecEnv(num_envs=8, seed=3).reset())
+    # Seeded, so that every run samples the same flights (unseeded, the result depended on the run).
+    envs.action_space.seed(3)
     for _ in range(40):
         obs, rewards, terminated, truncated, info = envs.step(envs.action_space.sample())
         assert envs.observation_space.contains(obs)

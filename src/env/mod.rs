@@ -45,7 +45,7 @@ use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
 use bank::{LayoutBank, LayoutKeys, layout_row};
 pub use layout::Layout;
-pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_WORKING, RewardKind};
+pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_ROUNDING, OBS_WORKING, RewardKind};
 pub use state::HostState;
 use tensor_step::{StepConsts, TensorState};
 

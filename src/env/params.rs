@@ -112,6 +112,10 @@ pub struct EnvParams {
     pub fixed: Layout,
 }
 
+/// Relative slack on the computed observation bounds of [`EnvParams::obs_bounds`]: a speed
+/// capped at the limit along one axis, normalised, can read a few float steps past 1.
+pub const OBS_ROUNDING: f32 = 8.0 * f32::EPSILON;
+
 impl EnvParams {
     /// Length of one UAV's observation:
     /// `8 + 3 M + 3 (N - 1) + 4 K` (see [`crate::env`] for the order).
@@ -123,7 +127,9 @@ impl EnvParams {
     /// module docs): every object lies in the arena, so positions are in `[0, 1]`, offsets in
     /// `[-1, 1]`, velocities in `[-1, 1]`, flags in `[0, 1]`, keep-out radii up to the largest
     /// obstacle's plus the buffer, and the distance to the base station up to the arena's 3D
-    /// diagonal (the Python package's observation spaces).
+    /// diagonal (the Python package's observation spaces). The bounds of the computed values
+    /// are widened by [`OBS_ROUNDING`] (relative), the float rounding of their normalisation;
+    /// the flags' and the lower bounds that a clamp or a square root gives exactly are not.
     pub fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let inv_l = 1.0 / self.arena;
         let radius = self
@@ -132,16 +138,17 @@ impl EnvParams {
             .iter()
             .map(|o| o[2])
             .fold(self.obstacle_radius_max.max(self.obstacle_radius_min), f32::max);
-        let mut bounds = vec![(0.0, 1.0), (0.0, 1.0), (-1.0, 1.0), (-1.0, 1.0), (0.0, 1.0), (0.0, 1.0)];
-        let offset = [(-1.0, 1.0), (-1.0, 1.0), (0.0, 1.0)];
+        let up = 1.0 + OBS_ROUNDING;
+        let mut bounds = vec![(0.0, up), (0.0, up), (-up, up), (-up, up), (0.0, 1.0), (0.0, 1.0)];
+        let offset = [(-up, up), (-up, up), (0.0, 1.0)];
         for _ in 0..self.n_tasks + self.n_uavs - 1 {
             bounds.extend(offset);
         }
         for _ in 0..self.n_obstacles {
-            bounds.extend(offset[..2].iter().copied().chain([(0.0, (radius + self.buffer) * inv_l), (0.0, 1.0)]));
+            bounds.extend(offset[..2].iter().copied().chain([(0.0, (radius + self.buffer) * inv_l * up), (0.0, 1.0)]));
         }
         let h = self.altitude * inv_l;
-        bounds.extend([(h, (2.0 + h * h).sqrt()), (0.0, 1.0)]);
+        bounds.extend([(h * (1.0 - OBS_ROUNDING), (2.0 + h * h).sqrt() * up), (0.0, 1.0)]);
         bounds.into_iter().unzip()
     }
 
