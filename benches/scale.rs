@@ -2,15 +2,15 @@
 //! arenas of 1, 1.3, 2 and 2.8 km, about the paper scene's density). Per N: fused environment
 //! steps at E = 1024, and MA-SAC updates at the default batch (128) with the critics on the
 //! concatenated observations and on the entity state, on the entity state with shared networks
-//! (`train.share_params`), and with the entity-attention actor (`masac.actor = "attention"`) on
-//! top; the parameter count and replay bytes per transition are printed beside. `cargo bench
-//! --bench scale` (flex).
+//! (`train.share_params`), with the entity-attention actor (`masac.actor = "attention"`) on
+//! top, and with the attention actor and critics (`masac.critic = "attention"`); the parameter
+//! count and replay bytes per transition are printed beside. `cargo bench --bench scale` (flex).
 
 use burn::module::Module;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use uav_marl::algo::attention::AttentionActor;
+use uav_marl::algo::attention::EntityAttention;
 use uav_marl::algo::critic_state::{CriticState, StateView};
-use uav_marl::algo::masac::ActorKind;
+use uav_marl::algo::masac::NetKind;
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
@@ -36,17 +36,27 @@ fn scenario(n: usize) -> Config {
 }
 
 /// MA-SAC's parameters (actors and twin critics) with the critics on `view`, one network per
-/// UAV or shared by all UAVs (with `n` id inputs) when `share`; with `attention`, the one
-/// attention actor instead of the MLP actors.
-fn masac_params(view: &StateView, hidden: usize, share: bool, attention: bool, device: &burn::tensor::Device) -> usize {
+/// UAV or shared by all UAVs (with `n` id inputs) when `share`; the one attention actor instead
+/// of the MLP actors when `actor` is attention, and the attention twins instead of the MLP
+/// critics when `critic` is.
+fn masac_params(
+    view: &StateView,
+    hidden: usize,
+    share: bool,
+    [actor, critic]: [NetKind; 2],
+    device: &burn::tensor::Device,
+) -> usize {
     let mlp = |d_in: usize, d_out: usize| d_in * hidden + hidden + hidden * hidden + hidden + hidden * d_out + d_out;
     let (nets, ids) = if share && view.n > 1 { (1, view.n) } else { (view.n, 0) };
-    let actors = if attention {
-        AttentionActor::new(hidden, device).num_params()
-    } else {
-        nets * mlp(view.d + ids, NUM_ACTIONS)
+    let actors = match actor {
+        NetKind::Attention => EntityAttention::actor(hidden, device).num_params(),
+        NetKind::Mlp => nets * mlp(view.d + ids, NUM_ACTIONS),
     };
-    actors + 2 * nets * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS + ids, NUM_ACTIONS)
+    let critics = match critic {
+        NetKind::Attention => 2 * EntityAttention::critic(hidden, device).num_params(),
+        NetKind::Mlp => 2 * nets * mlp(view.dim() + (view.n - 1) * NUM_ACTIONS + ids, NUM_ACTIONS),
+    };
+    actors + critics
 }
 
 fn random_actions(
@@ -90,29 +100,24 @@ fn bench_scale(c: &mut Criterion) {
             buffer.push(&Batch::transition(obs, a, &out).with_layout(Some(layout)));
             obs = out.obs;
         }
+        let (mlp, attention) = (NetKind::Mlp, NetKind::Attention);
         let variants = [
-            (CriticState::Observations, false, ActorKind::Mlp),
-            (CriticState::Entities, false, ActorKind::Mlp),
-            (CriticState::Entities, true, ActorKind::Mlp),
-            (CriticState::Entities, true, ActorKind::Attention),
+            ("observations", CriticState::Observations, false, [mlp, mlp]),
+            ("entities", CriticState::Entities, false, [mlp, mlp]),
+            ("entities_shared", CriticState::Entities, true, [mlp, mlp]),
+            ("entities_shared_attention", CriticState::Entities, true, [attention, mlp]),
+            ("attention_actor_and_critics", CriticState::Entities, true, [attention, attention]),
         ];
-        for (kind, share, actor) in variants {
+        for (name, kind, share, nets) in variants {
             let mut cfg = cfg.clone();
             cfg.train.critic_state = kind;
             cfg.train.share_params = share;
-            cfg.masac.actor = actor;
+            [cfg.masac.actor, cfg.masac.critic] = nets;
             let view = StateView::new(kind, &p);
-            let attention = actor == ActorKind::Attention;
-            let name = match (kind, share, attention) {
-                (_, _, true) => "entities_shared_attention",
-                (CriticState::Observations, _, _) => "observations",
-                (_, false, _) => "entities",
-                (_, true, _) => "entities_shared",
-            };
             eprintln!(
                 "N = {n}, critics on {name}: state {} values, MA-SAC parameters {}, replay {} bytes per transition",
                 view.dim(),
-                masac_params(&view, cfg.masac.hidden, share, attention, &device),
+                masac_params(&view, cfg.masac.hidden, share, nets, &device),
                 bytes_needed(1, 1, n, d, view.needs_layouts().then(|| p.layout_len()))
             );
             let mut learner = new_learner(&cfg, &[0], &device).expect("one seed");

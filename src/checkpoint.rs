@@ -82,27 +82,28 @@ impl Resume {
                 })
                 .collect()
         };
-        // The attention actor's weights fit any team: only the critics' sizes follow it.
+        // The attention networks' weights fit any team: only the MLP critics' sizes follow it.
         let attention = cfg.algorithm == Algorithm::Masac
-            && cfg.masac.actor == masac::ActorKind::Attention
-            && source.masac.actor == masac::ActorKind::Attention;
+            && cfg.masac.actor == masac::NetKind::Attention
+            && source.masac.actor == masac::NetKind::Attention;
         let shape = if attention { differing(&["algorithm"]) } else { differing(&SHAPE_KEYS) };
+        let kinds = cfg.masac.actor == source.masac.actor && cfg.masac.critic == source.masac.critic;
         anyhow::ensure!(
-            shape.is_empty() && cfg.masac.actor == source.masac.actor,
+            shape.is_empty() && kinds,
             "--init-from {}: its networks have other shapes: {} (this run's value, then that run's); \
-             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width \
-             and masac.actor",
+             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width, \
+             masac.actor and masac.critic",
             run.display(),
-            if shape.is_empty() { differing(&["masac.actor"]) } else { shape }.join(", ")
+            if shape.is_empty() { differing(&["masac.actor", "masac.critic"]) } else { shape }.join(", ")
         );
         let critics_differ = attention && !differing(&SHAPE_KEYS).is_empty();
         if critics_differ {
-            eprintln!(
-                "note: {} has another scenario ({}): only its attention actor is loaded; the critics and the \
-                 temperature start afresh",
-                run.display(),
-                differing(&SHAPE_KEYS).join(", ")
-            );
+            let loaded = if cfg.masac.critic == masac::NetKind::Attention {
+                "its attention actor and critics are loaded; the temperature starts afresh"
+            } else {
+                "only its attention actor is loaded; the critics and the temperature start afresh"
+            };
+            eprintln!("note: {} has another scenario ({}): {loaded}", run.display(), differing(&SHAPE_KEYS).join(", "));
         }
         recover_checkpoint(run)?;
         let ckpt = run.join("checkpoint");

@@ -355,7 +355,7 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     assert!(String::from_utf8_lossy(&res.stderr).contains("only its attention actor is loaded"));
     let mut five = uav_marl::config::Config::from_file(&cfg_path).unwrap();
-    five.masac.actor = uav_marl::algo::masac::ActorKind::Attention;
+    five.masac.actor = uav_marl::algo::masac::NetKind::Attention;
     (five.scenario.uavs, five.scenario.tasks, five.scenario.obstacles, five.arena.size_m) = (5, 4, 2, 1000.0);
     let device = common::cpu();
     let init = Resume::init_from(&five, &[0], &device, &a).unwrap();
@@ -381,6 +381,70 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     );
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(!res.status.success() && err.contains("one seed at a time"), "{err}");
+}
+
+#[test]
+fn attention_critics_come_along_to_another_team_size() {
+    use uav_marl::algo::masac::NetKind;
+    use uav_marl::checkpoint::Resume;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let (cfg_s, a_s, b_s) = (cfg_path.to_str().unwrap(), a.to_str().unwrap(), b.to_str().unwrap());
+    let quick = ["--episodes", "40", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let nets = ["--set", "masac.actor=attention", "--set", "masac.critic=attention"];
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", a_s][..], &nets, &quick].concat());
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    // A run of 3 UAVs, 3 tasks starts from both networks of the 2-UAV run.
+    let three = ["--set", "scenario.uavs=3", "--set", "scenario.tasks=3"];
+    let res = uav_marl(
+        &[&["train", "--config", cfg_s, "--init-from", a_s, "--out", b_s][..], &nets, &three, &quick].concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success() && err.contains("its attention actor and critics are loaded"), "{err}");
+    let mut cfg = uav_marl::config::Config::from_file(&cfg_path).unwrap();
+    (cfg.masac.actor, cfg.masac.critic) = (NetKind::Attention, NetKind::Attention);
+    (cfg.scenario.uavs, cfg.scenario.tasks) = (3, 3);
+    let init = Resume::init_from(&cfg, &[0], &common::cpu(), &a).unwrap();
+    let saved = dir.path().join("saved");
+    std::fs::create_dir(&saved).unwrap();
+    init.learner.save(&saved).unwrap();
+    for part in ["actor.bpk", "critic.bpk", "target_critic.bpk"] {
+        let (got, source) =
+            (std::fs::read(saved.join(part)).unwrap(), std::fs::read(a.join("checkpoint").join(part)).unwrap());
+        assert!(got == source, "{part}: the 3-UAV learner holds the 2-UAV run's weights");
+    }
+    // The critics' kind must match the source's.
+    let res = uav_marl(
+        &[
+            &["train", "--config", cfg_s, "--init-from", a_s, "--set", "masac.actor=attention", "--out", b_s][..],
+            &quick,
+        ]
+        .concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("masac.critic = \"mlp\" (\"attention\")"), "{err}");
+    // Attention critics (beside MLP actors) train one seed at a time.
+    let c = dir.path().join("c");
+    let res = uav_marl(
+        &[
+            &[
+                "train",
+                "--config",
+                cfg_s,
+                "--seeds",
+                "0..2",
+                "--set",
+                "masac.critic=attention",
+                "--out",
+                c.to_str().unwrap(),
+            ][..],
+            &quick,
+        ]
+        .concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("MA-SAC with the attention critics"), "{err}");
 }
 
 #[test]

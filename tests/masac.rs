@@ -300,13 +300,13 @@ fn entity_obs(layout: uav_marl::algo::attention::ObsLayout, rows: usize, seed: u
 
 #[test]
 fn the_attention_actor_ignores_slot_order_and_masked_entities() {
-    use uav_marl::algo::attention::{AttentionActor, ObsLayout};
+    use uav_marl::algo::attention::{EntityAttention, ObsLayout};
     let dev = cpu();
     dev.seed(9);
     let layout = ObsLayout { n: 4, m: 3, k: 2 };
     let (rows, d) = (64, layout.dim());
     assert_eq!(d, 8 + 9 + 9 + 8);
-    let net = AttentionActor::new(32, &dev);
+    let net = EntityAttention::actor(32, &dev);
     let obs = entity_obs(layout, rows, 1);
     let logits = |v: &[f32]| {
         net.logits(Tensor::from_data(TensorData::new(v.to_vec(), [rows, d]), &dev), layout)
@@ -355,4 +355,150 @@ fn the_attention_actor_ignores_slot_order_and_masked_entities() {
         assert_eq!(out.dims(), [8, 5]);
         assert!(out.try_into_vec_as::<f32>().unwrap().iter().all(|x| x.is_finite()));
     }
+}
+
+/// A scenario of `n` UAVs, `m` tasks and `k` obstacles on the paper's constants.
+fn scene(n: usize, m: usize, k: usize) -> uav_marl::env::EnvParams {
+    let mut cfg = uav_marl::config::Config::paper();
+    (cfg.scenario.uavs, cfg.scenario.tasks, cfg.scenario.obstacles) = (n, m, k);
+    cfg.env_params().unwrap()
+}
+
+fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.try_into_vec_as::<f32>().unwrap()
+}
+
+#[test]
+fn the_attention_critics_see_every_uav_and_obstacle_by_hand() {
+    use uav_marl::algo::critic_state::CriticState;
+    use uav_marl::algo::nets::others_index;
+    let dev = cpu();
+    let p = scene(2, 1, 1);
+    let view = StateView::new(CriticState::Entities, &p);
+    let d = p.obs_dim();
+    assert_eq!(d, 18);
+    // UAV 0 at (0.1, 0.2) L, working; UAV 1 at (0.6, 0.7) L, flying left, holding a task. The
+    // other-UAV and obstacle slots of the observations hold values the critics must not read
+    // (they see everything from the absolute positions and the layout row).
+    let uav0 = [0.1, 0.2, 0.5, -0.5, 1.0, 0.0, 0.3, 0.1, 1.0, 0.9, 0.9, 1.0, 0.8, 0.8, 0.8, 0.0, 0.4, 0.2];
+    let uav1 = [0.6, 0.7, -1.0, 0.0, 0.0, 0.0, -0.2, -0.4, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.9, 0.2];
+    let obs = Tensor::from_data(TensorData::new([uav0, uav1].concat(), [1, 2, d]), &dev);
+    // Layout row (metres): UAV starts, the task, the obstacle (500, 400) of radius 50, the base.
+    let row = vec![0.0, 0.0, 0.0, 0.0, 400.0, 300.0, 500.0, 400.0, 50.0, 0.0, 0.0];
+    assert_eq!(row.len(), p.layout_len());
+    let layout = Tensor::from_data(TensorData::new(row, [1, p.layout_len()]), &dev);
+    let actions = Tensor::from_data(TensorData::new(vec![3.0f32, 1.0], [1, 2]), &dev);
+    let sets = view.entity_sets(&obs, &layout, actions, &others_index(2, &dev));
+    let near = |got: Vec<f32>, want: &[f32], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-6, "{what}: {got:?} against {want:?}");
+        }
+    };
+    // Rows: UAV 0, then UAV 1.
+    near(values(sets.own), &[0.1, 0.2, 0.5, -0.5, 1.0, 0.0, 0.4, 0.2, 0.6, 0.7, -1.0, 0.0, 0.0, 0.0, 0.9, 0.2], "own");
+    near(values(sets.tasks.unwrap()), &[0.3, 0.1, 1.0, -0.2, -0.4, 1.0], "tasks");
+    // The other UAV: offset, velocity, working flag, one-hot action, alive flag.
+    near(
+        values(sets.uavs.unwrap()),
+        &[
+            0.5, 0.5, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, // UAV 1 seen from UAV 0, action 1
+            -0.5, -0.5, 0.5, -0.5, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, // UAV 0 seen from UAV 1, action 3
+        ],
+        "other UAVs",
+    );
+    let keep_out = (50.0 + p.buffer) / 1000.0;
+    near(values(sets.obstacles.unwrap()), &[0.4, 0.2, keep_out, 1.0, -0.1, -0.3, keep_out, 1.0], "obstacles");
+}
+
+#[test]
+fn the_attention_critics_ignore_the_order_of_uavs_and_obstacles_and_crashed_uavs() {
+    use uav_marl::algo::attention::AttentionCritics;
+    use uav_marl::algo::critic_state::CriticState;
+    use uav_marl::algo::nets::others_index;
+    let dev = cpu();
+    dev.seed(12);
+    let (n, m, k, b) = (4, 3, 2, 16);
+    let p = scene(n, m, k);
+    let view = StateView::new(CriticState::Entities, &p);
+    let d = p.obs_dim();
+    let mut rng = uav_marl::rng::SplitMix64::new(4);
+    // Observations with 0/1 working and crashed flags (UAV 3 crashed in every row), task flags.
+    let mut obs: Vec<f32> = (0..b * n * d).map(|_| rng.uniform()).collect();
+    for (r, o) in obs.chunks_exact_mut(d).enumerate() {
+        o[4] = f32::from(rng.below(2) == 1);
+        o[5] = f32::from(r % n == 3);
+        for task in 0..m {
+            o[6 + 3 * task + 2] = f32::from(rng.below(3) > 0);
+        }
+    }
+    let row_len = p.layout_len();
+    let layout: Vec<f32> = (0..b * row_len).map(|_| 1000.0 * rng.uniform()).collect();
+    let actions: Vec<f32> = (0..b * n).map(|_| rng.below(5) as f32).collect();
+    let critics = AttentionCritics::new(32, &dev);
+    let others = others_index(n, &dev);
+    let q = |obs: &[f32], layout: &[f32], actions: &[f32]| {
+        let obs = Tensor::from_data(TensorData::new(obs.to_vec(), [b, n, d]), &dev);
+        let layout = Tensor::from_data(TensorData::new(layout.to_vec(), [b, row_len]), &dev);
+        let actions = Tensor::from_data(TensorData::new(actions.to_vec(), [b, n]), &dev);
+        let out = critics.forward(view.entity_sets(&obs, &layout, actions, &others), n);
+        assert_eq!(out.dims(), [2 * n, b, 5]);
+        values(out)
+    };
+    let base = q(&obs, &layout, &actions);
+    // Twin t of UAV i, row r: value a at ((t n + i) b + r) 5 + a.
+    let at = |t: usize, i: usize, r: usize| ((t * n + i) * b + r) * 5;
+    // UAVs 1, 2, 3 renumbered as 2, 3, 1 (observations and actions together).
+    let order = [0, 3, 1, 2]; // new slot j holds old UAV order[j]
+    let (mut obs_p, mut act_p) = (obs.clone(), actions.clone());
+    for r in 0..b {
+        for (j, &i) in order.iter().enumerate() {
+            obs_p[(r * n + j) * d..(r * n + j + 1) * d].copy_from_slice(&obs[(r * n + i) * d..(r * n + i + 1) * d]);
+            act_p[r * n + j] = actions[r * n + i];
+        }
+    }
+    let permuted = q(&obs_p, &layout, &act_p);
+    for t in 0..2 {
+        for (j, &i) in order.iter().enumerate() {
+            for r in 0..b {
+                for a in 0..5 {
+                    let (x, y) = (base[at(t, i, r) + a], permuted[at(t, j, r) + a]);
+                    assert!((x - y).abs() < 1e-5, "UAV {i} renumbered {j}: {x} vs {y}");
+                }
+            }
+        }
+    }
+    // The two obstacles swapped in every layout row.
+    let mut layout_p = layout.clone();
+    for row in layout_p.chunks_exact_mut(row_len) {
+        let first = 2 * n + 2 * m;
+        let (a, rest) = row[first..first + 6].split_at_mut(3);
+        a.swap_with_slice(rest);
+    }
+    for (x, y) in base.iter().zip(q(&obs, &layout_p, &actions)) {
+        assert!((x - y).abs() < 1e-5, "swapping obstacles changed a value: {x} vs {y}");
+    }
+    // The crashed UAV 3's position, velocity and action change nothing for the others; a
+    // working UAV's do.
+    let (mut obs_c, mut act_c, mut act_w) = (obs.clone(), actions.clone(), actions.clone());
+    for r in 0..b {
+        obs_c[(r * n + 3) * d] += 0.3;
+        obs_c[(r * n + 3) * d + 2] -= 0.5;
+        act_c[r * n + 3] = (actions[r * n + 3] + 1.0) % 5.0;
+        act_w[r * n + 1] = (actions[r * n + 1] + 1.0) % 5.0;
+    }
+    let crashed = q(&obs_c, &layout, &act_c);
+    let moved = q(&obs, &layout, &act_w);
+    for t in 0..2 {
+        for i in 0..3 {
+            for r in 0..b {
+                for a in 0..5 {
+                    let (x, y) = (base[at(t, i, r) + a], crashed[at(t, i, r) + a]);
+                    assert!((x - y).abs() < 1e-5, "the crashed UAV changed UAV {i}'s value: {x} vs {y}");
+                }
+            }
+        }
+    }
+    let changed = (0..b * 5).any(|x| (base[at(0, 0, 0) + x] - moved[at(0, 0, 0) + x]).abs() > 1e-4);
+    assert!(changed, "UAV 1's action matters to UAV 0's critic");
 }

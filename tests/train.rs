@@ -86,9 +86,11 @@ fn short_trainings_beat_random() {
     // MA-SAC imitating the oracle (DAgger) for the whole short run: 0.45 here against 0.08.
     let mut imitating = short(Algorithm::Masac);
     imitating.train.imitation_episodes = 1500;
-    // MA-SAC with the entity-attention actor (0.36 at 5,000 episodes in a trial run).
+    // MA-SAC with the entity-attention actor and critics (tests at 0.795 after 4,000 episodes
+    // in a trial run; the attention actor with MLP critics got 0.36 at 5,000).
     let mut attention = masac.clone();
-    attention.masac.actor = uav_marl::algo::masac::ActorKind::Attention;
+    attention.masac.actor = uav_marl::algo::masac::NetKind::Attention;
+    attention.masac.critic = uav_marl::algo::masac::NetKind::Attention;
     let mut failures = Vec::new();
     let runs = [
         (masac, 5000),
@@ -97,7 +99,7 @@ fn short_trainings_beat_random() {
         (vdn, 8000),
         (coma, 40_000),
         (imitating, 1500),
-        (attention, 4000),
+        (attention, 2500),
     ];
     for (cfg, episodes) in runs {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);

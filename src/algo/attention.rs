@@ -1,9 +1,16 @@
-//! An entity-attention actor (`masac.actor = "attention"`): one network for every UAV and
-//! every team size. Each UAV's observation is read as entity sets (itself; the tasks; the other
-//! UAVs; the obstacles), each entity embedded by its set's layer, and the UAV's own embedding
-//! attends over each set with one dot-product attention head; masked out are closed tasks and
-//! the UAVs and obstacles it does not sense. The weights do not depend on N, M or K, and a
-//! permutation of the other UAVs or of the tasks permutes nothing in the output.
+//! Entity-attention networks for MA-SAC (`masac.actor = "attention"`, `masac.critic =
+//! "attention"`): one network for every UAV and every team size. Its input is entity sets (the
+//! UAV itself; the tasks; the other UAVs; the obstacles), each entity embedded by its set's
+//! layer, and the UAV's own embedding attends over each set with one dot-product attention
+//! head; masked out are the entities whose last value (their flag) is 0. The weights do not
+//! depend on N, M or K, and a permutation of the other UAVs or of the tasks permutes nothing in
+//! the output.
+//!
+//! - The actor reads a UAV's observation: closed tasks and the UAVs and obstacles it does not
+//!   sense are masked out.
+//! - Each twin critic reads the centralized [`crate::algo::critic_state::StateView::entity_sets`]:
+//!   every other UAV with its velocity and its action (crashed ones masked out), every task,
+//!   every obstacle, sensed or not; it gives the 5 values of the UAV's own actions.
 //!
 //! The observation's order is [`crate::env`]'s: own position (2), velocity (2), working and
 //! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag,
@@ -23,6 +30,9 @@ const SELF_DIM: usize = 8;
 const TASK_DIM: usize = 3;
 const UAV_DIM: usize = 3;
 const OBSTACLE_DIM: usize = 4;
+/// Values per other UAV in a critic's input: offset (2), velocity (2), working flag, one-hot
+/// action (5) and alive flag.
+pub const CRITIC_UAV_DIM: usize = 6 + NUM_ACTIONS;
 /// Scores of masked entities (their weight underflows to zero).
 const MASKED: f32 = -1.0e9;
 
@@ -45,17 +55,63 @@ impl ObsLayout {
     }
 }
 
+/// One network input as entity sets, `R` rows: the UAV's own values `[R, 8]`, and per set
+/// `[R, count, dim]` with each entity's flag (1: attend, 0: masked out) as its last value;
+/// `None` for a set without entities.
+#[derive(Debug, Clone)]
+pub struct EntitySets {
+    /// The UAV's own values `[R, 8]`.
+    pub own: Tensor<2>,
+    /// The tasks `[R, M, 3]`.
+    pub tasks: Option<Tensor<3>>,
+    /// The other UAVs `[R, N - 1, dim]`.
+    pub uavs: Option<Tensor<3>>,
+    /// The obstacles `[R, K, 4]`.
+    pub obstacles: Option<Tensor<3>>,
+}
+
+impl EntitySets {
+    /// The sets of observations `obs` `[R, D]` of the scenario `layout`, as the actor reads them.
+    pub fn of_observations(obs: Tensor<2>, layout: ObsLayout) -> Self {
+        let [r, d] = obs.dims();
+        assert_eq!(d, layout.dim(), "observations of {d} values for a layout of {}", layout.dim());
+        let mut at = 6;
+        let mut set = |count: usize, dim: usize| {
+            let start = at;
+            at += count * dim;
+            (count > 0).then(|| obs.clone().narrow(1, start, count * dim).reshape([r, count, dim]))
+        };
+        let (tasks, uavs, obstacles) =
+            (set(layout.m, TASK_DIM), set(layout.n - 1, UAV_DIM), set(layout.k, OBSTACLE_DIM));
+        let own = Tensor::cat(vec![obs.clone().narrow(1, 0, 6), obs.narrow(1, d - 2, 2)], 1);
+        Self { own, tasks, uavs, obstacles }
+    }
+
+    /// The same sets on the autodiff graph (inputs of an online network).
+    pub fn autodiff(self) -> Self {
+        let ad = |x: Option<Tensor<3>>| x.map(Tensor::autodiff);
+        Self { own: self.own.autodiff(), tasks: ad(self.tasks), uavs: ad(self.uavs), obstacles: ad(self.obstacles) }
+    }
+}
+
+/// A network whose target follows it by soft updates.
+pub trait SoftUpdate {
+    /// `tau * online + (1 - tau) * self` for every parameter (paper eqs. 16-17).
+    fn soft_update(self, online: &Self, tau: f32) -> Self;
+}
+
 /// One entity set's embedding layer.
 #[derive(Module, Debug)]
 struct SetEmbedding {
     embed: Linear,
 }
 
-/// The entity-attention actor: embeddings per entity kind, one attention head (query from the
+/// An entity-attention network: embeddings per entity kind, one attention head (query from the
 /// UAV itself, keys and values shared by the sets), and a two-layer head over the UAV's own
-/// embedding and the three attended summaries, giving the 5 action logits.
+/// embedding and the three attended summaries, giving 5 values (the actor's logits or a
+/// critic's action values).
 #[derive(Module, Debug)]
-pub struct AttentionActor {
+pub struct EntityAttention {
     own: Linear,
     tasks: SetEmbedding,
     uavs: SetEmbedding,
@@ -77,15 +133,25 @@ fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
     y.reshape([r, count, out])
 }
 
-impl AttentionActor {
-    /// A fresh network of width `width` on `device` (burn's default initialization).
-    pub fn new(width: usize, device: &Device) -> Self {
+impl EntityAttention {
+    /// A fresh actor of width `width` on `device` (burn's default initialization).
+    pub fn actor(width: usize, device: &Device) -> Self {
+        Self::new(UAV_DIM, width, device)
+    }
+
+    /// A fresh critic (one twin) of width `width` on `device`.
+    pub fn critic(width: usize, device: &Device) -> Self {
+        Self::new(CRITIC_UAV_DIM, width, device)
+    }
+
+    /// A fresh network whose other-UAV entities have `uav_dim` values.
+    fn new(uav_dim: usize, width: usize, device: &Device) -> Self {
         let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         let set = |i: usize| SetEmbedding { embed: linear(i, width) };
         Self {
             own: linear(SELF_DIM, width),
             tasks: set(TASK_DIM),
-            uavs: set(UAV_DIM),
+            uavs: set(uav_dim),
             obstacles: set(OBSTACLE_DIM),
             query: linear(width, width),
             key: linear(width, width),
@@ -95,50 +161,48 @@ impl AttentionActor {
         }
     }
 
-    /// Action logits `[R, 5]` for observations `[R, D]` of the scenario `layout`.
-    pub fn logits(&self, obs: Tensor<2>, layout: ObsLayout) -> Tensor<2> {
-        let [r, d] = obs.dims();
-        assert_eq!(d, layout.dim(), "observations of {d} values for a layout of {}", layout.dim());
-        let own_part = Tensor::cat(vec![obs.clone().narrow(1, 0, 6), obs.clone().narrow(1, d - 2, 2)], 1);
-        let me = relu(self.own.forward(own_part)); // [R, W]
-        let width = me.dims()[1];
+    /// The 5 outputs `[R, 5]` for the entity sets `sets` of R rows.
+    pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
+        let me = relu(self.own.forward(sets.own)); // [R, W]
+        let [r, width] = me.dims();
         let q = self.query.forward(me.clone()).reshape([r, 1, width]);
-        let mut at = 6;
         // The dot products and the weighted sums are element-wise products and sums: as
         // batched matmuls they would be R tiny [1, W] x [W, count] products, forward and back.
-        let mut set = |embedding: &SetEmbedding, count: usize, dim: usize| {
-            let start = at;
-            at += count * dim;
-            if count == 0 {
-                return me.zeros_like();
-            }
-            let feats = obs.clone().narrow(1, start, count * dim).reshape([r, count, dim]);
-            // The last value of each entity is its flag: open (tasks) or sensed.
+        let summary = |embedding: &SetEmbedding, feats: Option<Tensor<3>>| {
+            // No entity in the set: the summary is zero.
+            let Some(feats) = feats else { return me.zeros_like() };
+            let dim = feats.dims()[2];
             let mask = feats.clone().narrow(2, dim - 1, 1); // [R, count, 1]
             let e = relu(per_entity(&embedding.embed, feats)); // [R, count, W]
             let keys = per_entity(&self.key, e.clone());
             let scores = (q.clone() * keys).sum_dim(2) / (width as f32).sqrt(); // [R, count, 1]
             let scores = scores.mask_fill(mask.clone().equal_elem(0.0), MASKED);
-            // No entity in the set: the summary is zero.
+            // A set whose entities are all masked out sums to zero too.
             let weights = softmax(scores, 1) * mask;
             (weights * per_entity(&self.value, e)).sum_dim(1).reshape([r, width])
         };
-        let tasks = set(&self.tasks, layout.m, TASK_DIM);
-        let uavs = set(&self.uavs, layout.n - 1, UAV_DIM);
-        let obstacles = set(&self.obstacles, layout.k, OBSTACLE_DIM);
+        let tasks = summary(&self.tasks, sets.tasks);
+        let uavs = summary(&self.uavs, sets.uavs);
+        let obstacles = summary(&self.obstacles, sets.obstacles);
         let h = relu(self.hidden.forward(Tensor::cat(vec![me, tasks, uavs, obstacles], 1)));
         self.out.forward(h)
     }
 
-    /// Logits `[N, B, 5]` for the groups' observations `[N, B, D]` (the layout of the stacked
-    /// networks: one group per UAV, all through the one network).
+    /// Action logits `[R, 5]` of the actor for observations `[R, D]` of the scenario `layout`.
+    pub fn logits(&self, obs: Tensor<2>, layout: ObsLayout) -> Tensor<2> {
+        self.attend(EntitySets::of_observations(obs, layout))
+    }
+
+    /// Logits `[N, B, 5]` of the actor for the groups' observations `[N, B, D]` (the layout of
+    /// the stacked networks: one group per UAV, all through the one network).
     pub fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
         let [g, b, d] = x.dims();
         self.logits(x.reshape([g * b, d]), layout).reshape([g, b, NUM_ACTIONS])
     }
+}
 
-    /// `tau * online + (1 - tau) * self` for every parameter (paper eqs. 16-17).
-    pub fn soft_update(self, online: &Self, tau: f32) -> Self {
+impl SoftUpdate for EntityAttention {
+    fn soft_update(self, online: &Self, tau: f32) -> Self {
         let mix = |t: Linear, o: &Linear| {
             let lerp2 = |a: Tensor<2>, b: Tensor<2>| a * (1.0 - tau) + b * tau;
             let lerp1 = |a: Tensor<1>, b: Tensor<1>| a * (1.0 - tau) + b * tau;
@@ -157,5 +221,36 @@ impl AttentionActor {
             hidden: mix(self.hidden, &online.hidden),
             out: mix(self.out, &online.out),
         }
+    }
+}
+
+/// MA-SAC's twin attention critics, each one network for every UAV (`masac.critic =
+/// "attention"`).
+#[derive(Module, Debug)]
+pub struct AttentionCritics {
+    first: EntityAttention,
+    second: EntityAttention,
+}
+
+impl AttentionCritics {
+    /// Fresh twins of width `width` on `device`.
+    pub fn new(width: usize, device: &Device) -> Self {
+        Self { first: EntityAttention::critic(width, device), second: EntityAttention::critic(width, device) }
+    }
+
+    /// Both twins' action values `[2 G, B, 5]` for the critic sets `sets` of `G B` rows (G
+    /// groups of B rows: see [`crate::algo::critic_state::StateView::entity_sets`]), stacked as
+    /// the MLP critics' groups (twin k, group i at `k G + i`).
+    pub fn forward(&self, sets: EntitySets, groups: usize) -> Tensor<3> {
+        let q1 = self.first.attend(sets.clone());
+        let q2 = self.second.attend(sets);
+        let rows = q1.dims()[0];
+        Tensor::cat(vec![q1, q2], 0).reshape([2 * groups, rows / groups, NUM_ACTIONS])
+    }
+}
+
+impl SoftUpdate for AttentionCritics {
+    fn soft_update(self, online: &Self, tau: f32) -> Self {
+        Self { first: self.first.soft_update(&online.first, tau), second: self.second.soft_update(&online.second, tau) }
     }
 }

@@ -13,12 +13,12 @@
 //!   tasks and the others that the absolute positions would make it learn first (measured: a
 //!   short training without them stayed at 0.14 completion where the observations gave 0.26).
 
-use burn::tensor::Tensor;
+use burn::tensor::{Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::attention::ObsLayout;
-use super::nets::{global_state, to_groups};
-use crate::env::EnvParams;
+use super::attention::{CRITIC_UAV_DIM, EntitySets, ObsLayout};
+use super::nets::{global_state, one_hot, to_groups};
+use crate::env::{EnvParams, NUM_ACTIONS};
 
 /// Which global state the centralized critics see.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -88,6 +88,51 @@ impl StateView {
             CriticState::Observations => shared,
             CriticState::Entities => Tensor::cat(vec![shared, to_groups(obs.clone(), seeds)], 2),
         }
+    }
+
+    /// What each UAV's attention critic sees (`masac.critic = "attention"`), for rows of one
+    /// seed: observations `obs` `[B, N, D]` in episodes whose layout rows are `layout` `[B, 2N +
+    /// 2M + 3K + 2]` (metres), the UAVs taking `actions` `[B, N]` (indices as floats); `others`
+    /// from [`super::nets::others_index`]. The sets have `N B` rows, UAV i's at `i B` (the
+    /// critics' groups):
+    /// - own values and tasks: the UAV's own observation's;
+    /// - the other UAVs, sensed or not: offset / L, velocity / v_max, working flag, one-hot
+    ///   action and the alive flag (crashed UAVs are masked out);
+    /// - the obstacles, sensed or not: offset / L, (radius + buffer) / L and a flag of 1.
+    pub fn entity_sets(
+        &self,
+        obs: &Tensor<3>,
+        layout: &Tensor<2>,
+        actions: Tensor<2>,
+        others: &Tensor<1, Int>,
+    ) -> EntitySets {
+        let [b, n, d] = obs.dims();
+        let (m, k, s) = (self.m, self.k, self.inv_arena);
+        let own_rows = to_groups(obs.clone(), 1).reshape([n * b, d]);
+        let mut sets = EntitySets::of_observations(own_rows, self.obs_layout());
+        let pos = obs.clone().narrow(2, 0, 2); // [B, N, 2]
+        sets.uavs = (n > 1).then(|| {
+            let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
+            let alive = obs.clone().narrow(2, 5, 1).neg() + 1.0;
+            let all = Tensor::cat(vec![pos.clone(), obs.clone().narrow(2, 2, 3), onehot, alive], 2); // [B, N, 11]
+            let other = all.select(1, others.clone()).reshape([b, n, n - 1, CRITIC_UAV_DIM]);
+            let from = pos.clone().unsqueeze_dim::<4>(2).expand([b, n, n - 1, 2]);
+            let offset = other.clone().narrow(3, 0, 2) - from;
+            Tensor::cat(vec![offset, other.narrow(3, 2, CRITIC_UAV_DIM - 2)], 3).swap_dims(0, 1).reshape([
+                n * b,
+                n - 1,
+                CRITIC_UAV_DIM,
+            ])
+        });
+        sets.obstacles = (k > 0).then(|| {
+            let obstacles = layout.clone().narrow(1, 2 * n + 2 * m, 3 * k).reshape([b, 1, k, 3]) * s;
+            let at = obstacles.clone().narrow(3, 0, 2).expand([b, n, k, 2]);
+            let offset = at - pos.unsqueeze_dim::<4>(2).expand([b, n, k, 2]);
+            let keep_out = (obstacles.narrow(3, 2, 1) + self.buffer * s).expand([b, n, k, 1]);
+            let flag = keep_out.ones_like();
+            Tensor::cat(vec![offset, keep_out, flag], 3).swap_dims(0, 1).reshape([n * b, k, 4])
+        });
+        sets
     }
 
     /// Whether building the state needs the episodes' layout rows.

@@ -21,7 +21,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::attention::{AttentionActor, ObsLayout};
+use super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
 use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend, descend_along, descend_clipped, descend_clipped_along, from_groups, load_module,
@@ -62,61 +62,60 @@ pub struct MasacConfig {
     /// The actors' network: `mlp` (the paper's, one MLP per UAV or one shared with
     /// `train.share_params`) or `attention` (one entity-attention network for every UAV and
     /// every team size, see [`crate::algo::attention`]; one seed per training).
-    pub actor: ActorKind,
+    pub actor: NetKind,
+    /// The twin critics' networks: `mlp` (the paper's, on `train.critic_state`, per UAV or
+    /// shared) or `attention` (one entity-attention network per twin for every UAV and every
+    /// team size, on every entity of the scene and the other UAVs' actions; one seed per
+    /// training).
+    pub critic: NetKind,
 }
 
-/// Which network MA-SAC's actors are (`masac.actor`).
+/// Which network MA-SAC's actors (`masac.actor`) or critics (`masac.critic`) are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum ActorKind {
-    /// Fixed-slot MLPs over the whole observation (the paper's).
+pub enum NetKind {
+    /// Fixed-slot MLPs over the whole input (the paper's).
     #[default]
     Mlp,
     /// One entity-attention network shared by all UAVs, independent of N, M and K.
     Attention,
 }
 
-/// MA-SAC's actors as one module: the stacked MLPs, or the attention network that serves
-/// every group (UAV) alike.
+/// MA-SAC's actors or twin critics as one module: the stacked MLPs, or the attention network
+/// `A` that serves every group (UAV) alike.
 #[derive(Module, Debug)]
-pub enum Actors {
-    /// Stacked MLPs, one per group or shared ([`StackedMlp`]).
+pub enum Nets<A: Module + SoftUpdate> {
+    /// Stacked MLPs, one per group (twin k of group i at `k N + i` per seed for the critics) or
+    /// shared ([`StackedMlp`]).
     Mlp(StackedMlp),
-    /// One [`AttentionActor`] for every group.
-    Attention(AttentionActor),
+    /// One attention network (or twin pair) for every group.
+    Attention(A),
 }
 
-impl Actors {
-    /// Logits `[G, B, 5]` for the groups' observations `[G, B, D]` of the scenario `layout`.
-    fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
-        match self {
-            Self::Mlp(m) => m.forward(x),
-            Self::Attention(a) => a.forward(x, layout),
-        }
-    }
+/// MA-SAC's actors: stacked MLPs or one [`EntityAttention`] actor.
+pub type Actors = Nets<EntityAttention>;
 
+/// MA-SAC's twin critics: stacked MLPs or the [`AttentionCritics`].
+pub type Critics = Nets<AttentionCritics>;
+
+impl<A: Module + SoftUpdate> Nets<A> {
     /// The stacked MLPs (what the host update and seed stacking serve).
     ///
     /// # Panics
-    /// For the attention network (callers check [`Actors::host_serves`] or the seed count).
+    /// For the attention networks (callers check [`Masac::host_serves`] or the seed count).
     fn mlp(&self) -> &StackedMlp {
         match self {
             Self::Mlp(m) => m,
-            Self::Attention(_) => unreachable!("the attention actor trains with tensor ops, one seed at a time"),
+            Self::Attention(_) => unreachable!("the attention networks train with tensor ops, one seed at a time"),
         }
     }
 
-    /// [`Actors::mlp`], mutably.
+    /// [`Nets::mlp`], mutably.
     fn mlp_mut(&mut self) -> &mut StackedMlp {
         match self {
             Self::Mlp(m) => m,
-            Self::Attention(_) => unreachable!("the attention actor trains with tensor ops, one seed at a time"),
+            Self::Attention(_) => unreachable!("the attention networks train with tensor ops, one seed at a time"),
         }
-    }
-
-    /// Whether the host update serves these actors and `batch` (stacked MLPs on a CPU backend).
-    fn host_serves(&self, batch: &Batch) -> bool {
-        matches!(self, Self::Mlp(m) if m.host_serves(batch))
     }
 
     /// Groups `start .. start + len` of stacked MLPs; the attention network, which serves every
@@ -129,7 +128,7 @@ impl Actors {
     }
 
     /// One optimizer step down the gradient of `loss` (in place); the MLPs' norms clipped to
-    /// `clip` when given (the attention network is not clipped).
+    /// `clip` when given (the attention networks are not clipped).
     fn descend(&mut self, opt: &mut ModuleOptimizer, lr: f64, loss: Tensor<1>, clip: Option<f32>) {
         match self {
             Self::Mlp(m) => descend_clipped(opt, lr, m, loss, clip),
@@ -150,6 +149,21 @@ impl Actors {
     }
 }
 
+impl Actors {
+    /// Logits `[G, B, 5]` for the groups' observations `[G, B, D]` of the scenario `layout`.
+    fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
+        match self {
+            Self::Mlp(m) => m.forward(x),
+            Self::Attention(a) => a.forward(x, layout),
+        }
+    }
+
+    /// Whether the host update serves these actors and `batch` (stacked MLPs on a CPU backend).
+    fn host_serves(&self, batch: &Batch) -> bool {
+        matches!(self, Self::Mlp(m) if m.host_serves(batch))
+    }
+}
+
 impl Default for MasacConfig {
     fn default() -> Self {
         Self {
@@ -162,7 +176,8 @@ impl Default for MasacConfig {
             target_entropy_ratio: 0.3,
             grad_clip_norm: 0.0,
             standardise_rewards: RewardScaling::Raw,
-            actor: ActorKind::Mlp,
+            actor: NetKind::Mlp,
+            critic: NetKind::Mlp,
         }
     }
 }
@@ -187,10 +202,10 @@ pub struct Masac {
     /// `[N (N - 1)]` the other UAVs of each UAV: `j` for each `i`, `j != i`.
     others: Tensor<1, Int>,
     actor: Actors,
-    critic: StackedMlp,
+    critic: Critics,
     temperature: Temperature,
     target_actor: Actors,
-    target_critic: StackedMlp,
+    target_critic: Critics,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
     alpha_opt: ModuleOptimizer,
@@ -211,13 +226,18 @@ impl Masac {
         let critic_in = view.dim() + (n - 1) * NUM_ACTIONS;
         let layout = view.obs_layout();
         let actor = match cfg.actor {
-            ActorKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
-            ActorKind::Attention => {
+            NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
+            NetKind::Attention => {
                 assert_eq!(layout.dim(), obs_dim, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(AttentionActor::new(cfg.hidden, &ad))
+                Actors::Attention(EntityAttention::actor(cfg.hidden, &ad))
             }
         };
-        let critic = StackedMlp::per_agent(2 * n, n, share, critic_in, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = match cfg.critic {
+            NetKind::Mlp => {
+                Critics::Mlp(StackedMlp::per_agent(2 * n, n, share, critic_in, cfg.hidden, NUM_ACTIONS, &ad))
+            }
+            NetKind::Attention => Critics::Attention(AttentionCritics::new(cfg.hidden, &ad)),
+        };
         let log_alpha = Tensor::<1>::full([n], cfg.init_alpha.ln(), &ad);
         Self {
             n,
@@ -243,8 +263,9 @@ impl Masac {
     /// trains each seed exactly as its part would alone.
     pub fn stack(parts: Vec<Masac>) -> Self {
         let seeds: Vec<u64> = parts.iter().flat_map(|p| p.rng.seeds().to_vec()).collect();
-        let cat =
-            |f: fn(&Masac) -> &StackedMlp| StackedMlp::cat(&parts.iter().map(|p| f(p).clone()).collect::<Vec<_>>());
+        let cat = |f: fn(&Masac) -> &Critics| {
+            Critics::Mlp(StackedMlp::cat(&parts.iter().map(|p| f(p).mlp().clone()).collect::<Vec<_>>()))
+        };
         let cat_actors = |f: fn(&Masac) -> &Actors| {
             Actors::Mlp(StackedMlp::cat(&parts.iter().map(|p| f(p).mlp().clone()).collect::<Vec<_>>()))
         };
@@ -333,7 +354,7 @@ impl Masac {
     /// seed-major), then soft target updates: on the CPU backends with the host passes
     /// ([`Masac::update_on_host`]), elsewhere as tensor ops ([`Masac::update_tensor_ops`]).
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
-        if self.actor.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
+        if self.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
     }
 
     /// [`Masac::update`] with the forward and backward passes on the host (CPU backends):
@@ -352,7 +373,7 @@ impl Masac {
     fn host_update(&mut self, batch: &Batch, imitate: bool) -> UpdateStats {
         let (n, s) = (self.n, self.seeds());
         let device = self.others.device();
-        assert!(self.actor.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
+        assert!(self.host_serves(batch), "the host update runs on f32 tensors of the CPU backends");
         let b = batch.obs.dims()[0] / s;
         let alpha: Vec<f32> =
             HostF32::of(self.temperature.log_alpha.val()).as_slice().iter().map(|v| v.exp()).collect();
@@ -383,7 +404,8 @@ impl Masac {
             };
             // The parameters' host views end with this block, before the optimizers take them.
             let [actor, target_actor, critic, target_critic] =
-                [self.actor.mlp(), self.target_actor.mlp(), &self.critic, &self.target_critic].map(StackedMlp::host);
+                [self.actor.mlp(), self.target_actor.mlp(), self.critic.mlp(), self.target_critic.mlp()]
+                    .map(StackedMlp::host);
             let nets = MasacNets {
                 actor: actor.params(),
                 target_actor: target_actor.params(),
@@ -394,11 +416,12 @@ impl Masac {
             masac_grads(&nets, &host_batch, k, &mut self.workspace)
         };
         let (lr, clip, tau) = (self.cfg.lr, self.stabilizers.clip, self.cfg.tau);
-        let critic_grads = self.critic.gradients(grads.critic, &device);
+        let critic_grads = self.critic.mlp().gradients(grads.critic, &device);
         let actor_grads = self.actor.mlp().gradients(grads.actor, &device);
         // The critics' step and soft update beside the actors' and the temperature's: they share
         // nothing, so the numbers are those of one after the other.
-        let (critic, critic_opt, target_critic) = (&mut self.critic, &mut self.critic_opt, &mut self.target_critic);
+        let (critic, critic_opt, target_critic) =
+            (self.critic.mlp_mut(), &mut self.critic_opt, self.target_critic.mlp_mut());
         let critic_side = move || {
             descend_clipped_along(critic_opt, lr, critic, critic_grads, clip);
             soft_update_toward(target_critic, critic, tau);
@@ -467,7 +490,7 @@ impl Masac {
     /// # Panics
     /// If `batch` carries no expert actions.
     pub fn imitate(&mut self, batch: &Batch) -> UpdateStats {
-        if self.actor.host_serves(batch) { self.host_update(batch, true) } else { self.imitate_tensor_ops(batch) }
+        if self.host_serves(batch) { self.host_update(batch, true) } else { self.imitate_tensor_ops(batch) }
     }
 
     /// [`Masac::imitate`] as tensor ops differentiated by burn's autodiff (every backend; the
@@ -500,18 +523,15 @@ impl Masac {
         let next_logp = log_softmax(next_logits, 2);
         let u = self.rng.uniform([g, b, 1], &next_p.device());
         let next_a = from_groups(sample(next_p.clone(), u), s).squeeze_dim::<2>(2); // [S B, N]
-        let next_state = self.view.per_uav(&batch.next_obs, batch.layout.as_ref(), s);
-        let next_x = state_and_others(next_state, next_a, &self.others, s);
-        let next_min = self.min_twin(self.target_critic.forward(self.twins(next_x)));
+        let next_q = self.q_values(&self.target_critic, &batch.next_obs, batch.layout.as_ref(), next_a, false);
+        let next_min = self.min_twin(next_q);
         let next_v = (next_p * (next_min - next_logp * alpha.clone())).sum_dim(2); // [S N, B, 1]
         let reward = to_groups(self.stabilizers.reward(batch.reward.clone()).unsqueeze_dim::<3>(2), s);
         let not_term = rows_to_groups(batch.terminated.clone().neg() + 1.0, s, n);
         let y = reward + next_v * not_term * self.cfg.gamma;
         // Critics (eq. 14): twins stacked in the groups, one backward.
-        let state = self.view.per_uav(&batch.obs, batch.layout.as_ref(), s);
-        let x = state_and_others(state, batch.actions.clone(), &self.others, s);
         let own = to_groups(batch.actions.clone().unsqueeze_dim::<3>(2), s); // [S N, B, 1]
-        let q_all = self.critic.forward(self.twins(x).autodiff()); // [S 2N, B, 5]
+        let q_all = self.q_values(&self.critic, &batch.obs, batch.layout.as_ref(), batch.actions.clone(), true); // [S 2N, B, 5]
         // The actors use these values (before this step's critic update) as constants: no
         // second critic pass.
         let q_now = q_all.clone().without_autodiff();
@@ -519,14 +539,45 @@ impl Masac {
         let critic_losses = (q - self.twins(y).autodiff()).powi_scalar(2).mean_dim(1); // [S 2N, 1, 1]
         let critic_loss = critic_losses.clone().sum();
         let clip = self.stabilizers.clip;
-        descend_clipped(&mut self.critic_opt, self.cfg.lr, &mut self.critic, critic_loss, clip);
+        self.critic.descend(&mut self.critic_opt, self.cfg.lr, critic_loss, clip);
         (critic_losses, q_now, alpha)
+    }
+
+    /// Both twins' action values `[S 2N, B, 5]` of `critic` for rows `obs` `[S B, N, D]` in
+    /// episodes of layout rows `layout`, the UAVs taking `actions` `[S B, N]` (each UAV's
+    /// critic sees the others'); `online`: the inputs join the autodiff graph.
+    fn q_values(
+        &self,
+        critic: &Critics,
+        obs: &Tensor<3>,
+        layout: Option<&Tensor<2>>,
+        actions: Tensor<2>,
+        online: bool,
+    ) -> Tensor<3> {
+        let s = self.seeds();
+        match critic {
+            Critics::Mlp(net) => {
+                let x = self.twins(state_and_others(self.view.per_uav(obs, layout, s), actions, &self.others, s));
+                net.forward(if online { x.autodiff() } else { x })
+            }
+            Critics::Attention(net) => {
+                let layout = layout.expect("the attention critics need the episodes' layout rows");
+                let sets = self.view.entity_sets(obs, layout, actions, &self.others);
+                net.forward(if online { sets.autodiff() } else { sets }, self.n)
+            }
+        }
+    }
+
+    /// Whether the host update serves these networks and `batch` (stacked MLP actors and
+    /// critics on a CPU backend).
+    fn host_serves(&self, batch: &Batch) -> bool {
+        self.actor.host_serves(batch) && matches!(self.critic, Critics::Mlp(_))
     }
 
     /// Soft target updates (eqs. 16-17).
     fn soft_update_targets(&mut self) {
         self.target_actor.soft_update_toward(&self.actor, self.cfg.tau);
-        soft_update_toward(&mut self.target_critic, &self.critic, self.cfg.tau);
+        self.target_critic.soft_update_toward(&self.critic, self.cfg.tau);
     }
 
     /// The per-seed statistics of a tensor-op update.
@@ -568,14 +619,20 @@ impl Masac {
     }
 
     /// Restores into this (fresh) learner what [`Masac::save`] wrote, optimizer states included
-    /// (to resume training), or only the actors when `policy_only` (evaluation, or a start
-    /// from another scenario's attention actor; the target actors become their copies, the rest
-    /// stays freshly initialized); a missing or unreadable part is an error that names the file.
+    /// (to resume training), or only the networks that fit any scenario when `policy_only`
+    /// (evaluation, or a start from another scenario's attention networks): the actors (the
+    /// target actors become their copies) and attention critics with their targets; the rest
+    /// stays freshly initialized. A missing or unreadable part is an error that names the file.
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
         m.actor = load_module(dir, "actor", m.actor)?;
         if policy_only {
             m.target_actor = m.actor.valid();
+            // The attention critics fit any team too: they come along.
+            if matches!(m.critic, Critics::Attention(_)) {
+                m.critic = load_module(dir, "critic", m.critic)?;
+                m.target_critic = load_module(dir, "target_critic", m.target_critic)?;
+            }
             return Ok(m);
         }
         Ok(Self {
@@ -602,7 +659,7 @@ impl Learner for Masac {
     }
 
     fn needs_layouts(&self) -> bool {
-        self.view.needs_layouts()
+        self.view.needs_layouts() || matches!(self.critic, Critics::Attention(_))
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {

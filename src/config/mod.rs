@@ -566,19 +566,25 @@ impl Config {
     }
 
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP
-    /// actors; the attention actor trains one seed at a time).
+    /// actors and critics; the attention networks train one seed at a time).
     pub fn batches_seeds(&self) -> bool {
-        self.algorithm.batches_seeds() && self.masac.actor == crate::algo::masac::ActorKind::Mlp
+        use crate::algo::masac::NetKind::Mlp;
+        self.algorithm.batches_seeds() && self.masac.actor == Mlp && self.masac.critic == Mlp
     }
 
-    /// A label for this config's learner in messages: the algorithm, with the actor's kind
-    /// where it is not the default.
+    /// A label for this config's learner in messages: the algorithm, with the networks' kinds
+    /// where they are not the default.
     pub fn learner_label(&self) -> String {
-        match (self.algorithm, self.masac.actor) {
-            (crate::algo::Algorithm::Masac, crate::algo::masac::ActorKind::Attention) => {
-                "MA-SAC with the attention actor".to_string()
-            }
-            (algo, _) => algo.label().to_string(),
+        use crate::algo::masac::NetKind::{Attention, Mlp};
+        let label = self.algorithm.label();
+        if self.algorithm != crate::algo::Algorithm::Masac {
+            return label.to_string();
+        }
+        match (self.masac.actor, self.masac.critic) {
+            (Mlp, Mlp) => label.to_string(),
+            (Attention, Mlp) => format!("{label} with the attention actor"),
+            (Mlp, Attention) => format!("{label} with the attention critics"),
+            (Attention, Attention) => format!("{label} with the attention actor and critics"),
         }
     }
 
