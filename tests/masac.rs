@@ -502,3 +502,28 @@ fn the_attention_critics_ignore_the_order_of_uavs_and_obstacles_and_crashed_uavs
     let changed = (0..b * 5).any(|x| (base[at(0, 0, 0) + x] - moved[at(0, 0, 0) + x]).abs() > 1e-4);
     assert!(changed, "UAV 1's action matters to UAV 0's critic");
 }
+
+#[test]
+fn stacked_mlps_load_from_checkpoint_files_of_before_their_wrapper() {
+    use burn::module::Module;
+    use uav_marl::algo::masac::Critics;
+    use uav_marl::algo::nets::StackedMlp;
+    let dev = cpu();
+    dev.seed(3);
+    let dir = tempfile::tempdir().unwrap();
+    // Before 2026-12-18 critic.bpk held the bare stacked MLPs (keys without "Mlp.").
+    let old = StackedMlp::per_agent(6, 3, false, 20, 16, 5, &dev);
+    old.clone().save_file(dir.path().join("critic.bpk")).unwrap();
+    Critics::Mlp(old.clone()).save_file(dir.path().join("wrapped.bpk")).unwrap();
+    let x = Tensor::<3>::ones([6, 2, 20], &dev);
+    let want = values(old.forward(x.clone()));
+    for name in ["critic", "wrapped"] {
+        let fresh = Critics::Mlp(StackedMlp::per_agent(6, 3, false, 20, 16, 5, &dev));
+        let Critics::Mlp(loaded) = fresh.load(dir.path(), name).unwrap() else { unreachable!() };
+        assert_eq!(values(loaded.forward(x.clone())), want, "{name}.bpk");
+    }
+    // Other shapes are still an error that names the file.
+    let wider = Critics::Mlp(StackedMlp::per_agent(6, 3, false, 20, 32, 5, &dev));
+    let err = format!("{:#}", wider.load(dir.path(), "critic").err().unwrap());
+    assert!(err.contains("critic.bpk"), "{err}");
+}

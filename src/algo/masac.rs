@@ -15,7 +15,7 @@
 use std::path::Path;
 
 use anyhow::Result;
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleDisplay, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor};
@@ -98,7 +98,7 @@ pub type Actors = Nets<EntityAttention>;
 /// MA-SAC's twin critics: stacked MLPs or the [`AttentionCritics`].
 pub type Critics = Nets<AttentionCritics>;
 
-impl<A: Module + SoftUpdate> Nets<A> {
+impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
     /// The stacked MLPs (what the host update and seed stacking serve).
     ///
     /// # Panics
@@ -133,6 +133,20 @@ impl<A: Module + SoftUpdate> Nets<A> {
         match self {
             Self::Mlp(m) => descend_clipped(opt, lr, m, loss, clip),
             Self::Attention(a) => descend(opt, lr, a, loss),
+        }
+    }
+
+    /// These networks with the parameters of the checkpoint file `dir/name.bpk`. Stacked MLPs
+    /// also load from a file written before they were wrapped in [`Nets`] (uav-marl before
+    /// 2026-12-18, whose keys lack the `Mlp.` prefix), so that older runs resume and evaluate.
+    ///
+    /// # Errors
+    /// If the file is missing, unreadable or holds other networks (the error names it).
+    pub fn load(self, dir: &Path, name: &str) -> Result<Self> {
+        match self {
+            Self::Mlp(m) => load_module(dir, name, Self::Mlp(m.clone()))
+                .or_else(|e| load_module(dir, name, m).map(Self::Mlp).map_err(|_| e)),
+            attention => load_module(dir, name, attention),
         }
     }
 
@@ -625,20 +639,20 @@ impl Masac {
     /// stays freshly initialized. A missing or unreadable part is an error that names the file.
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.actor = load_module(dir, "actor", m.actor)?;
+        m.actor = m.actor.load(dir, "actor")?;
         if policy_only {
             m.target_actor = m.actor.valid();
             // The attention critics fit any team too: they come along.
             if matches!(m.critic, Critics::Attention(_)) {
-                m.critic = load_module(dir, "critic", m.critic)?;
-                m.target_critic = load_module(dir, "target_critic", m.target_critic)?;
+                m.critic = m.critic.load(dir, "critic")?;
+                m.target_critic = m.target_critic.load(dir, "target_critic")?;
             }
             return Ok(m);
         }
         Ok(Self {
-            critic: load_module(dir, "critic", m.critic)?,
-            target_actor: load_module(dir, "target_actor", m.target_actor)?,
-            target_critic: load_module(dir, "target_critic", m.target_critic)?,
+            critic: m.critic.load(dir, "critic")?,
+            target_actor: m.target_actor.load(dir, "target_actor")?,
+            target_critic: m.target_critic.load(dir, "target_critic")?,
             temperature: load_module(dir, "temperature", m.temperature)?,
             actor_opt: load_optimizer(dir, "actor_opt", m.actor_opt)?,
             critic_opt: load_optimizer(dir, "critic_opt", m.critic_opt)?,
