@@ -1,7 +1,7 @@
 //! A curriculum over team size (`[curriculum]`): `train` trains the scenario with fewer UAVs
 //! first, one stage per entry of `curriculum.uavs`, then the scenario itself. Each stage is a
 //! whole run folder under the run's own (`stage1_n3/`, `stage2_n5/`, ...) that starts from the
-//! last stage's attention actor (`--init-from`), and ends at `curriculum.advance_at` training
+//! last stage's attention actor (and attention critics; `--init-from`), and ends at `curriculum.advance_at` training
 //! completion or after `curriculum.stage_episodes`; `curriculum.json` lists the stages as they
 //! end. A killed curriculum goes on with `train --resume RUN`: finished stages are kept, the
 //! stage under way resumes from its checkpoint.
