@@ -36,7 +36,7 @@ from uav_marl.benchmarl import GROUP, UavMarlTask
 sys.path.insert(0, str(pathlib.Path(__file__).parent))
 from reference_result import close_interrupted_part, note_running_part, parse_set, write_result  # noqa: E402
 
-ALGORITHMS = ("masac", "maddpg", "vdn", "qmix", "mappo", "ippo", "iql", "isac")
+ALGORITHMS = ("masac", "maddpg", "vdn", "qmix", "mappo", "ippo", "iql", "isac")  # maddpg: refused (continuous only)
 ON_POLICY = ("mappo", "ippo")
 # Ours: 6 updates per lockstep step of 64 environments (configs/paper.toml).
 UPDATES_PER_FRAME = 6 / 64
@@ -179,6 +179,9 @@ def main() -> None:
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--resume", action="store_true", help="go on from the last checkpoint in --out")
     args = ap.parse_args()
+    if not algorithm_config(args.algo).supports_discrete_actions():
+        # BenchMARL 1.5's MADDPG: its deterministic policies need continuous actions.
+        sys.exit(f"BenchMARL's {args.algo} takes continuous actions only; this task's 5 actions are discrete")
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     args.out.mkdir(parents=True, exist_ok=True)
