@@ -102,8 +102,9 @@ pub struct Config {
 
 /// A curriculum over team size: `train` first trains the scenario with fewer UAVs, stage by
 /// stage, each stage starting from the last one's attention actor (and attention critics, with
-/// `masac.critic = "attention"`; `--init-from`), then the scenario itself. A stage has its tasks and obstacles in the scenario's proportions and an
-/// arena of the scenario's density ([`Config::curriculum_stage`]).
+/// `masac.critic = "attention"`; `--init-from`), then the scenario itself. A stage has its
+/// tasks and obstacles in the scenario's proportions and an arena of the scenario's density
+/// ([`Config::curriculum_stage`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Curriculum {
