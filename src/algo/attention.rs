@@ -73,18 +73,26 @@ pub struct EntitySets {
 impl EntitySets {
     /// The sets of observations `obs` `[R, D]` of the scenario `layout`, as the actor reads them.
     pub fn of_observations(obs: Tensor<2>, layout: ObsLayout) -> Self {
+        let sets = Self::own_and_tasks(obs.clone(), layout);
+        let start = 6 + TASK_DIM * layout.m;
+        let set = |at: usize, count: usize, dim: usize| {
+            let r = obs.dims()[0];
+            (count > 0).then(|| obs.clone().narrow(1, at, count * dim).reshape([r, count, dim]))
+        };
+        let uavs = set(start, layout.n - 1, UAV_DIM);
+        let obstacles = set(start + UAV_DIM * (layout.n - 1), layout.k, OBSTACLE_DIM);
+        Self { uavs, obstacles, ..sets }
+    }
+
+    /// The own values and the task set of observations `obs` `[R, D]` of the scenario
+    /// `layout`, the other sets left empty (for a caller that builds them otherwise).
+    pub fn own_and_tasks(obs: Tensor<2>, layout: ObsLayout) -> Self {
         let [r, d] = obs.dims();
         assert_eq!(d, layout.dim(), "observations of {d} values for a layout of {}", layout.dim());
-        let mut at = 6;
-        let mut set = |count: usize, dim: usize| {
-            let start = at;
-            at += count * dim;
-            (count > 0).then(|| obs.clone().narrow(1, start, count * dim).reshape([r, count, dim]))
-        };
-        let (tasks, uavs, obstacles) =
-            (set(layout.m, TASK_DIM), set(layout.n - 1, UAV_DIM), set(layout.k, OBSTACLE_DIM));
+        let m = layout.m;
+        let tasks = (m > 0).then(|| obs.clone().narrow(1, 6, TASK_DIM * m).reshape([r, m, TASK_DIM]));
         let own = Tensor::cat(vec![obs.clone().narrow(1, 0, 6), obs.narrow(1, d - 2, 2)], 1);
-        Self { own, tasks, uavs, obstacles }
+        Self { own, tasks, uavs: None, obstacles: None }
     }
 
     /// The same sets on the autodiff graph (inputs of an online network).

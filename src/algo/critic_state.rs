@@ -109,7 +109,7 @@ impl StateView {
         let [b, n, d] = obs.dims();
         let (m, k, s) = (self.m, self.k, self.inv_arena);
         let own_rows = to_groups(obs.clone(), 1).reshape([n * b, d]);
-        let mut sets = EntitySets::of_observations(own_rows, self.obs_layout());
+        let mut sets = EntitySets::own_and_tasks(own_rows, self.obs_layout());
         let pos = obs.clone().narrow(2, 0, 2); // [B, N, 2]
         sets.uavs = (n > 1).then(|| {
             let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
