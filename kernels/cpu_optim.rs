@@ -1,6 +1,6 @@
-//! Fused parameter passes for the CPU backends: the Adam step and the soft target update
-//! (paper eqs. 16-17), each one pass over host memory instead of a dozen tensor ops with a
-//! fresh output each. They compute what burn's `Adam` and the tensor-op mix compute, in the same
+//! Fused parameter passes: the Adam step and the soft target update (paper eqs. 16-17), each
+//! one pass over host memory on the CPU backends, or one kernel on wgpu
+//! (`kernels/wgpu_masac.rs`), instead of a dozen tensor ops with a fresh output each. They compute what burn's `Adam` and the tensor-op mix compute, in the same
 //! float order, so the weights are the same to the bit (tested against them in
 //! `tests/cpu_optim.rs`); only Adam moments below the normal floats differ, flushed to zero
 //! (see `FlushSubnormals`). On other backends, or for tensors that are not f32, burn's path
@@ -50,14 +50,17 @@ impl Optimizer for FusedAdam {
         state: Option<Self::State<D>>,
     ) -> (Tensor<D>, Option<Self::State<D>>) {
         let device = tensor.device();
+        #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+        if crate::backend::is_gpu(&device)
+            && tensor.dtype() == DType::F32
+            && grad.dtype() == DType::F32
+            && state.as_ref().is_none_or(f32_moments)
+        {
+            return adam_on_device(lr, tensor, grad, state);
+        }
         if !serves(&device, tensor.dtype()) || grad.dtype() != DType::F32 {
             return self.reference.step(lr, tensor, grad, state);
         }
-        let f32_moments = |s: &AdamState<D>| {
-            s.momentum.max_moment_2.is_none()
-                && s.momentum.moment_1.dtype() == DType::F32
-                && s.momentum.moment_2.dtype() == DType::F32
-        };
         let (time, m, v) = match state {
             Some(s) if f32_moments(&s) => {
                 (s.momentum.time + 1, s.momentum.moment_1.into_data(), s.momentum.moment_2.into_data())
@@ -70,16 +73,12 @@ impl Optimizer for FusedAdam {
             }
         };
         let (mut p, g, mut m, mut v) = (tensor.into_data(), grad.into_data(), m, v);
-        let t = time as i32;
-        let bias_correction2_sqrt = (1.0 - BETA_2.powi(t)).sqrt();
-        let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(t));
-        let eps = EPSILON * bias_correction2_sqrt;
         adam_pass(
             p.as_mut_slice::<f32>().expect("f32 parameter"),
             g.as_slice::<f32>().expect("f32 gradient"),
             m.as_mut_slice::<f32>().expect("f32 moment"),
             v.as_mut_slice::<f32>().expect("f32 moment"),
-            AdamStep { lr: lr as f32, combined, eps, first: time == 1 },
+            AdamStep::at(lr, time),
         );
         let back = |data: TensorData| Tensor::<D>::from_data(data, &device);
         let momentum = AdaptiveMomentumState::new(time, back(m), back(v));
@@ -91,6 +90,43 @@ impl Optimizer for FusedAdam {
     }
 }
 
+/// Whether Adam moments `s` are f32 tensors without a maximum (what the fused passes take).
+fn f32_moments<const D: usize>(s: &AdamState<D>) -> bool {
+    s.momentum.max_moment_2.is_none()
+        && s.momentum.moment_1.dtype() == DType::F32
+        && s.momentum.moment_2.dtype() == DType::F32
+}
+
+/// One Adam step as one kernel on a wgpu device ([`MasacKernels::adam`]), the same formulas
+/// and float order as [`adam_pass`] (subnormals as the device computes them).
+#[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+fn adam_on_device<const D: usize>(
+    lr: LearningRate,
+    tensor: Tensor<D>,
+    grad: Tensor<D>,
+    state: Option<AdamState<D>>,
+) -> (Tensor<D>, Option<AdamState<D>>) {
+    use super::wgpu_masac::{AdamScalars, MasacKernels};
+    use burn::backend::Dispatch;
+    let (time, m, v) = match state {
+        Some(s) => (s.momentum.time + 1, s.momentum.moment_1, s.momentum.moment_2),
+        // The first step writes the moments without reading these.
+        None => (1, grad.clone(), grad.clone()),
+    };
+    let k = AdamStep::at(lr, time);
+    let scalars =
+        AdamScalars { lr: k.lr, combined: k.combined, eps: k.eps, first: k.first, beta_1: BETA_1, beta_2: BETA_2 };
+    let (p, m, v) = <Dispatch as MasacKernels>::adam(
+        tensor.into_dispatch(),
+        grad.into_dispatch(),
+        m.into_dispatch(),
+        v.into_dispatch(),
+        scalars,
+    );
+    let momentum = AdaptiveMomentumState::new(time, Tensor::from_dispatch(m), Tensor::from_dispatch(v));
+    (Tensor::from_dispatch(p), Some(AdamState::new(momentum)))
+}
+
 /// The scalars of one Adam step: learning rate, `sqrt(1 - beta_2^t) / (1 - beta_1^t)`,
 /// `epsilon sqrt(1 - beta_2^t)`, and whether it is the first (the moments start from the
 /// gradient).
@@ -100,6 +136,16 @@ struct AdamStep {
     combined: f32,
     eps: f32,
     first: bool,
+}
+
+impl AdamStep {
+    /// The scalars of step `time` (1 for the first) at learning rate `lr`.
+    fn at(lr: LearningRate, time: usize) -> Self {
+        let t = time as i32;
+        let bias_correction2_sqrt = (1.0 - BETA_2.powi(t)).sqrt();
+        let combined = bias_correction2_sqrt / (1.0 - BETA_1.powi(t));
+        Self { lr: lr as f32, combined, eps: EPSILON * bias_correction2_sqrt, first: time == 1 }
+    }
 }
 
 /// One Adam step over parameters `p` with gradients `g` and moments `m`, `v`, in place, in
@@ -172,6 +218,12 @@ impl FlushSubnormals {
 /// no copy of either (on ndarray both pass through host copies).
 pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
     let device = target.device();
+    #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+    if crate::backend::is_gpu(&device) && target.dtype() == DType::F32 && online.dtype() == DType::F32 {
+        use super::wgpu_masac::MasacKernels;
+        let (t, o) = (target.without_autodiff().into_dispatch(), online.without_autodiff().into_dispatch());
+        return Tensor::from_dispatch(<burn::backend::Dispatch as MasacKernels>::polyak(t, o, tau));
+    }
     if !serves(&device, target.dtype()) || online.dtype() != DType::F32 {
         return target * (1.0 - tau) + online.detach() * tau;
     }
@@ -182,6 +234,17 @@ pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f3
     let (mut t, online) = (target.into_data(), HostF32::of(online));
     polyak(t.as_mut_slice::<f32>().expect("f32 target"), online.as_slice(), tau);
     Tensor::<D>::from_data(t, &device)
+}
+
+/// [`soft_update`] of a layer's weight and bias (`[weight, bias]` of the target and of the
+/// online layer) as one kernel on a wgpu device.
+#[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+pub fn soft_update_layer<const D: usize>(target: [Tensor<D>; 2], online: [Tensor<D>; 2], tau: f32) -> [Tensor<D>; 2] {
+    use super::wgpu_masac::MasacKernels;
+    let [tw, tb] = target.map(|t| t.without_autodiff().into_dispatch());
+    let [ow, ob] = online.map(|t| t.without_autodiff().into_dispatch());
+    let (w, b) = <burn::backend::Dispatch as MasacKernels>::polyak_layer(tw, ow, tb, ob, tau);
+    [Tensor::from_dispatch(w), Tensor::from_dispatch(b)]
 }
 
 /// [`soft_update`] on flex tensors, on their buffers.

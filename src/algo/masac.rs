@@ -227,7 +227,15 @@ pub struct Masac {
     rng: SeedStreams,
     /// Working memory of the host update (CPU backends).
     workspace: Workspace,
+    /// Device updates since the learner was built (the autodiff graph is swept every
+    /// [`SWEEP_EVERY`]).
+    device_updates: u64,
 }
+
+/// Device updates between two sweeps of the autodiff graph ([`host::sweep_autodiff_graph`]): a
+/// sweep is about ten launches, and each update leaves about 32 KB behind until one (2 MB at
+/// most).
+const SWEEP_EVERY: u64 = 64;
 
 impl Masac {
     /// Fresh networks for the `view.n` UAVs with `view.d` observation values each, their
@@ -269,6 +277,7 @@ impl Masac {
             stabilizers: Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, n, device),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             workspace: Workspace::default(),
+            device_updates: 0,
             cfg,
         }
     }
@@ -302,6 +311,7 @@ impl Masac {
             stabilizers: Stabilizers::cat(&parts.iter().map(|p| &p.stabilizers).collect::<Vec<_>>()),
             rng: SeedStreams::new(&seeds, Purpose::Learner),
             workspace: Workspace::default(),
+            device_updates: 0,
         }
     }
 
@@ -327,6 +337,7 @@ impl Masac {
             stabilizers: self.stabilizers.narrow(s, 1),
             rng: SeedStreams::new(&self.rng.seeds()[s..=s], Purpose::Learner),
             workspace: Workspace::default(),
+            device_updates: 0,
         }
     }
 
@@ -368,7 +379,13 @@ impl Masac {
     /// seed-major), then soft target updates: on the CPU backends with the host passes
     /// ([`Masac::update_on_host`]), elsewhere as tensor ops ([`Masac::update_tensor_ops`]).
     pub fn update(&mut self, batch: &Batch) -> UpdateStats {
-        if self.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
+        if self.host_serves(batch) {
+            self.update_on_host(batch)
+        } else if self.device_serves(batch) {
+            self.device_update(batch, false)
+        } else {
+            self.update_tensor_ops(batch)
+        }
     }
 
     /// [`Masac::update`] with the forward and backward passes on the host (CPU backends):
@@ -472,6 +489,89 @@ impl Masac {
         }
     }
 
+    /// Whether the fused device update serves these networks and `batch`: stacked MLP actors
+    /// and critics that see the concatenated observations, on a wgpu device (without burn's
+    /// fusion, whose streams the kernels do not join), f32 values.
+    fn device_serves(&self, batch: &Batch) -> bool {
+        #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+        return crate::backend::is_gpu(&batch.obs.device())
+            && batch.obs.dtype() == burn::tensor::DType::F32
+            && matches!((&self.actor, &self.critic), (Actors::Mlp(_), Critics::Mlp(_)))
+            && self.view.kind == super::critic_state::CriticState::Observations;
+        #[cfg(not(all(feature = "wgpu", not(feature = "fusion"))))]
+        {
+            let _ = batch;
+            false
+        }
+    }
+
+    /// [`Masac::update`] (or with `imitate` [`Masac::imitate`]) with the forward and backward
+    /// passes as CubeCL kernels on the device ([`crate::algo::kernels::wgpu_masac`]), the
+    /// optimizer steps and soft updates fused per parameter tensor: a few dozen launches in
+    /// all, nothing read back.
+    ///
+    /// # Panics
+    /// Where [`Masac::device_serves`] does not hold.
+    #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+    pub fn device_update(&mut self, batch: &Batch, imitate: bool) -> UpdateStats {
+        use crate::algo::kernels::wgpu_masac::{DeviceBatch, DeviceNets, masac_device_grads};
+        assert!(self.device_serves(batch), "the device update runs stacked MLPs on wgpu");
+        let (n, s) = (self.n, self.seeds());
+        let device = batch.obs.device();
+        let b = batch.obs.dims()[0] / s;
+        let device_batch = DeviceBatch {
+            seeds: s,
+            obs: batch.obs.clone(),
+            next_obs: batch.next_obs.clone(),
+            actions: batch.actions.clone(),
+            reward: self.stabilizers.reward(batch.reward.clone()),
+            terminated: batch.terminated.clone(),
+            uniform: self.rng.uniform([s * n * b], &device),
+            expert: imitate.then(|| batch.expert.clone().expect("an imitation batch carries the expert's actions")),
+        };
+        let nets = DeviceNets {
+            actor: self.actor.mlp(),
+            target_actor: self.target_actor.mlp(),
+            critic: self.critic.mlp(),
+            target_critic: self.target_critic.mlp(),
+        };
+        let log_alpha = self.temperature.log_alpha.val().without_autodiff();
+        let target = self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln();
+        let grads = masac_device_grads(nets, &device_batch, &log_alpha, self.cfg.gamma, target);
+        let (lr, clip, tau) = (self.cfg.lr, self.stabilizers.clip, self.cfg.tau);
+        let critic_grads = self.critic.mlp().gradients_of(grads.critic);
+        descend_clipped_along(&mut self.critic_opt, lr, self.critic.mlp_mut(), critic_grads, clip);
+        let actor_grads = self.actor.mlp().gradients_of(grads.actor);
+        descend_clipped_along(&mut self.actor_opt, lr, self.actor.mlp_mut(), actor_grads, clip);
+        if self.cfg.auto_alpha && !imitate {
+            let mut alpha_grads = GradientsParams::new();
+            alpha_grads.register(self.temperature.log_alpha.id, grads.temperature);
+            descend_along(&mut self.alpha_opt, lr, &mut self.temperature, alpha_grads);
+        }
+        soft_update_toward(self.target_critic.mlp_mut(), self.critic.mlp(), tau);
+        soft_update_toward(self.target_actor.mlp_mut(), self.actor.mlp(), tau);
+        self.device_updates += 1;
+        if self.device_updates.is_multiple_of(SWEEP_EVERY) {
+            host::sweep_autodiff_graph(&device);
+        }
+        let [critic_loss, actor_loss, alpha, entropy] = grads.stats;
+        UpdateStats {
+            critic_loss,
+            actor_loss: Some(actor_loss),
+            alpha: Some(alpha),
+            entropy: Some(entropy),
+            epsilon: None,
+            q_mean: None,
+        }
+    }
+
+    /// [`Masac::device_update`] where no wgpu kernels are built: never called, as
+    /// [`Masac::device_serves`] is false.
+    #[cfg(not(all(feature = "wgpu", not(feature = "fusion"))))]
+    fn device_update(&mut self, _batch: &Batch, _imitate: bool) -> UpdateStats {
+        unreachable!("the device update needs the wgpu kernels")
+    }
+
     /// [`Masac::update`] as tensor ops differentiated by burn's autodiff (every backend; the
     /// reference of [`Masac::update_on_host`]). Nothing is read back to the host.
     pub fn update_tensor_ops(&mut self, batch: &Batch) -> UpdateStats {
@@ -504,7 +604,13 @@ impl Masac {
     /// # Panics
     /// If `batch` carries no expert actions.
     pub fn imitate(&mut self, batch: &Batch) -> UpdateStats {
-        if self.host_serves(batch) { self.host_update(batch, true) } else { self.imitate_tensor_ops(batch) }
+        if self.host_serves(batch) {
+            self.host_update(batch, true)
+        } else if self.device_serves(batch) {
+            self.device_update(batch, true)
+        } else {
+            self.imitate_tensor_ops(batch)
+        }
     }
 
     /// [`Masac::imitate`] as tensor ops differentiated by burn's autodiff (every backend; the

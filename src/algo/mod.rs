@@ -6,7 +6,8 @@ pub mod coma;
 /// The updates' fused passes (files in `kernels/`), each computing what its burn reference
 /// computes, and tested against it: the optimizer and soft-update passes over the parameters
 /// (reference: burn's Adam and the tensor-op mix), and MA-SAC's and VDN's forward and backward
-/// passes on the CPU (reference: burn's autodiff of the updates' tensor ops).
+/// passes on the CPU and MA-SAC's on wgpu (reference: burn's autodiff of the updates' tensor
+/// ops).
 #[path = "../../kernels"]
 pub mod kernels {
     pub mod cpu_masac;
@@ -14,6 +15,8 @@ pub mod kernels {
     pub mod cpu_optim;
     pub mod cpu_vdn;
     pub mod host;
+    #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+    pub mod wgpu_masac;
 }
 pub mod critic_state;
 pub mod maddpg;

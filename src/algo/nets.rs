@@ -45,6 +45,12 @@ impl StackedLinear {
 
     /// `tau * online + (1 - tau) * self` (paper eqs. 16-17), as a new module with self's ids.
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
+        #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+        if crate::backend::is_gpu(&self.weight.device()) {
+            let target = [self.weight.val(), self.bias.val()];
+            let [w, b] = crate::algo::kernels::cpu_optim::soft_update_layer(target, [online.weight.val(), online.bias.val()], tau);
+            return Self { weight: self.weight.map(|_| w), bias: self.bias.map(|_| b) };
+        }
         let mix = |t: Tensor<3>, o: Tensor<3>| crate::algo::kernels::cpu_optim::soft_update(t, o, tau);
         let (w, b) = (online.weight.val(), online.bias.val());
         Self { weight: self.weight.map(|t| mix(t, w)), bias: self.bias.map(|t| mix(t, b)) }
@@ -180,12 +186,22 @@ impl StackedMlp {
     /// Host-computed gradients `grads` of this stack's parameters, as tensors on `device` (the
     /// backend's, without autodiff) for an optimizer step.
     pub fn gradients(&self, grads: StackGrads, device: &Device) -> GradientsParams {
-        let mut out = GradientsParams::new();
         let parts = self.layers.iter().zip(grads.weights).zip(grads.biases);
-        for ((layer, w), b) in parts {
+        let tensors = parts.map(|((layer, w), b)| {
             let [nets, d_in, d_out] = layer.weight.val().dims();
-            out.register(layer.weight.id, crate::algo::kernels::host::tensor(w, [nets, d_in, d_out], device));
-            out.register(layer.bias.id, crate::algo::kernels::host::tensor(b, [nets, 1, d_out], device));
+            let tensor = crate::algo::kernels::host::tensor;
+            [tensor(w, [nets, d_in, d_out], device), tensor(b, [nets, 1, d_out], device)]
+        });
+        self.gradients_of(tensors.collect())
+    }
+
+    /// Each layer's `[weight, bias]` gradients (tensors without autodiff, shaped as the
+    /// parameters) as the optimizer's gradients of this stack.
+    pub fn gradients_of(&self, grads: Vec<[Tensor<3>; 2]>) -> GradientsParams {
+        let mut out = GradientsParams::new();
+        for (layer, [w, b]) in self.layers.iter().zip(grads) {
+            out.register(layer.weight.id, w);
+            out.register(layer.bias.id, b);
         }
         out
     }

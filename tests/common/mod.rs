@@ -7,6 +7,8 @@ use uav_marl::env::LayoutMode;
 use uav_marl::env::{BatchedEnv, Engine, HostState, StepOutput};
 use uav_marl::rng::SplitMix64;
 
+pub mod updates;
+
 /// The CPU backends of this build (ndarray, and flex where built in).
 pub fn cpu_devices() -> Vec<(&'static str, Device)> {
     let mut devices = vec![("ndarray", cpu())];
