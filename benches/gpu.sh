@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The GPU check in one go (issue 15): build with wgpu, run the wgpu tests, the env_step and
-# updates benches on the GPU, and the batched-seeds training throughput, then print one table.
+# The GPU check in one go: build with wgpu, run the wgpu tests, the env_step and updates benches
+# on the GPU (MA-SAC's fused update at batch 128/256/1024 for 1, 8, 32 and 64 batched seeds), the
+# batched-seeds training throughput, and the paper run with 64 seeds batched, then print one
+# table.
 #
 #   benches/gpu.sh [OUT_DIR]        (default OUT_DIR: gpu-report; the table also goes to
 #                                    OUT_DIR/table.md, every step's log beside it)
@@ -9,9 +11,12 @@
 # machine without one needs CARGO_HOME from such a machine) and a Vulkan, Metal or DX12 device
 # (`vulkaninfo --summary` names it; Mesa's lavapipe also works, slowly). Sized for about 10
 # minutes on a 16-core machine with one GPU: the release build takes most of it from nothing.
-# Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256), CARGO_ARGS
-# (passed to every cargo command: `--features fusion` measures wgpu with burn's operation
-# fusion; use another OUT_DIR for it).
+# Environment: SEEDS_LIST (default "1 8 32 64"), EPISODES (per seed, default 256),
+# UAV_MARL_BENCH_SEEDS (the update bench's seed counts, default "1,8,32,64"), PAPER_SEEDS
+# (default 64; 0 skips the paper run), PAPER_TIMEOUT (seconds, default 1800: the paper run stops
+# there and the table gives the episodes it reached; `train --resume OUT_DIR/paper` goes on),
+# CARGO_ARGS (passed to every cargo command: `--features fusion` measures wgpu with burn's
+# operation fusion, where the update runs burn's graph; use another OUT_DIR for it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out="${1:-gpu-report}"
@@ -36,7 +41,8 @@ step() { # name, command...: runs the command with its log in $out/<name>.log, p
 status=0
 step build cargo build --release "${cargo_args[@]}" --benches --tests || { cat "$out/steps.md"; exit 1; }
 bin=target/release/uav-marl
-step wgpu-tests cargo test --release "${cargo_args[@]}" --test wgpu_parity --test wgpu_train || status=1
+step wgpu-tests cargo test --release "${cargo_args[@]}" --test wgpu_parity --test wgpu_train --test wgpu_masac \
+    --test wgpu_launches || status=1
 export UAV_MARL_BENCH_BACKENDS=wgpu
 step env-step-bench cargo bench "${cargo_args[@]}" --bench env_step -- --noplot || status=1
 step updates-bench cargo bench "${cargo_args[@]}" --bench updates -- --noplot masac || status=1
@@ -57,6 +63,26 @@ for s in $seeds_list; do
         status=1
     fi
 done
+# The paper run (50,000 episodes per seed) with PAPER_SEEDS seeds batched, up to PAPER_TIMEOUT.
+paper_seeds="${PAPER_SEEDS:-64}"
+paper_timeout="${PAPER_TIMEOUT:-1800}"
+: >"$out/paper.md"
+if [ "$paper_seeds" -gt 0 ]; then
+    start=$SECONDS
+    code=0
+    timeout "$paper_timeout" "$bin" train --backend wgpu --seeds "0..$paper_seeds" --out "$out/paper" \
+        >"$out/paper.log" 2>&1 || code=$?
+    wall=$((SECONDS - start))
+    csv=$(find "$out/paper" -name metrics.csv 2>/dev/null | sort | head -1)
+    reached=$( [ -n "$csv" ] && tail -n 1 "$csv" | cut -d, -f1 || echo 0)
+    case $code in
+        0) state="finished" ;;
+        124) state="stopped at ${paper_timeout} s" ;;
+        *) state="FAILED (see $out/paper.log)"; status=1 ;;
+    esac
+    awk -v s="$paper_seeds" -v e="${reached:-0}" -v w="$wall" -v st="$state" \
+        'BEGIN { printf "| %d | %s | %d | %d s | %.1f |\n", s, st, e, w, s * e / (w > 0 ? w : 1) }' >>"$out/paper.md"
+fi
 # Criterion's medians, as throughput per second, from its estimates.
 medians() { # bench group: one row per benchmark id
     find "target/criterion/$1" -path '*/new/estimates.json' 2>/dev/null | sort | while read -r f; do
@@ -80,11 +106,25 @@ medians() { # bench group: one row per benchmark id
     medians env_step
     medians updates
     echo
+    echo "MA-SAC's update with S seeds batched (one update serves every seed):"
+    echo
+    echo "| seeds | batch per seed | updates/s | seed-updates/s |"
+    echo "|---:|---:|---:|---:|"
+    # ids: masac_wgpu_S/B (criterion writes the id's slashes as underscores)
+    medians updates_seeds | awk -F'|' '{ gsub(/ /, "", $2); n = split($2, id, "/"); k = split(id[n - 1], f, "_");
+        s = f[k]; printf "| %d | %d | %.1f | %.1f |\n", s, id[n], 1e9 / $3, s * 1e9 / $3 }' 
+    echo
     echo "Batched seeds on wgpu, paper config, $episodes episodes per seed:"
     echo
     echo "| seeds | wall | episodes/s (all seeds) |"
     echo "|---|---|---|"
     cat "$out/seeds.md"
+    echo
+    echo "The paper run (configs/paper.toml, 50,000 episodes per seed) with the seeds batched:"
+    echo
+    echo "| seeds | state | episodes per seed reached | wall | episodes/s (all seeds) |"
+    echo "|---|---|---|---|---|"
+    cat "$out/paper.md"
 } >"$table"
 cat "$table"
 exit $status
