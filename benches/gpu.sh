@@ -108,11 +108,13 @@ medians() { # bench group: one row per benchmark id
     echo
     echo "MA-SAC's update with S seeds batched (one update serves every seed):"
     echo
-    echo "| seeds | batch per seed | updates/s | seed-updates/s |"
-    echo "|---:|---:|---:|---:|"
-    # ids: masac_wgpu_S/B (criterion writes the id's slashes as underscores)
+    echo "| update | seeds | batch per seed | updates/s | seed-updates/s |"
+    echo "|---|---:|---:|---:|---:|"
+    # ids: masac_wgpu_S/B and masac_autodiff_wgpu_1/B (criterion writes the id's slashes as
+    # underscores)
     medians updates_seeds | awk -F'|' '{ gsub(/ /, "", $2); n = split($2, id, "/"); k = split(id[n - 1], f, "_");
-        s = f[k]; printf "| %d | %d | %.1f | %.1f |\n", s, id[n], 1e9 / $3, s * 1e9 / $3 }' 
+        kind = index($2, "autodiff") ? "burn autodiff graph" : "fused"; s = f[k];
+        printf "| %s | %d | %d | %.2f | %.2f |\n", kind, s, id[n], 1e9 / $3, s * 1e9 / $3 }' 
     echo
     echo "Batched seeds on wgpu, paper config, $episodes episodes per seed:"
     echo

@@ -5,10 +5,14 @@
 //!
 //! On a GPU backend, also MA-SAC with S seeds batched in one learner (`updates_seeds`, ids
 //! `S/B`: S seeds, batch B per seed; one iteration is one update of every seed) for S in
-//! `UAV_MARL_BENCH_SEEDS` (a comma list, default `1,8,32,64`) and B = 128, 256, 1024.
+//! `UAV_MARL_BENCH_SEEDS` (a comma list, default `1,8,32,64`) and B = 128, 256, 1024, and one
+//! seed's update as burn's autodiff graph (`masac_autodiff/<backend>/1`, the reference the fused
+//! update replaces) at the same batches.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::Algorithm;
+use uav_marl::algo::critic_state::StateView;
+use uav_marl::algo::masac::Masac;
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
@@ -85,6 +89,15 @@ fn bench_seeds_update(c: &mut Criterion) {
                     b.iter(|| learner.update(&buffer.sample(batch)).critic_loss.into_data())
                 });
             }
+        }
+        let buffer = filled_buffer(&cfg, 1, &device);
+        let view = StateView::new(cfg.train.critic_state, &cfg.env_params().unwrap());
+        for batch in [128, 256, 1024] {
+            let mut learner = Masac::new(cfg.masac.clone(), view, cfg.train.share_params, 0, &device);
+            group.throughput(Throughput::Elements(1));
+            group.bench_function(BenchmarkId::new(format!("masac_autodiff/{}/1", kind.name()), batch), |b| {
+                b.iter(|| learner.update_tensor_ops(&buffer.sample(batch)).critic_loss.into_data())
+            });
         }
     }
     group.finish();

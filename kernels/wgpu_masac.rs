@@ -33,6 +33,9 @@ use crate::env::NUM_ACTIONS;
 const CUBE_DIM: u32 = 128;
 /// Actions A.
 const A: usize = NUM_ACTIONS;
+/// Rows and columns of the output tile one thread of a layer's kernels computes (`TILE^2`
+/// values, each input read once for `TILE` products).
+const TILE: usize = 4;
 
 /// Where a layer's inputs come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -69,13 +72,6 @@ pub struct LayerSpec {
     pub relu: bool,
 }
 
-impl LayerSpec {
-    /// Output values of the stack: `nets R d_out`.
-    fn outputs(&self) -> usize {
-        self.nets * self.agents * self.rows * self.d_out
-    }
-}
-
 /// The shape of the policies' and critics' outputs of one update.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct HeadSpec {
@@ -108,25 +104,22 @@ pub struct AdamScalars {
 /// passes).
 #[backend_extension(Cube: cfg(feature = "wgpu"))]
 pub trait MasacKernels: Backend {
-    /// One stacked layer forward: `[nets, R, d_out]`. `x` is the previous activations or the
-    /// batch's observations, `actions` `[S B, N]` the actions the critics see (any tensor when
-    /// unused).
+    /// One stacked layer forward: `[nets, R, d_out]`, and with `keep` a first layer's inputs
+    /// written out `[nets, R, d_in]` (for the weights' gradients; else one value). `x` is the
+    /// previous activations or the batch's observations, `actions` `[S B, N]` the actions the
+    /// critics see (any tensor when unused).
     fn layer_forward(
         x: FloatTensor<Self>,
         actions: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        spec: LayerSpec,
-    ) -> FloatTensor<Self>;
-
-    /// A stacked layer's weight and bias gradients `[nets, d_in, d_out]`, `[nets, 1, d_out]`
-    /// from its inputs (as in [`MasacKernels::layer_forward`]) and its outputs' gradient `dy`.
-    fn layer_weight_grads(
-        x: FloatTensor<Self>,
-        actions: FloatTensor<Self>,
-        dy: FloatTensor<Self>,
+        keep: bool,
         spec: LayerSpec,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
+
+    /// A stacked layer's weight and bias gradients `[nets, d_in, d_out]`, `[nets, 1, d_out]`
+    /// from its inputs `x` `[nets, R, d_in]` and its outputs' gradient `dy`.
+    fn layer_weight_grads(x: FloatTensor<Self>, dy: FloatTensor<Self>, spec: LayerSpec) -> (FloatTensor<Self>, FloatTensor<Self>);
 
     /// The gradient of a hidden layer's input `[nets, R, d_in]`, masked by the ReLU of that
     /// input's pre-activation (`x`, the previous layer's output).
@@ -223,10 +216,19 @@ fn cubes(units: usize) -> CubeCount {
 }
 
 impl MasacKernels for CubeBackend {
-    fn layer_forward(x: CubeTensor, actions: CubeTensor, w: CubeTensor, b: CubeTensor, s: LayerSpec) -> CubeTensor {
+    fn layer_forward(
+        x: CubeTensor,
+        actions: CubeTensor,
+        w: CubeTensor,
+        b: CubeTensor,
+        keep: bool,
+        s: LayerSpec,
+    ) -> (CubeTensor, CubeTensor) {
         let [x, actions, w, b] = [x, actions, w, b].map(into_contiguous);
         let out = empty(&x, vec![s.nets, s.agents * s.rows, s.d_out]);
-        let units = s.outputs();
+        let keep = keep && s.input != LayerInput::Hidden;
+        let inputs = empty(&x, if keep { vec![s.nets, s.agents * s.rows, s.d_in] } else { vec![1] });
+        let units = s.nets * (s.agents * s.rows).div_ceil(TILE) * s.d_out.div_ceil(TILE);
         layer_forward_kernel::launch(
             &x.client.clone(),
             cubes(units),
@@ -236,6 +238,7 @@ impl MasacKernels for CubeBackend {
             w.into_buffer_arg(),
             b.into_buffer_arg(),
             out.clone().into_buffer_arg(),
+            inputs.clone().into_buffer_arg(),
             units as u32,
             s.input as u32,
             s.agents,
@@ -245,30 +248,26 @@ impl MasacKernels for CubeBackend {
             s.d_in,
             s.d_out,
             s.relu,
+            keep,
         );
-        out
+        (out, inputs)
     }
 
-    fn layer_weight_grads(x: CubeTensor, actions: CubeTensor, dy: CubeTensor, s: LayerSpec) -> (CubeTensor, CubeTensor) {
-        let [x, actions, dy] = [x, actions, dy].map(into_contiguous);
+    fn layer_weight_grads(x: CubeTensor, dy: CubeTensor, s: LayerSpec) -> (CubeTensor, CubeTensor) {
+        let [x, dy] = [x, dy].map(into_contiguous);
         let dw = empty(&dy, vec![s.nets, s.d_in, s.d_out]);
         let db = empty(&dy, vec![s.nets, 1, s.d_out]);
-        let units = s.nets * (s.d_in + 1) * s.d_out;
+        let units = s.nets * (s.d_in + 1).div_ceil(TILE) * s.d_out.div_ceil(TILE);
         layer_weight_grads_kernel::launch(
             &dy.client.clone(),
             cubes(units),
             CubeDim::new_1d(CUBE_DIM),
             x.into_buffer_arg(),
-            actions.into_buffer_arg(),
             dy.into_buffer_arg(),
             dw.clone().into_buffer_arg(),
             db.clone().into_buffer_arg(),
             units as u32,
-            s.input as u32,
-            s.agents,
-            s.rows,
-            s.n,
-            s.d,
+            s.agents * s.rows,
             s.d_in,
             s.d_out,
         );
@@ -278,7 +277,7 @@ impl MasacKernels for CubeBackend {
     fn layer_input_grads(dy: CubeTensor, w: CubeTensor, x: CubeTensor, s: LayerSpec) -> CubeTensor {
         let [dy, w, x] = [dy, w, x].map(into_contiguous);
         let dx = empty(&dy, vec![s.nets, s.agents * s.rows, s.d_in]);
-        let units = s.nets * s.agents * s.rows * s.d_in;
+        let units = s.nets * (s.agents * s.rows).div_ceil(TILE) * s.d_in.div_ceil(TILE);
         layer_input_grads_kernel::launch(
             &dy.client.clone(),
             cubes(units),
@@ -494,7 +493,8 @@ impl MasacKernels for CubeBackend {
     }
 }
 
-/// Input `k` of row `r` of network `q` of a layer (see [`LayerInput`]; `mode` is its index).
+/// Input `k` of row `r` of network `q` of a first layer (`mode`: 1 an actor's, 2 a critic's;
+/// see [`LayerInput`]).
 #[cube]
 #[allow(clippy::too_many_arguments)]
 fn layer_input(
@@ -508,46 +508,62 @@ fn layer_input(
     #[comptime] rows: usize,
     #[comptime] n: usize,
     #[comptime] d: usize,
-    #[comptime] d_in: usize,
 ) -> f32 {
     let mut value = 0.0f32.runtime();
-    if comptime!(mode == 0) {
-        value = x[(q * comptime!(agents * rows) + r) * d_in + k];
+    let a = r / rows;
+    let b = r % rows;
+    let g = q * agents + a;
+    if comptime!(mode == 1) {
+        // Actor: group g = s N + i.
+        let s = g / n;
+        let i = g % n;
+        if k < d {
+            value = x[((s * rows + b) * n + i) * d + k];
+        } else if k - d == a {
+            value = 1.0f32;
+        }
     } else {
-        let a = r / rows;
-        let b = r % rows;
-        let g = q * agents + a;
-        if comptime!(mode == 1) {
-            // Actor: group g = s N + i.
-            let s = g / n;
-            let i = g % n;
-            if k < d {
-                value = x[((s * rows + b) * n + i) * d + k];
-            } else if k - d == a {
+        // Critic: group g = s 2N + t N + i.
+        let s = g / comptime!(2 * n);
+        let i = g % n;
+        let row = s * rows + b;
+        let seen = comptime!(n * d);
+        let onehots = comptime!(n * d + (n - 1) * A);
+        if k < seen {
+            value = x[row * seen + k];
+        } else if k < onehots {
+            let slot = (k - seen) / A;
+            let action = (k - seen) % A;
+            let j = if slot < i { slot } else { slot + 1 };
+            if actions[row * n + j] == action as f32 {
                 value = 1.0f32;
             }
-        } else {
-            // Critic: group g = s 2N + t N + i.
-            let s = g / comptime!(2 * n);
-            let i = g % n;
-            let row = s * rows + b;
-            let seen = comptime!(n * d);
-            let onehots = comptime!(n * d + (n - 1) * A);
-            if k < seen {
-                value = x[row * seen + k];
-            } else if k < onehots {
-                let slot = (k - seen) / A;
-                let action = (k - seen) % A;
-                let j = if slot < i { slot } else { slot + 1 };
-                if actions[row * n + j] == action as f32 {
-                    value = 1.0f32;
-                }
-            } else if k - onehots == a {
-                value = 1.0f32;
-            }
+        } else if k - onehots == a {
+            value = 1.0f32;
         }
     }
     value
+}
+
+/// Offset of row `r`'s own inputs in a first layer's `x` (`mode` 1: the group's observation in
+/// `[S B, N, D]`; 2: the row's `N D` observations) and the row's group.
+#[cube]
+fn row_offset(
+    q: usize,
+    r: usize,
+    #[comptime] mode: u32,
+    #[comptime] agents: usize,
+    #[comptime] rows: usize,
+    #[comptime] n: usize,
+    #[comptime] d: usize,
+) -> usize {
+    let g = q * agents + r / rows;
+    let b = r % rows;
+    let mut at = ((g / n * rows + b) * n + g % n) * d;
+    if comptime!(mode == 2) {
+        at = (g / comptime!(2 * n) * rows + b) * comptime!(n * d);
+    }
+    at
 }
 
 #[cube(launch)]
@@ -558,6 +574,7 @@ fn layer_forward_kernel(
     w: &[f32],
     bias: &[f32],
     out: &mut [f32],
+    inputs: &mut [f32],
     units: u32,
     #[comptime] mode: u32,
     #[comptime] agents: usize,
@@ -567,72 +584,123 @@ fn layer_forward_kernel(
     #[comptime] d_in: usize,
     #[comptime] d_out: usize,
     #[comptime] relu: bool,
+    #[comptime] keep: bool,
 ) {
     let pos = ABSOLUTE_POS;
     if pos >= units as usize {
         terminate!();
     }
-    let h = pos % d_out;
-    let r = (pos / d_out) % comptime!(agents * rows);
-    let q = pos / comptime!(agents * rows * d_out);
-    let wq = q * comptime!(d_in * d_out) + h;
-    let mut acc = bias[q * d_out + h];
-    if comptime!(mode == 0) {
-        let xr = (q * comptime!(agents * rows) + r) * d_in;
-        for k in 0..d_in {
-            acc += x[xr + k] * w[wq + k * d_out];
-        }
-    } else if comptime!(mode == 1) {
-        let a = r / rows;
-        let b = r % rows;
-        let g = q * agents + a;
-        let xr = ((g / n * rows + b) * n + g % n) * d;
-        for k in 0..d {
-            acc += x[xr + k] * w[wq + k * d_out];
-        }
-        if comptime!(agents > 1) {
-            acc += w[wq + (d + a) * d_out];
-        }
-    } else {
-        let a = r / rows;
-        let b = r % rows;
-        let g = q * agents + a;
-        let i = g % n;
-        let row = g / comptime!(2 * n) * rows + b;
-        let seen = comptime!(n * d);
-        let xr = row * seen;
-        for k in 0..seen {
-            acc += x[xr + k] * w[wq + k * d_out];
-        }
-        for slot in 0..comptime!(n - 1) {
-            let j = if slot < i { slot } else { slot + 1 };
-            let action = actions[row * n + j] as usize;
-            acc += w[wq + (seen + slot * A + action) * d_out];
-        }
-        if comptime!(agents > 1) {
-            acc += w[wq + (seen + comptime!((n - 1) * A) + a) * d_out];
+    let per_net = comptime!(agents * rows);
+    let tiles_h = comptime!(d_out.div_ceil(TILE));
+    let tiles_r = comptime!(per_net.div_ceil(TILE));
+    let h0 = pos % tiles_h * TILE;
+    let r0 = pos / tiles_h % tiles_r * TILE;
+    let q = pos / comptime!(tiles_h * tiles_r);
+    // Rows and outputs past the end are computed on the last one and not written.
+    let mut rs = Array::<usize>::new(TILE);
+    let mut hs = Array::<usize>::new(TILE);
+    let mut xr = Array::<usize>::new(TILE);
+    #[unroll]
+    for t in 0..TILE {
+        rs[t] = usize::min(r0 + t, comptime!(per_net - 1));
+        hs[t] = usize::min(h0 + t, comptime!(d_out - 1));
+        if comptime!(mode == 0) {
+            xr[t] = (q * per_net + rs[t]) * d_in;
+        } else {
+            xr[t] = row_offset(q, rs[t], mode, agents, rows, n, d);
         }
     }
-    if relu {
-        acc = f32::max(acc, 0.0f32);
+    if keep {
+        // The first output tile's thread writes its rows' inputs for the weights' gradients.
+        if h0 == 0 {
+            #[unroll]
+            for t in 0..TILE {
+                if r0 + t < per_net {
+                    let at = (q * per_net + r0 + t) * d_in;
+                    for k in 0..d_in {
+                        inputs[at + k] = layer_input(x, actions, q, r0 + t, k, mode, agents, rows, n, d);
+                    }
+                }
+            }
+        }
     }
-    out[pos] = acc;
+    let wq = q * comptime!(d_in * d_out);
+    let mut acc = Array::<f32>::new(comptime!(TILE * TILE));
+    #[unroll]
+    for c in 0..TILE {
+        let bv = bias[q * d_out + hs[c]];
+        #[unroll]
+        for t in 0..TILE {
+            acc[t * TILE + c] = bv;
+        }
+    }
+    let dense = comptime!(if mode == 0 { d_in } else if mode == 1 { d } else { n * d });
+    let mut xv = Array::<f32>::new(TILE);
+    for k in 0..dense {
+        #[unroll]
+        for t in 0..TILE {
+            xv[t] = x[xr[t] + k];
+        }
+        #[unroll]
+        for c in 0..TILE {
+            let wv = w[wq + k * d_out + hs[c]];
+            #[unroll]
+            for t in 0..TILE {
+                acc[t * TILE + c] += xv[t] * wv;
+            }
+        }
+    }
+    if comptime!(mode != 0) {
+        // The one-hot inputs (other UAVs' actions, agent ids) select weight rows.
+        #[unroll]
+        for t in 0..TILE {
+            let a = rs[t] / rows;
+            let g = q * agents + a;
+            if comptime!(mode == 2) {
+                let i = g % n;
+                let row = g / comptime!(2 * n) * rows + rs[t] % rows;
+                for slot in 0..comptime!(n - 1) {
+                    let j = if slot < i { slot } else { slot + 1 };
+                    let wr = wq + (dense + slot * A + actions[row * n + j] as usize) * d_out;
+                    #[unroll]
+                    for c in 0..TILE {
+                        acc[t * TILE + c] += w[wr + hs[c]];
+                    }
+                }
+            }
+            if comptime!(agents > 1) {
+                let ids = comptime!(if mode == 2 { n * d + (n - 1) * A } else { d });
+                let wr = wq + (ids + a) * d_out;
+                #[unroll]
+                for c in 0..TILE {
+                    acc[t * TILE + c] += w[wr + hs[c]];
+                }
+            }
+        }
+    }
+    #[unroll]
+    for t in 0..TILE {
+        #[unroll]
+        for c in 0..TILE {
+            if r0 + t < per_net && h0 + c < d_out {
+                let mut v = acc[t * TILE + c];
+                if relu {
+                    v = f32::max(v, 0.0f32);
+                }
+                out[(q * per_net + r0 + t) * d_out + h0 + c] = v;
+            }
+        }
+    }
 }
 
 #[cube(launch)]
-#[allow(clippy::too_many_arguments)]
 fn layer_weight_grads_kernel(
     x: &[f32],
-    actions: &[f32],
     dy: &[f32],
     dw: &mut [f32],
     db: &mut [f32],
     units: u32,
-    #[comptime] mode: u32,
-    #[comptime] agents: usize,
-    #[comptime] rows: usize,
-    #[comptime] n: usize,
-    #[comptime] d: usize,
+    #[comptime] rows_per_net: usize,
     #[comptime] d_in: usize,
     #[comptime] d_out: usize,
 ) {
@@ -640,22 +708,58 @@ fn layer_weight_grads_kernel(
     if pos >= units as usize {
         terminate!();
     }
-    let h = pos % d_out;
-    let k = (pos / d_out) % comptime!(d_in + 1);
-    let q = pos / comptime!((d_in + 1) * d_out);
-    let r_all = comptime!(agents * rows);
-    let mut acc = 0.0f32.runtime();
-    if k == d_in {
-        for r in 0..r_all {
-            acc += dy[(q * r_all + r) * d_out + h];
+    // Weight rows k0.. (row d_in is the bias, an input of 1) and outputs h0.., a tile each.
+    let tiles_h = comptime!(d_out.div_ceil(TILE));
+    let tiles_k = comptime!((d_in + 1).div_ceil(TILE));
+    let h0 = pos % tiles_h * TILE;
+    let k0 = pos / tiles_h % tiles_k * TILE;
+    let q = pos / comptime!(tiles_h * tiles_k);
+    let mut ks = Array::<usize>::new(TILE);
+    let mut ones = Array::<f32>::new(TILE);
+    let mut hs = Array::<usize>::new(TILE);
+    #[unroll]
+    for t in 0..TILE {
+        ks[t] = usize::min(k0 + t, comptime!(d_in - 1));
+        ones[t] = if k0 + t >= d_in { 1.0f32 } else { 0.0f32 };
+        hs[t] = usize::min(h0 + t, comptime!(d_out - 1));
+    }
+    let mut acc = Array::<f32>::new(comptime!(TILE * TILE));
+    #[unroll]
+    for e in 0..comptime!(TILE * TILE) {
+        acc[e] = 0.0f32;
+    }
+    let first = q * rows_per_net;
+    let mut xv = Array::<f32>::new(TILE);
+    for r in 0..rows_per_net {
+        let xr = (first + r) * d_in;
+        let yr = (first + r) * d_out;
+        #[unroll]
+        for t in 0..TILE {
+            xv[t] = x[xr + ks[t]] * (1.0f32 - ones[t]) + ones[t];
         }
-        db[q * d_out + h] = acc;
-    } else {
-        for r in 0..r_all {
-            let xv = layer_input(x, actions, q, r, k, mode, agents, rows, n, d, d_in);
-            acc += xv * dy[(q * r_all + r) * d_out + h];
+        #[unroll]
+        for c in 0..TILE {
+            let g = dy[yr + hs[c]];
+            #[unroll]
+            for t in 0..TILE {
+                acc[t * TILE + c] += xv[t] * g;
+            }
         }
-        dw[(q * d_in + k) * d_out + h] = acc;
+    }
+    #[unroll]
+    for t in 0..TILE {
+        #[unroll]
+        for c in 0..TILE {
+            let k = k0 + t;
+            let h = h0 + c;
+            if h < d_out {
+                if k < d_in {
+                    dw[(q * d_in + k) * d_out + h] = acc[t * TILE + c];
+                } else if k == d_in {
+                    db[q * d_out + h] = acc[t * TILE + c];
+                }
+            }
+        }
     }
 }
 
@@ -676,17 +780,53 @@ fn layer_input_grads_kernel(
     if pos >= units as usize {
         terminate!();
     }
-    let k = pos % d_in;
-    let row = pos / d_in; // of every network's rows in turn
-    let mut acc = 0.0f32.runtime();
-    if !relu || x[pos] > 0.0f32 {
-        let wk = (row / rows_per_net * d_in + k) * d_out;
-        let yr = row * d_out;
-        for h in 0..d_out {
-            acc += dy[yr + h] * w[wk + h];
+    // Rows r0.. and inputs k0.., a tile each.
+    let tiles_k = comptime!(d_in.div_ceil(TILE));
+    let tiles_r = comptime!(rows_per_net.div_ceil(TILE));
+    let k0 = pos % tiles_k * TILE;
+    let r0 = pos / tiles_k % tiles_r * TILE;
+    let q = pos / comptime!(tiles_k * tiles_r);
+    let mut yr = Array::<usize>::new(TILE);
+    let mut wk = Array::<usize>::new(TILE);
+    #[unroll]
+    for t in 0..TILE {
+        yr[t] = (q * rows_per_net + usize::min(r0 + t, comptime!(rows_per_net - 1))) * d_out;
+        wk[t] = (q * d_in + usize::min(k0 + t, comptime!(d_in - 1))) * d_out;
+    }
+    let mut acc = Array::<f32>::new(comptime!(TILE * TILE));
+    #[unroll]
+    for e in 0..comptime!(TILE * TILE) {
+        acc[e] = 0.0f32;
+    }
+    let mut gv = Array::<f32>::new(TILE);
+    for h in 0..d_out {
+        #[unroll]
+        for t in 0..TILE {
+            gv[t] = dy[yr[t] + h];
+        }
+        #[unroll]
+        for c in 0..TILE {
+            let wv = w[wk[c] + h];
+            #[unroll]
+            for t in 0..TILE {
+                acc[t * TILE + c] += gv[t] * wv;
+            }
         }
     }
-    dx[pos] = acc;
+    #[unroll]
+    for t in 0..TILE {
+        #[unroll]
+        for c in 0..TILE {
+            if r0 + t < rows_per_net && k0 + c < d_in {
+                let at = (q * rows_per_net + r0 + t) * d_in + k0 + c;
+                let mut v = acc[t * TILE + c];
+                if relu && x[at] <= 0.0f32 {
+                    v = 0.0f32;
+                }
+                dx[at] = v;
+            }
+        }
+    }
 }
 
 /// The softmax probabilities and log-probabilities of the 5 logits at `at`.
@@ -1023,43 +1163,52 @@ fn prim<const D: usize>(t: &Tensor<D>) -> FloatTensor<Dispatch> {
     t.clone().without_autodiff().into_dispatch()
 }
 
-/// `net`'s activations on inputs `x` (and `actions` for a critic): every layer's output, the
-/// last the network's.
-fn forward(net: &StackedMlp, specs: &[LayerSpec], x: &Tensor<3>, actions: &Tensor<2>) -> Vec<Tensor<3>> {
-    let mut outs: Vec<Tensor<3>> = Vec::with_capacity(specs.len());
+/// A stack's forward pass: every layer's input (the first layer's written out when kept) and
+/// output, the last output the network's.
+struct Pass {
+    inputs: Vec<Tensor<3>>,
+    outs: Vec<Tensor<3>>,
+}
+
+/// `net`'s forward pass on inputs `x` (and `actions` for a critic), the first layer's inputs
+/// written out when `keep` (for the backward pass).
+fn forward(net: &StackedMlp, specs: &[LayerSpec], x: &Tensor<3>, actions: &Tensor<2>, keep: bool) -> Pass {
+    let mut pass = Pass { inputs: Vec::with_capacity(specs.len()), outs: Vec::with_capacity(specs.len()) };
     for (layer, spec) in net.layers.iter().zip(specs) {
-        let input = outs.last().map_or_else(|| prim(x), prim);
-        let y = <Dispatch as MasacKernels>::layer_forward(
+        let input = pass.outs.last().map_or_else(|| prim(x), prim);
+        let (y, kept) = <Dispatch as MasacKernels>::layer_forward(
             input,
             prim(actions),
             prim(&layer.weight.val()),
             prim(&layer.bias.val()),
+            keep,
             *spec,
         );
-        outs.push(Tensor::from_dispatch(y));
+        let kept = if pass.outs.is_empty() { Tensor::from_dispatch(kept) } else { pass.outs[pass.outs.len() - 1].clone() };
+        pass.inputs.push(kept);
+        pass.outs.push(Tensor::from_dispatch(y));
     }
-    outs
+    pass
 }
 
-/// The `[weight, bias]` gradients of `net`'s layers, from its inputs, its activations `outs`
-/// and the gradient of its output `dout`.
-fn backward(
-    net: &StackedMlp,
-    specs: &[LayerSpec],
-    x: &Tensor<3>,
-    actions: &Tensor<2>,
-    outs: &[Tensor<3>],
-    dout: Tensor<3>,
-) -> Vec<[Tensor<3>; 2]> {
+impl Pass {
+    /// The network's output.
+    fn output(&self) -> Tensor<3> {
+        self.outs.last().expect("a network has layers").clone()
+    }
+}
+
+/// The `[weight, bias]` gradients of `net`'s layers, from its forward pass `pass` (kept) and
+/// the gradient of its output `dout`.
+fn backward(net: &StackedMlp, specs: &[LayerSpec], pass: &Pass, dout: Tensor<3>) -> Vec<[Tensor<3>; 2]> {
     let mut grads = Vec::with_capacity(specs.len());
     let mut dy = dout;
     for l in (0..specs.len()).rev() {
-        let input = if l == 0 { prim(x) } else { prim(&outs[l - 1]) };
-        let (dw, db) = <Dispatch as MasacKernels>::layer_weight_grads(input, prim(actions), prim(&dy), specs[l]);
+        let (dw, db) = <Dispatch as MasacKernels>::layer_weight_grads(prim(&pass.inputs[l]), prim(&dy), specs[l]);
         if l > 0 {
             let mask = LayerSpec { relu: true, ..specs[l] };
             let w = prim(&net.layers[l].weight.val());
-            let dx = <Dispatch as MasacKernels>::layer_input_grads(prim(&dy), w, prim(&outs[l - 1]), mask);
+            let dx = <Dispatch as MasacKernels>::layer_input_grads(prim(&dy), w, prim(&pass.outs[l - 1]), mask);
             dy = Tensor::from_dispatch(dx);
         }
         grads.push([Tensor::from_dispatch(dw), Tensor::from_dispatch(db)]);
@@ -1086,10 +1235,10 @@ pub fn masac_device_grads(
     let actor_specs = layer_specs(nets.actor, LayerInput::ActorObs, head.rows, n, d);
     let critic_specs = layer_specs(nets.critic, LayerInput::CriticObs, head.rows, n, d);
     // Eq. 15's targets.
-    let next_logits = forward(nets.target_actor, &actor_specs, &batch.next_obs, &batch.actions).pop().expect("layers");
+    let next_logits = forward(nets.target_actor, &actor_specs, &batch.next_obs, &batch.actions, false).output();
     let next_a: Tensor<2> =
         Tensor::from_dispatch(<Dispatch as MasacKernels>::draw_actions(prim(&next_logits), prim(&batch.uniform), head));
-    let next_q = forward(nets.target_critic, &critic_specs, &batch.next_obs, &next_a).pop().expect("layers");
+    let next_q = forward(nets.target_critic, &critic_specs, &batch.next_obs, &next_a, false).output();
     let y: Tensor<1> = Tensor::from_dispatch(<Dispatch as MasacKernels>::soft_targets(
         prim(&next_logits),
         prim(&next_q),
@@ -1100,13 +1249,13 @@ pub fn masac_device_grads(
         head,
     ));
     // Critics (eq. 14).
-    let critic_outs = forward(nets.critic, &critic_specs, &batch.obs, &batch.actions);
-    let q = critic_outs.last().expect("layers").clone();
+    let critic_pass = forward(nets.critic, &critic_specs, &batch.obs, &batch.actions, true);
+    let q = critic_pass.output();
     let (dq, critic_losses) = <Dispatch as MasacKernels>::critic_grads(prim(&q), prim(&y), prim(&batch.actions), head);
-    let critic = backward(nets.critic, &critic_specs, &batch.obs, &batch.actions, &critic_outs, Tensor::from_dispatch(dq));
+    let critic = backward(nets.critic, &critic_specs, &critic_pass, Tensor::from_dispatch(dq));
     // Actors (eq. 13, or imitation), against the critics' values before their step.
-    let actor_outs = forward(nets.actor, &actor_specs, &batch.obs, &batch.actions);
-    let logits = actor_outs.last().expect("layers");
+    let actor_pass = forward(nets.actor, &actor_specs, &batch.obs, &batch.actions, true);
+    let logits = &actor_pass.output();
     let expert = batch.expert.as_ref().unwrap_or(&batch.actions);
     let (dlogits, values, alpha_grad) = <Dispatch as MasacKernels>::actor_grads(
         prim(logits),
@@ -1117,7 +1266,7 @@ pub fn masac_device_grads(
         batch.expert.is_some(),
         head,
     );
-    let actor = backward(nets.actor, &actor_specs, &batch.obs, &batch.actions, &actor_outs, Tensor::from_dispatch(dlogits));
+    let actor = backward(nets.actor, &actor_specs, &actor_pass, Tensor::from_dispatch(dlogits));
     let (c, a, alpha, h) = <Dispatch as MasacKernels>::seed_stats(critic_losses, values, prim(log_alpha), head);
     DeviceGrads {
         actor,
