@@ -1,19 +1,34 @@
 //! Kernel launches on wgpu are counted from wgpu's API log (`uav-marl train --profile`): an
 //! environment step of the tensor engine launches hundreds of kernels, one of the cube engine a
-//! few, a step on flex none.
+//! few, a step on flex none; a fused MA-SAC update with its replay sampling at most 60.
 #![cfg(feature = "wgpu")]
 
 mod common;
 
+/// Held by each test while it counts: the count is global to the process.
+static COUNTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Counts launches from here on (the logger is installed once per process).
+fn counting() -> std::sync::MutexGuard<'static, ()> {
+    let guard = COUNTING.lock().unwrap_or_else(|e| e.into_inner());
+    assert!(launches::install() || launches::active(), "no other logger in this test binary");
+    guard
+}
+
 use burn::tensor::{Device, DeviceKind, Tensor, TensorData};
+#[cfg(not(feature = "fusion"))]
+use common::updates::{learner, replay};
+#[cfg(not(feature = "fusion"))]
+use uav_marl::algo::critic_state::{CriticState, StateView};
+#[cfg(not(feature = "fusion"))]
+use uav_marl::algo::masac::MasacConfig;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::launches;
 
 #[test]
 fn launches_are_counted_on_wgpu_and_not_on_flex() {
-    assert!(!launches::active() && launches::count() == 0);
-    assert!(launches::install(), "no other logger in this test binary");
+    let _counting = counting();
     let cfg = Config::paper();
     let step_on = |device: &Device, engine| {
         let mut env = BatchedEnv::new(&cfg.env_params().unwrap(), 8, 3, device, engine).unwrap();
@@ -33,4 +48,33 @@ fn launches_are_counted_on_wgpu_and_not_on_flex() {
     assert!((1..=4).contains(&cube), "a cube step is one kernel and three small ops: {cube}");
     assert_eq!(step_on(&Device::flex(), Engine::Fused), 0, "the CPU backends launch nothing");
     assert_eq!(step_on(&Device::flex(), Engine::Tensor), 0);
+}
+
+/// The launches of one fused update, replay sampling included, counted from wgpu's log: at
+/// most 60, one seed and eight batched, per-UAV and shared networks.
+#[test]
+#[cfg(not(feature = "fusion"))]
+fn a_fused_update_takes_at_most_60_launches() {
+    let _counting = counting();
+    let p = Config::paper().env_params().unwrap();
+    let view = StateView::new(CriticState::Observations, &p);
+    let dev = Device::wgpu(DeviceKind::DefaultDevice);
+    for (share, seeds) in [(false, 1), (true, 1), (false, 8)] {
+        let buffer = replay(&dev, seeds);
+        let probe = buffer.sample(128).obs;
+        let mut m = learner(&MasacConfig::default(), view, share, seeds, &probe);
+        let mut count = || {
+            dev.sync().unwrap();
+            let before = launches::count();
+            let stats = m.update(&buffer.sample(128));
+            let _ = stats.critic_loss.into_data();
+            launches::count() - before
+        };
+        let _ = count(); // the first update compiles the kernels and makes the optimizer states
+        let launched = count();
+        assert!(
+            (20..=60).contains(&launched),
+            "share {share}, {seeds} seeds: one fused update with its sampling took {launched} launches"
+        );
+    }
 }

@@ -1,6 +1,6 @@
 //! The fused MA-SAC update on wgpu (`kernels/wgpu_masac.rs`, lavapipe in CI) against burn's
-//! autodiff update on the same device and against the host update on flex, and its kernel
-//! launches counted.
+//! autodiff update on the same device and against the host update on flex (its launches are
+//! counted in `tests/wgpu_launches.rs`).
 #![cfg(all(feature = "wgpu", not(feature = "fusion")))]
 
 mod common;
@@ -11,7 +11,6 @@ use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::algo::masac::{Masac, MasacConfig};
 use uav_marl::algo::stabilize::RewardScaling;
 use uav_marl::config::Config;
-use uav_marl::launches;
 use uav_marl::replay::Batch;
 
 fn gpu() -> Device {
@@ -113,34 +112,5 @@ fn fused_update_matches_the_host_update() {
         }
         let a = values(fused.probs(batch_on(&on_flex[0], &dev).obs));
         assert_near(&a, &values(host.probs(probe)), 1e-4, &format!("{what}: policies after the updates"));
-    }
-}
-
-/// The launches of one fused update, replay sampling included, counted from wgpu's log: at
-/// most 60, one seed and eight batched, per-UAV and shared networks.
-#[test]
-fn a_fused_update_takes_at_most_60_launches() {
-    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
-    assert!(launches::install(), "no other logger in this test binary");
-    let p = Config::paper().env_params().unwrap();
-    let view = StateView::new(CriticState::Observations, &p);
-    let dev = gpu();
-    for (share, seeds) in [(false, 1), (true, 1), (false, 8)] {
-        let buffer = replay(&dev, seeds);
-        let probe = buffer.sample(128).obs;
-        let mut m = learner(&MasacConfig::default(), view, share, seeds, &probe);
-        let mut count = || {
-            dev.sync().unwrap();
-            let before = launches::count();
-            let stats = m.update(&buffer.sample(128));
-            let _ = stats.critic_loss.into_data();
-            launches::count() - before
-        };
-        let _ = count(); // the first update compiles the kernels and makes the optimizer states
-        let launched = count();
-        assert!(
-            (20..=60).contains(&launched),
-            "share {share}, {seeds} seeds: one fused update with its sampling took {launched} launches"
-        );
     }
 }
