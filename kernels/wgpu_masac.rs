@@ -119,7 +119,11 @@ pub trait MasacKernels: Backend {
 
     /// A stacked layer's weight and bias gradients `[nets, d_in, d_out]`, `[nets, 1, d_out]`
     /// from its inputs `x` `[nets, R, d_in]` and its outputs' gradient `dy`.
-    fn layer_weight_grads(x: FloatTensor<Self>, dy: FloatTensor<Self>, spec: LayerSpec) -> (FloatTensor<Self>, FloatTensor<Self>);
+    fn layer_weight_grads(
+        x: FloatTensor<Self>,
+        dy: FloatTensor<Self>,
+        spec: LayerSpec,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>);
 
     /// The gradient of a hidden layer's input `[nets, R, d_in]`, masked by the ReLU of that
     /// input's pre-activation (`x`, the previous layer's output).
@@ -425,7 +429,13 @@ impl MasacKernels for CubeBackend {
         (critic, actor, alpha, entropy)
     }
 
-    fn adam(p: CubeTensor, g: CubeTensor, m: CubeTensor, v: CubeTensor, k: AdamScalars) -> (CubeTensor, CubeTensor, CubeTensor) {
+    fn adam(
+        p: CubeTensor,
+        g: CubeTensor,
+        m: CubeTensor,
+        v: CubeTensor,
+        k: AdamScalars,
+    ) -> (CubeTensor, CubeTensor, CubeTensor) {
         let [p, g, m, v] = [p, g, m, v].map(into_contiguous);
         let shape = p.meta.shape().to_vec();
         let units: usize = shape.iter().product();
@@ -470,7 +480,13 @@ impl MasacKernels for CubeBackend {
         out
     }
 
-    fn polyak_layer(tw: CubeTensor, ow: CubeTensor, tb: CubeTensor, ob: CubeTensor, tau: f32) -> (CubeTensor, CubeTensor) {
+    fn polyak_layer(
+        tw: CubeTensor,
+        ow: CubeTensor,
+        tb: CubeTensor,
+        ob: CubeTensor,
+        tau: f32,
+    ) -> (CubeTensor, CubeTensor) {
         let [tw, ow, tb, ob] = [tw, ow, tb, ob].map(into_contiguous);
         let (w_shape, b_shape) = (tw.meta.shape().to_vec(), tb.meta.shape().to_vec());
         let (weights, biases) = (w_shape.iter().product::<usize>(), b_shape.iter().product::<usize>());
@@ -634,7 +650,13 @@ fn layer_forward_kernel(
             acc[t * TILE + c] = bv;
         }
     }
-    let dense = comptime!(if mode == 0 { d_in } else if mode == 1 { d } else { n * d });
+    let dense = comptime!(if mode == 0 {
+        d_in
+    } else if mode == 1 {
+        d
+    } else {
+        n * d
+    });
     let mut xv = Array::<f32>::new(TILE);
     for k in 0..dense {
         #[unroll]
@@ -1184,7 +1206,8 @@ fn forward(net: &StackedMlp, specs: &[LayerSpec], x: &Tensor<3>, actions: &Tenso
             keep,
             *spec,
         );
-        let kept = if pass.outs.is_empty() { Tensor::from_dispatch(kept) } else { pass.outs[pass.outs.len() - 1].clone() };
+        let kept =
+            if pass.outs.is_empty() { Tensor::from_dispatch(kept) } else { pass.outs[pass.outs.len() - 1].clone() };
         pass.inputs.push(kept);
         pass.outs.push(Tensor::from_dispatch(y));
     }

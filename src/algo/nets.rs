@@ -48,7 +48,11 @@ impl StackedLinear {
         #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
         if crate::backend::is_gpu(&self.weight.device()) {
             let target = [self.weight.val(), self.bias.val()];
-            let [w, b] = crate::algo::kernels::cpu_optim::soft_update_layer(target, [online.weight.val(), online.bias.val()], tau);
+            let [w, b] = crate::algo::kernels::cpu_optim::soft_update_layer(
+                target,
+                [online.weight.val(), online.bias.val()],
+                tau,
+            );
             return Self { weight: self.weight.map(|_| w), bias: self.bias.map(|_| b) };
         }
         let mix = |t: Tensor<3>, o: Tensor<3>| crate::algo::kernels::cpu_optim::soft_update(t, o, tau);
