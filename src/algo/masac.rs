@@ -511,7 +511,8 @@ impl Masac {
     /// all, nothing read back.
     ///
     /// # Panics
-    /// Where [`Masac::device_serves`] does not hold.
+    /// Where the fused update does not serve these networks or `batch` (MLP actors and critics
+    /// on the concatenated observations, f32 values on wgpu).
     #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
     pub fn device_update(&mut self, batch: &Batch, imitate: bool) -> UpdateStats {
         use crate::algo::kernels::wgpu_masac::{DeviceBatch, DeviceNets, masac_device_grads};
