@@ -10,6 +10,30 @@ use burn::tensor::{Bool, Device, Int, Tensor};
 use crate::env::StepOutput;
 use crate::rng::SeedStreams;
 
+/// What the learners see where an episode reaches the step limit (`train.step_limit`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StepLimit {
+    /// A truncation: the value past the limit is bootstrapped from the last observation (the
+    /// observation holds step / T, so the value can tell how many steps are left).
+    #[default]
+    Bootstrap,
+    /// A terminal, as EPyMARL stores it on Gymnasium environments (its `gymma` wrapper):
+    /// nothing is bootstrapped past the limit.
+    Terminal,
+}
+
+impl StepLimit {
+    /// The terminal flags `[E]` that a transition of `out` stores: 1 where the episode
+    /// terminated, and with [`StepLimit::Terminal`] also where it reached the limit.
+    pub fn terminal_flags(self, out: &StepOutput) -> Tensor<1> {
+        match self {
+            StepLimit::Bootstrap => out.terminated.clone(),
+            StepLimit::Terminal => out.done.clone(),
+        }
+    }
+}
+
 /// A batch of transitions, per UAV along the second axis; in a training of S seeds the rows are
 /// seed-major (seed s holds rows `s B .. (s + 1) B`).
 #[derive(Debug, Clone)]
@@ -44,6 +68,11 @@ impl Batch {
             layout: None,
             expert: None,
         }
+    }
+
+    /// This batch with the terminal flags that `limit` gives for `out`'s episode ends.
+    pub fn with_step_limit(self, limit: StepLimit, out: &StepOutput) -> Self {
+        Self { terminated: limit.terminal_flags(out), ..self }
     }
 
     /// This batch with the episodes' layout rows `layout` `[B, L]` (when given).

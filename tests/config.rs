@@ -1,5 +1,6 @@
 //! Config parsing and validation: every bad value is a clear error naming the key.
 
+use uav_marl::algo::Algorithm;
 use uav_marl::config::{Config, PAPER_TOML};
 
 fn err_of(toml: &str) -> String {
@@ -119,6 +120,16 @@ fn absurd_hyper_parameters_are_refused_with_their_reason() {
             "train.batch_size",
             "buffer_capacity",
         ),
+        (
+            "algorithm = \"vdn\"\n[vdn]\nbatch_size = 200000",
+            "vdn.batch_size",
+            "must not exceed vdn.buffer_capacity (175000)",
+        ),
+        (
+            "algorithm = \"vdn\"\n[vdn]\nbuffer_capacity = 5000",
+            "train.warmup_transitions",
+            "must not exceed vdn.buffer_capacity",
+        ),
     ] {
         let e = err_of(toml);
         assert!(
@@ -183,4 +194,36 @@ fn a_curriculum_stage_keeps_the_scenarios_proportions_and_density() {
         assert_eq!(stage.train, train);
         stage.validate().unwrap();
     }
+}
+
+#[test]
+fn vdn_keeps_its_own_replay_pace_and_the_others_train_s() {
+    use uav_marl::config::ReplayPace;
+    let pace = |algo: Algorithm, cfg: &Config| {
+        let mut cfg = cfg.clone();
+        cfg.algorithm = algo;
+        let ReplayPace { batch_size, updates_per_step, buffer_capacity, keys } = cfg.replay_pace();
+        (batch_size, updates_per_step, buffer_capacity, keys[0])
+    };
+    let paper = Config::paper();
+    assert_eq!(pace(Algorithm::Vdn, &paper), (1024, 2, 175_000, "vdn.batch_size"));
+    for algo in [Algorithm::Masac, Algorithm::Maddpg] {
+        assert_eq!(pace(algo, &paper), (128, 6, 1_000_000, "train.batch_size"), "{algo:?}");
+    }
+    // 0 hands a value back to `train`, key by key.
+    let mut cfg = paper.clone();
+    cfg.vdn.batch_size = 0;
+    cfg.vdn.buffer_capacity = 0;
+    assert_eq!(pace(Algorithm::Vdn, &cfg), (128, 2, 1_000_000, "train.batch_size"));
+    // A VDN run written before VDN had its own pace resumes at train's.
+    let mut vdn = paper.clone();
+    vdn.algorithm = Algorithm::Vdn;
+    let old: String = vdn
+        .to_toml()
+        .lines()
+        .filter(|l| !["batch_size = 1024", "updates_per_step = 2", "buffer_capacity = 175000"].contains(l))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let run = Config::from_run_toml(&old, "runs/old_vdn/config.toml").unwrap();
+    assert_eq!(pace(Algorithm::Vdn, &run), (128, 6, 1_000_000, "train.batch_size"));
 }

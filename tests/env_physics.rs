@@ -6,6 +6,7 @@ mod common;
 use common::*;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine, RewardKind, StepOutput};
+use uav_marl::replay::StepLimit;
 
 const ENGINES: [Engine; 2] = [Engine::Fused, Engine::Tensor];
 
@@ -182,6 +183,9 @@ fn uavs_that_swap_places_crash_mid_step() {
         assert!(reward[0] < -100.0 && reward[1] < -100.0, "{engine:?}: {reward:?}");
         assert_eq!(v1(&out.done), vec![1.0], "no UAV left: terminated");
         assert_eq!(v1(&out.terminated), vec![1.0]);
+        for limit in [StepLimit::Bootstrap, StepLimit::Terminal] {
+            assert_eq!(v1(&limit.terminal_flags(&out)), vec![1.0], "a termination is a terminal either way");
+        }
         let ep = v2(&out.episode);
         assert_eq!(&ep[..2], &[0.0, 2.0], "no task, two crashes");
     }
@@ -233,6 +237,9 @@ fn termination_and_final_observation() {
         let (env, out) = one_step(engine, 1, 1, &[[500.0, 180.0, 0.0, 0.0]], &[[500.0, 200.0]], &[0]);
         assert_eq!(v1(&out.done), vec![1.0], "{engine:?}");
         assert_eq!(v1(&out.terminated), vec![1.0]);
+        for limit in [StepLimit::Bootstrap, StepLimit::Terminal] {
+            assert_eq!(v1(&limit.terminal_flags(&out)), vec![1.0], "a termination is a terminal either way");
+        }
         let ep = v2(&out.episode);
         assert_eq!(ep[0], 1.0, "one task completed");
         assert_eq!(ep[3], 1.0, "one step");
@@ -267,6 +274,9 @@ fn step_limit_truncates() {
         assert_eq!(v1(&out.done), vec![1.0], "{engine:?}");
         assert_eq!(v1(&out.terminated), vec![0.0], "the step limit truncates, it does not terminate");
         assert_eq!(v2(&out.episode)[3], 35.0);
+        // What a transition stores: bootstrapped through by default, a terminal when asked.
+        assert_eq!(v1(&StepLimit::Bootstrap.terminal_flags(&out)), vec![0.0]);
+        assert_eq!(v1(&StepLimit::Terminal.terminal_flags(&out)), vec![1.0]);
     }
 }
 

@@ -75,6 +75,8 @@ fn short_trainings_beat_random() {
     let mut maddpg = short(Algorithm::Maddpg);
     maddpg.maddpg.tau = 0.01;
     let mut vdn = short(Algorithm::Vdn);
+    // The short schedule's pace instead of VDN's own (batches of 1,024, 2 per step).
+    (vdn.vdn.batch_size, vdn.vdn.updates_per_step, vdn.vdn.buffer_capacity) = (0, 0, 0);
     vdn.vdn.lr = 1e-3;
     vdn.vdn.epsilon_decay_transitions = 60_000;
     // On-policy: many cheap updates on small rollouts (16 envs x 8 steps), no replay.

@@ -30,10 +30,12 @@ use crate::rng::{Purpose, SeedStreams};
 
 /// VDN hyper-parameters. The paper gives none for its baselines; the defaults follow
 /// EPyMARL's VDN (lr 5e-4, epsilon 1.0 -> 0.05 over 50,000 transitions, gradient clipping at
-/// 10), with Table 2's width and discount, a soft target update instead of EPyMARL's hard one
-/// every 200 episodes, and raw rewards: EPyMARL's standardisation subtracts the reward mean,
-/// which makes finishing cost value here (measured: 0.591 test completion against 0.813 raw
-/// on seed 0).
+/// 10, and its replay pace: about 1,000 transitions per update, one update per 32 new
+/// transitions, a buffer of 5,000 episodes), with Table 2's width and discount, a soft target
+/// update of about the pace of EPyMARL's hard copy every 200 updates, and raw rewards:
+/// EPyMARL's standardisation subtracts the reward mean, which makes finishing cost value
+/// where the step limit is bootstrapped through (measured: 0.502 test completion against
+/// 0.901 raw on seed 0, docs/baselines.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VdnConfig {
@@ -55,6 +57,12 @@ pub struct VdnConfig {
     pub grad_clip_norm: f32,
     /// How the team reward is rescaled (raw, standardised, or scaled by a running std).
     pub standardise_rewards: RewardScaling,
+    /// Transitions per update for VDN; 0 = `train.batch_size`.
+    pub batch_size: usize,
+    /// Updates per lockstep step for VDN; 0 = `train.updates_per_step`.
+    pub updates_per_step: usize,
+    /// Replay capacity in transitions for VDN; 0 = `train.buffer_capacity`.
+    pub buffer_capacity: usize,
 }
 
 impl Default for VdnConfig {
@@ -62,13 +70,16 @@ impl Default for VdnConfig {
         Self {
             lr: 5e-4,
             gamma: 0.99,
-            tau: 0.001,
+            tau: 0.005,
             hidden: 128,
             epsilon_start: 1.0,
             epsilon_end: 0.05,
             epsilon_decay_transitions: 50_000,
             grad_clip_norm: 10.0,
             standardise_rewards: RewardScaling::Raw,
+            batch_size: 1024,
+            updates_per_step: 2,
+            buffer_capacity: 175_000,
         }
     }
 }

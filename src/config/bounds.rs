@@ -185,17 +185,19 @@ impl Config {
                 "must be at least 1",
             );
         }
+        let pace = self.replay_pace();
+        let [batch_key, _, capacity_key] = pace.keys;
         check(
-            t.batch_size <= t.buffer_capacity,
-            "train.batch_size",
-            t.batch_size.to_string(),
-            "must not exceed train.buffer_capacity",
+            pace.batch_size <= pace.buffer_capacity,
+            batch_key,
+            pace.batch_size.to_string(),
+            &format!("must not exceed {capacity_key} ({})", pace.buffer_capacity),
         );
         check(
-            t.warmup_transitions <= t.buffer_capacity,
+            t.warmup_transitions <= pace.buffer_capacity,
             "train.warmup_transitions",
             t.warmup_transitions.to_string(),
-            "must not exceed train.buffer_capacity",
+            &format!("must not exceed {capacity_key} ({})", pace.buffer_capacity),
         );
         self.validate_hyper_parameters(&mut check);
         if s.layout == LayoutMode::Fixed {

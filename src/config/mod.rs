@@ -19,6 +19,7 @@ use crate::algo::masac::MasacConfig;
 use crate::algo::vdn::VdnConfig;
 use crate::env::params::RewardKind;
 use crate::env::{EnvParams, Layout, LayoutMode};
+use crate::replay::StepLimit;
 
 /// Speed of light, m/s.
 const SPEED_OF_LIGHT: f64 = 299_792_458.0;
@@ -284,6 +285,10 @@ pub struct Train {
     /// rate reaches this value, before `--episodes`; 0 (the default) trains to the end. A
     /// curriculum's stages end this way at `curriculum.advance_at`.
     pub stop_at_completion: f64,
+    /// What every learner sees at the step limit: `bootstrap` (a truncation, the value past
+    /// it bootstrapped; the default) or `terminal` (as EPyMARL stores it on Gymnasium
+    /// environments).
+    pub step_limit: StepLimit,
 }
 
 impl Default for Train {
@@ -301,8 +306,22 @@ impl Default for Train {
             share_params: false,
             imitation_episodes: 0,
             stop_at_completion: 0.0,
+            step_limit: StepLimit::Bootstrap,
         }
     }
+}
+
+/// How a replay learner draws from its buffer ([`Config::replay_pace`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReplayPace {
+    /// Transitions per gradient update.
+    pub batch_size: usize,
+    /// Gradient updates per lockstep step.
+    pub updates_per_step: usize,
+    /// Replay capacity in transitions.
+    pub buffer_capacity: usize,
+    /// The config keys these three values come from, in that order (for messages).
+    pub keys: [&'static str; 3],
 }
 
 /// A hand-placed scene (`scenario.layout = "fixed"`).
@@ -419,8 +438,13 @@ impl Default for FixedLayout {
 
 /// Keys added after runs were first written whose default changes what an algorithm does:
 /// section, key, and the value (TOML) that a run written before the key existed behaved by.
-pub const LEGACY_VALUES: &[(&str, &str, &str)] =
-    &[("coma", "target_update_interval", "0"), ("coma", "mask_inactive", "false")];
+pub const LEGACY_VALUES: &[(&str, &str, &str)] = &[
+    ("coma", "target_update_interval", "0"),
+    ("coma", "mask_inactive", "false"),
+    ("vdn", "batch_size", "0"),
+    ("vdn", "updates_per_step", "0"),
+    ("vdn", "buffer_capacity", "0"),
+];
 
 impl Config {
     /// Parses and validates a TOML text; `origin` names it in error messages.
@@ -564,6 +588,24 @@ impl Config {
         cfg.curriculum = Curriculum::default();
         cfg.train.stop_at_completion = self.curriculum.advance_at;
         cfg
+    }
+
+    /// How this config's replay learner draws from its buffer: `train`'s batch size, updates
+    /// per lockstep step and buffer capacity, each replaced by VDN's own (`vdn.batch_size`,
+    /// `vdn.updates_per_step`, `vdn.buffer_capacity`) where the algorithm is VDN and that key is
+    /// not 0.
+    pub fn replay_pace(&self) -> ReplayPace {
+        let (t, v) = (&self.train, &self.vdn);
+        let vdn = self.algorithm == Algorithm::Vdn;
+        let pick = |own: usize, shared: usize, own_key: &'static str, shared_key: &'static str| {
+            if vdn && own > 0 { (own, own_key) } else { (shared, shared_key) }
+        };
+        let (batch_size, batch_key) = pick(v.batch_size, t.batch_size, "vdn.batch_size", "train.batch_size");
+        let (updates_per_step, updates_key) =
+            pick(v.updates_per_step, t.updates_per_step, "vdn.updates_per_step", "train.updates_per_step");
+        let (buffer_capacity, capacity_key) =
+            pick(v.buffer_capacity, t.buffer_capacity, "vdn.buffer_capacity", "train.buffer_capacity");
+        ReplayPace { batch_size, updates_per_step, buffer_capacity, keys: [batch_key, updates_key, capacity_key] }
     }
 
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP

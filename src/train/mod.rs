@@ -49,13 +49,14 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
         0
     } else {
         // While imitating, each transition also keeps the oracle's N actions.
-        let labels = if t.imitation_episodes > 0 { 4 * p.n_uavs * t.buffer_capacity * seeds } else { 0 };
-        replay::bytes_needed(t.buffer_capacity, seeds, p.n_uavs, p.obs_dim(), layouts) + labels as u64
+        let capacity = cfg.replay_pace().buffer_capacity;
+        let labels = if t.imitation_episodes > 0 { 4 * p.n_uavs * capacity * seeds } else { 0 };
+        replay::bytes_needed(capacity, seeds, p.n_uavs, p.obs_dim(), layouts) + labels as u64
     };
     crate::memory::ensure_fits(
         &[
             ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
-            ("the replay buffer", replay_bytes, "train.buffer_capacity"),
+            ("the replay buffer", replay_bytes, cfg.replay_pace().keys[2]),
         ],
         crate::memory::available_bytes(),
     )
@@ -107,7 +108,7 @@ fn replay_buffer(
 ) -> ReplayBuffer {
     let streams = SeedStreams::new(seeds, Purpose::Replay);
     streams.restart(firsts);
-    let buffer = ReplayBuffer::new(cfg.train.buffer_capacity, n, d, streams, device);
+    let buffer = ReplayBuffer::new(cfg.replay_pace().buffer_capacity, n, d, streams, device);
     match layouts {
         Some(len) => buffer.keeping_layouts(len),
         None => buffer,
@@ -229,6 +230,7 @@ pub fn train(
     // random actions collect; after a resume (or from `--init-from`) the restored policy
     // collects them (the buffer is not saved). On-policy learners keep no buffer.
     let warmup = if on_policy { 0 } else { t.warmup_transitions };
+    let pace = cfg.replay_pace();
     let random_warmup = if random_warmup_wanted { warmup } else { 0 };
     // Imitation of the oracle (DAgger) while the furthest seed has finished fewer than
     // `train.imitation_episodes` episodes: the oracle labels every observation and acts for
@@ -277,7 +279,10 @@ pub fn train(
         transitions += e as u64;
         // Once imitation is over, a buffer that keeps expert actions gets the actions taken.
         let labels = buffer.as_ref().filter(|b| b.keeps_expert()).map(|_| expert.unwrap_or_else(|| actions.clone()));
-        let step = Batch::transition(obs, actions, &out).with_layout(layout).with_expert(labels);
+        let step = Batch::transition(obs, actions, &out)
+            .with_step_limit(t.step_limit, &out)
+            .with_layout(layout)
+            .with_expert(labels);
         phases.add(Phase::Step, clock.lap());
         phases.steps += 1;
         match &mut buffer {
@@ -293,9 +298,9 @@ pub fn train(
             Some(buffer) => {
                 buffer.push(&step);
                 phases.add(Phase::Store, clock.lap());
-                if buffer.len() >= warmup.max(t.batch_size) {
-                    for _ in 0..t.updates_per_step {
-                        let batch = buffer.sample(t.batch_size);
+                if buffer.len() >= warmup.max(pace.batch_size) {
+                    for _ in 0..pace.updates_per_step {
+                        let batch = buffer.sample(pace.batch_size);
                         stats = Some(if imitating { learner.imitate(&batch)? } else { learner.update(&batch) });
                         updates += 1;
                         phases.updates += 1;
