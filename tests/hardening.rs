@@ -138,6 +138,14 @@ fn memory_is_estimated_by_hand_and_refused_with_the_figures() {
         !res.status.success() && e.contains("the replay buffer 67600.0 GB") && e.contains("train.buffer_capacity"),
         "{e}"
     );
+    // VDN's buffer is its own key, and the message names it.
+    let set = ["--algo", "vdn", "--set", "vdn.buffer_capacity=100000000000", "--out", out.to_str().unwrap()];
+    let res = uav_marl(&[&["train"][..], &set[..]].concat());
+    let e = stderr(&res);
+    assert!(
+        !res.status.success() && e.contains("the replay buffer 67600.0 GB") && e.contains("vdn.buffer_capacity"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -44,19 +44,19 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
     let reads_layouts = cfg.algorithm.reads_critic_state() && cfg.train.critic_state == CriticState::Entities;
     let on_policy = cfg.algorithm.on_policy();
     let layouts = reads_layouts.then(|| p.layout_len());
-    let t = &cfg.train;
+    let (t, pace) = (&cfg.train, cfg.replay_pace());
     let replay_bytes = if on_policy {
         0
     } else {
         // While imitating, each transition also keeps the oracle's N actions.
-        let capacity = cfg.replay_pace().buffer_capacity;
+        let capacity = pace.buffer_capacity;
         let labels = if t.imitation_episodes > 0 { 4 * p.n_uavs * capacity * seeds } else { 0 };
         replay::bytes_needed(capacity, seeds, p.n_uavs, p.obs_dim(), layouts) + labels as u64
     };
     crate::memory::ensure_fits(
         &[
             ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
-            ("the replay buffer", replay_bytes, cfg.replay_pace().keys[2]),
+            ("the replay buffer", replay_bytes, pace.keys[2]),
         ],
         crate::memory::available_bytes(),
     )
