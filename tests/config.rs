@@ -202,8 +202,8 @@ fn vdn_keeps_its_own_replay_pace_and_the_others_train_s() {
     let pace = |algo: Algorithm, cfg: &Config| {
         let mut cfg = cfg.clone();
         cfg.algorithm = algo;
-        let ReplayPace { batch_size, updates_per_step, buffer_capacity, keys } = cfg.replay_pace();
-        (batch_size, updates_per_step, buffer_capacity, keys[0])
+        let ReplayPace { batch_size, updates_per_step, buffer_capacity, batch_key, .. } = cfg.replay_pace();
+        (batch_size, updates_per_step, buffer_capacity, batch_key)
     };
     let paper = Config::paper();
     assert_eq!(pace(Algorithm::Vdn, &paper), (1024, 2, 175_000, "vdn.batch_size"));

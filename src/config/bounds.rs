@@ -186,7 +186,7 @@ impl Config {
             );
         }
         let pace = self.replay_pace();
-        let [batch_key, _, capacity_key] = pace.keys;
+        let (batch_key, capacity_key) = (pace.batch_key, pace.capacity_key);
         check(
             pace.batch_size <= pace.buffer_capacity,
             batch_key,

@@ -320,8 +320,10 @@ pub struct ReplayPace {
     pub updates_per_step: usize,
     /// Replay capacity in transitions.
     pub buffer_capacity: usize,
-    /// The config keys these three values come from, in that order (for messages).
-    pub keys: [&'static str; 3],
+    /// The config key `batch_size` comes from (for messages).
+    pub batch_key: &'static str,
+    /// The config key `buffer_capacity` comes from (for messages).
+    pub capacity_key: &'static str,
 }
 
 /// A hand-placed scene (`scenario.layout = "fixed"`).
@@ -601,11 +603,11 @@ impl Config {
             if vdn && own > 0 { (own, own_key) } else { (shared, shared_key) }
         };
         let (batch_size, batch_key) = pick(v.batch_size, t.batch_size, "vdn.batch_size", "train.batch_size");
-        let (updates_per_step, updates_key) =
+        let (updates_per_step, _) =
             pick(v.updates_per_step, t.updates_per_step, "vdn.updates_per_step", "train.updates_per_step");
         let (buffer_capacity, capacity_key) =
             pick(v.buffer_capacity, t.buffer_capacity, "vdn.buffer_capacity", "train.buffer_capacity");
-        ReplayPace { batch_size, updates_per_step, buffer_capacity, keys: [batch_key, updates_key, capacity_key] }
+        ReplayPace { batch_size, updates_per_step, buffer_capacity, batch_key, capacity_key }
     }
 
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP

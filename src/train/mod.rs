@@ -56,7 +56,7 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
     crate::memory::ensure_fits(
         &[
             ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
-            ("the replay buffer", replay_bytes, pace.keys[2]),
+            ("the replay buffer", replay_bytes, pace.capacity_key),
         ],
         crate::memory::available_bytes(),
     )
