@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 
-use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, vdn};
+use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, ppo, vdn};
 use crate::config::Config;
 
 /// The key of `meta.json` that maps each file of the checkpoint to its checksum.
@@ -150,6 +150,10 @@ fn build(cfg: &Config, seeds: &[u64], device: &Device, init: impl Fn(u64)) -> Re
         (Algorithm::Maddpg, &[s]) => Box::new(maddpg::Maddpg::new(cfg.maddpg.clone(), view, share, seed(s), device)),
         (Algorithm::Coma, &[s]) => Box::new(coma::Coma::new(cfg.coma.clone(), view, share, seed(s), device)),
         (Algorithm::Vdn, &[s]) => Box::new(vdn::Vdn::new(cfg.vdn.clone(), n, d, share, seed(s), device)),
+        (Algorithm::Qmix, &[s]) => Box::new(vdn::Vdn::qmix(cfg.vdn.clone(), &cfg.qmix, view, share, seed(s), device)),
+        (algo @ (Algorithm::Mappo | Algorithm::Ippo), &[s]) => {
+            Box::new(ppo::Ppo::new(cfg.ppo.clone(), algo, view, share, seed(s), device))
+        }
         _ => unreachable!("checked by check_seeds"),
     })
 }

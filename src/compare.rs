@@ -241,28 +241,41 @@ fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()>
     std::fs::write(out.join("table3.csv"), csv).context("writing table3.csv")
 }
 
-/// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds.
+/// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds,
+/// against training episodes (the paper's axis) and, below it, against training wall time (the
+/// on-policy learners spend far more environment steps per second than the replay learners).
 pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
-    let mut series = Vec::new();
-    for row in algos {
-        let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
-        let mut points = Vec::new();
-        let mut band = Vec::new();
-        for k in 0..len {
-            let x = row.seeds.iter().map(|s| s.rows[k].episodes as f64).sum::<f64>() / row.seeds.len() as f64;
-            let (m, h) = mean_ci95(&row.seeds.iter().map(|s| s.rows[k].mean_return).collect::<Vec<_>>());
-            points.push((x, m));
-            band.push(if h.is_finite() { (m - h, m + h) } else { (m, m) });
+    let curves = |x_of: fn(&LogRow) -> f64| {
+        let mut series = Vec::new();
+        for row in algos {
+            let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
+            let mut points = Vec::new();
+            let mut band = Vec::new();
+            for k in 0..len {
+                let x = row.seeds.iter().map(|s| x_of(&s.rows[k])).sum::<f64>() / row.seeds.len() as f64;
+                let (m, h) = mean_ci95(&row.seeds.iter().map(|s| s.rows[k].mean_return).collect::<Vec<_>>());
+                points.push((x, m));
+                band.push(if h.is_finite() { (m - h, m + h) } else { (m, m) });
+            }
+            series.push(Series { label: row.name.clone(), points, band: Some(band) });
         }
-        series.push(Series { label: row.name.clone(), points, band: Some(band) });
-    }
-    let panel = Panel {
-        title: "Mean episode reward (paper Fig. 3), band: 95% interval over seeds".into(),
-        x_label: "training episodes".into(),
-        y_label: "mean team reward".into(),
-        series,
+        series
     };
-    save_panels(path, &[panel], 900, 520)
+    let panels = [
+        Panel {
+            title: "Mean episode reward (paper Fig. 3), band: 95% interval over seeds".into(),
+            x_label: "training episodes".into(),
+            y_label: "mean team reward".into(),
+            series: curves(|r| r.episodes as f64),
+        },
+        Panel {
+            title: "The same against training wall time (mean over seeds)".into(),
+            x_label: "training time (s)".into(),
+            y_label: "mean team reward".into(),
+            series: curves(|r| r.seconds),
+        },
+    ];
+    save_panels(path, &panels, 900, 520)
 }
 
 /// The metrics of every step and of `absolute_metrics` in the marl-eval files (marl-eval needs

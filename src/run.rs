@@ -380,7 +380,7 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         std::fs::write(sink.batch_dir.join("config.toml"), cfg.to_toml()).context("writing the batch's config.toml")?;
     }
     if opts.len() > 1 && first.progress {
-        eprintln!("training seeds {seeds:?} as one batch ({} environments)", seeds.len() * cfg.train.envs);
+        eprintln!("training seeds {seeds:?} as one batch ({} environments)", seeds.len() * cfg.envs());
     }
     let learner = train(cfg, &seeds, device, first.engine, episodes, first.progress, resume, &mut sink)?;
     let mut results = Vec::with_capacity(opts.len());

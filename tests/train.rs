@@ -1,4 +1,5 @@
-//! A short MA-SAC training on the small scenario beats the random policy by a clear margin.
+//! Short trainings of MA-SAC and the baselines on the small scenario beat the random policy by a
+//! clear margin.
 
 mod common;
 
@@ -93,6 +94,10 @@ fn short_trainings_beat_random() {
     let mut attention = masac.clone();
     attention.masac.actor = uav_marl::algo::masac::NetKind::Attention;
     attention.masac.critic = uav_marl::algo::masac::NetKind::Attention;
+    // MAPPO on 256 environments in rollouts of 4 steps (the paper scenario's 1,024 envs would
+    // finish the short run in a few updates).
+    let mut mappo = short(Algorithm::Mappo);
+    mappo.ppo.envs = 256;
     let mut failures = Vec::new();
     let runs = [
         (masac, 5000),
@@ -102,6 +107,7 @@ fn short_trainings_beat_random() {
         (coma, 40_000),
         (imitating, 1500),
         (attention, 2500),
+        (mappo, 15_000),
     ];
     for (cfg, episodes) in runs {
         let (completion, ret, random_completion, random_ret) = train_and_compare(&cfg, episodes);

@@ -35,8 +35,8 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{
-    StackedMlp, descend_clipped, load_module, load_optimizer, others_index, sample, save_part, soft_update_toward,
-    state_and_others,
+    StackedMlp, descend_clipped, load_module, load_optimizer, others_index, policy_actions, sample, save_part,
+    soft_update_toward, state_and_others,
 };
 use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
@@ -426,14 +426,7 @@ impl Learner for Coma {
     }
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
-        let p = self.policy(self.actor.valid().forward(obs.swap_dims(0, 1)));
-        let a = if explore {
-            let u = self.rng.uniform([p.dims()[0], p.dims()[1], 1], &p.device());
-            sample(p, u)
-        } else {
-            p.argmax(2).float()
-        };
-        a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+        policy_actions(self.policy(self.actor.valid().forward(obs.swap_dims(0, 1))), explore, &self.rng)
     }
 
     fn on_policy(&self) -> bool {

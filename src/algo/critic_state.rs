@@ -76,7 +76,15 @@ impl StateView {
     pub fn dim(&self) -> usize {
         match self.kind {
             CriticState::Observations => self.n * self.d,
-            CriticState::Entities => 6 * self.n + 3 * self.m + 3 * self.k + 3 + self.d,
+            CriticState::Entities => self.shared_dim() + self.d,
+        }
+    }
+
+    /// Values of the global state shared by all UAVs ([`StateView::of`]).
+    pub fn shared_dim(&self) -> usize {
+        match self.kind {
+            CriticState::Observations => self.n * self.d,
+            CriticState::Entities => 6 * self.n + 3 * self.m + 3 * self.k + 3,
         }
     }
 

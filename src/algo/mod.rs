@@ -6,13 +6,14 @@ pub mod coma;
 /// The updates' fused passes (files in `kernels/`), each computing what its burn reference
 /// computes, and tested against it: the optimizer and soft-update passes over the parameters
 /// (reference: burn's Adam and the tensor-op mix), and MA-SAC's and VDN's forward and backward
-/// passes on the CPU and MA-SAC's on wgpu (reference: burn's autodiff of the updates' tensor
+/// passes on the CPU (and PPO's minibatch gradients) and MA-SAC's on wgpu (reference: burn's autodiff of the updates' tensor
 /// ops).
 #[path = "../../kernels"]
 pub mod kernels {
     pub mod cpu_masac;
     pub mod cpu_mlp;
     pub mod cpu_optim;
+    pub mod cpu_ppo;
     pub mod cpu_vdn;
     pub mod host;
     #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
@@ -22,6 +23,8 @@ pub mod critic_state;
 pub mod maddpg;
 pub mod masac;
 pub mod nets;
+pub mod ppo;
+pub mod qmix;
 pub mod stabilize;
 pub mod vdn;
 
@@ -46,11 +49,25 @@ pub enum Algorithm {
     Coma,
     /// VDN: per-UAV Q networks summed into Q_tot, epsilon-greedy.
     Vdn,
+    /// MAPPO: PPO on the lockstep batch, critics on the agent-specific centralized state.
+    Mappo,
+    /// IPPO: PPO on the lockstep batch, critics on the UAV's own observation.
+    Ippo,
+    /// QMIX: VDN's learner with a monotonic mixer from hypernetworks of the global state.
+    Qmix,
 }
 
 impl Algorithm {
-    /// Every algorithm, in the paper's Table 3 order.
-    pub const ALL: [Algorithm; 4] = [Algorithm::Masac, Algorithm::Maddpg, Algorithm::Coma, Algorithm::Vdn];
+    /// Every algorithm: the paper's Table 3 order, then the baselines it does not have.
+    pub const ALL: [Algorithm; 7] = [
+        Algorithm::Masac,
+        Algorithm::Maddpg,
+        Algorithm::Coma,
+        Algorithm::Vdn,
+        Algorithm::Mappo,
+        Algorithm::Ippo,
+        Algorithm::Qmix,
+    ];
 
     /// Lower-case name (config value, folder names, logs).
     pub fn name(self) -> &'static str {
@@ -59,6 +76,9 @@ impl Algorithm {
             Algorithm::Maddpg => "maddpg",
             Algorithm::Coma => "coma",
             Algorithm::Vdn => "vdn",
+            Algorithm::Mappo => "mappo",
+            Algorithm::Ippo => "ippo",
+            Algorithm::Qmix => "qmix",
         }
     }
 
@@ -68,15 +88,17 @@ impl Algorithm {
         matches!(self, Algorithm::Masac)
     }
 
-    /// Whether it learns on-policy from fresh rollouts (COMA) instead of a replay buffer.
+    /// Whether it learns on-policy from fresh rollouts (COMA, MAPPO, IPPO) instead of a replay
+    /// buffer.
     pub fn on_policy(self) -> bool {
-        matches!(self, Algorithm::Coma)
+        matches!(self, Algorithm::Coma | Algorithm::Mappo | Algorithm::Ippo)
     }
 
     /// Whether its critics read the global state of `train.critic_state` (all but VDN, whose
-    /// per-UAV Q networks see only their own observations).
+    /// per-UAV Q networks see only their own observations, and IPPO, whose critics see the
+    /// UAV's own).
     pub fn reads_critic_state(self) -> bool {
-        !matches!(self, Algorithm::Vdn)
+        !matches!(self, Algorithm::Vdn | Algorithm::Ippo)
     }
 
     /// Display name, as in the paper.
@@ -86,6 +108,9 @@ impl Algorithm {
             Algorithm::Maddpg => "MADDPG",
             Algorithm::Coma => "COMA",
             Algorithm::Vdn => "VDN",
+            Algorithm::Mappo => "MAPPO",
+            Algorithm::Ippo => "IPPO",
+            Algorithm::Qmix => "QMIX",
         }
     }
 }

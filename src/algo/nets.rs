@@ -312,6 +312,19 @@ pub fn sample(p: Tensor<3>, u: Tensor<3>) -> Tensor<3> {
     p.cumsum(2).lower(u).float().sum_dim(2).clamp_max((NUM_ACTIONS - 1) as f32)
 }
 
+/// Actions `[E, N]` from per-UAV policies `p` `[N, E, 5]`: drawn with `rng` when `explore`,
+/// else the most probable.
+pub fn policy_actions(p: Tensor<3>, explore: bool, rng: &crate::rng::SeedStreams) -> Tensor<2, Int> {
+    let a = if explore {
+        let [g, e, _] = p.dims();
+        let u = rng.uniform([g, e, 1], &p.device());
+        sample(p, u)
+    } else {
+        p.argmax(2).float()
+    };
+    a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+}
+
 /// Straight-through Gumbel-softmax of `logits` `[G, B, K]` at temperature `t` with uniform
 /// values `u` of the same shape: the forward value is the one-hot of `argmax(logits + g)` (g
 /// standard Gumbel noise), the gradient that of `softmax((logits + g) / t)`.

@@ -11,14 +11,16 @@ use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::optim::ModuleOptimizer;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
+use super::critic_state::StateView;
 use super::nets::{
     StackedMlp, descend_clipped, descend_clipped_along, load_module, load_optimizer, save_part, soft_update_toward,
     to_groups,
 };
+use super::qmix::{Mixing, QmixConfig};
 use super::stabilize::{RewardScaling, Stabilizers};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
@@ -95,6 +97,8 @@ pub struct Vdn {
     rng: SeedStreams,
     /// Working memory of the host update (CPU backends).
     workspace: VdnWorkspace,
+    /// QMIX's mixer in place of the sum ([`super::qmix`]); `None`: VDN.
+    mixing: Option<Mixing>,
 }
 
 impl Vdn {
@@ -106,7 +110,15 @@ impl Vdn {
         let rng = SeedStreams::new(&[seed], Purpose::Learner);
         let stabilizers = Stabilizers::new(cfg.grad_clip_norm, cfg.standardise_rewards, 1, 1, device);
         let workspace = VdnWorkspace::default();
-        Self { epsilon: cfg.epsilon_start, target_q: q.valid(), q, opt: adam(), stabilizers, rng, workspace, cfg }
+        let epsilon = cfg.epsilon_start;
+        Self { epsilon, target_q: q.valid(), q, opt: adam(), stabilizers, rng, workspace, mixing: None, cfg }
+    }
+
+    /// QMIX: fresh Q networks as [`Vdn::new`] for the scenario of `view`, mixed by a fresh
+    /// monotonic mixer of `view`'s global state.
+    pub fn qmix(cfg: VdnConfig, mixer: &QmixConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
+        let vdn = Self::new(cfg, view.n, view.d, share, seed, device);
+        Self { mixing: Some(Mixing::new(mixer, view, device)), ..vdn }
     }
 
     /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when
@@ -114,6 +126,7 @@ impl Vdn {
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
         m.q = load_module(dir, "q", m.q)?;
+        m.mixing = m.mixing.map(|mixing| mixing.load(dir, policy_only)).transpose()?;
         if !policy_only {
             m.target_q = load_module(dir, "target_q", m.target_q)?;
             m.opt = load_optimizer(dir, "q_opt", m.opt)?;
@@ -138,7 +151,11 @@ pub fn q_total(q: Tensor<3>, actions: Tensor<3, Int>) -> Tensor<1> {
 
 impl Learner for Vdn {
     fn algorithm(&self) -> Algorithm {
-        Algorithm::Vdn
+        if self.mixing.is_some() { Algorithm::Qmix } else { Algorithm::Vdn }
+    }
+
+    fn needs_layouts(&self) -> bool {
+        self.mixing.as_ref().is_some_and(|m| m.view.needs_layouts())
     }
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
@@ -158,7 +175,13 @@ impl Learner for Vdn {
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {
-        if self.q.host_serves(batch) { self.update_on_host(batch) } else { self.update_tensor_ops(batch) }
+        if self.mixing.is_some() {
+            self.update_mixed(batch)
+        } else if self.q.host_serves(batch) {
+            self.update_on_host(batch)
+        } else {
+            self.update_tensor_ops(batch)
+        }
     }
 
     fn streams(&self) -> &SeedStreams {
@@ -173,6 +196,9 @@ impl Learner for Vdn {
         save_part(dir, "q", |p| self.q.valid().save_file(p))?;
         save_part(dir, "target_q", |p| self.target_q.clone().save_file(p))?;
         save_part(dir, "q_opt", |p| self.opt.save(p))?;
+        if let Some(mixing) = &self.mixing {
+            mixing.save(dir)?;
+        }
         self.stabilizers.save(dir)
     }
 }
@@ -237,6 +263,14 @@ impl Vdn {
         let loss = (q_total(q, own.autodiff()) - y.autodiff()).powi_scalar(2).mean();
         descend_clipped(&mut self.opt, self.cfg.lr, &mut self.q, loss.clone(), self.stabilizers.clip);
         soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
+        self.tensor_stats(loss, greedy_tot)
+    }
+}
+
+impl Vdn {
+    /// The statistics of an update by tensor ops: its loss (with autodiff), the mean greedy team
+    /// value `[1]` and the exploration rate.
+    fn tensor_stats(&self, loss: Tensor<1>, greedy_tot: Tensor<1>) -> UpdateStats {
         let device = loss.device();
         UpdateStats {
             critic_loss: loss.without_autodiff(),
@@ -246,5 +280,37 @@ impl Vdn {
             epsilon: Some(Tensor::<1>::full([1], self.epsilon, &device).without_autodiff()),
             q_mean: Some(greedy_tot),
         }
+    }
+
+    /// QMIX's update ([`super::qmix`]) as tensor ops differentiated by burn's autodiff: the Q
+    /// networks and the mixer fitted to the double-Q target of the target networks and the
+    /// target mixer, then both soft-updated.
+    ///
+    /// # Panics
+    /// Without a mixer (VDN).
+    pub fn update_mixed(&mut self, batch: &Batch) -> UpdateStats {
+        let mixing = self.mixing.as_mut().expect("QMIX has a mixer");
+        let [b, n, _] = batch.obs.dims();
+        let layout = batch.layout.as_ref();
+        let (state, next_state) = (mixing.view.of(&batch.obs, layout), mixing.view.of(&batch.next_obs, layout));
+        let next = batch.next_obs.clone().swap_dims(0, 1); // [N, B, D]
+        let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
+        let next_q = self.target_q.forward(next).gather(2, best).reshape([n, b]).swap_dims(0, 1); // [B, N]
+        let next_tot = mixing.target.forward(next_q, next_state);
+        let team_reward = self.stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]);
+        let not_term = batch.terminated.clone().neg() + 1.0;
+        let y = team_reward + next_tot * not_term * self.cfg.gamma;
+        let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
+        let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
+        let greedy_tot = q.clone().without_autodiff().max_dim(2).sum_dim(0).mean().reshape([1]);
+        let taken = q.gather(2, own.autodiff()).reshape([n, b]).swap_dims(0, 1); // [B, N]
+        let loss = (mixing.mixer.forward(taken, state.autodiff()) - y.autodiff()).powi_scalar(2).mean();
+        let mut grads = loss.backward();
+        let q_grads = GradientsParams::from_module(&mut grads, &self.q);
+        let clip = self.stabilizers.clip;
+        mixing.step(&mut grads, self.cfg.lr, clip, self.cfg.tau);
+        descend_clipped_along(&mut self.opt, self.cfg.lr, &mut self.q, q_grads, clip);
+        soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
+        self.tensor_stats(loss, greedy_tot)
     }
 }

@@ -199,6 +199,16 @@ impl Config {
             t.warmup_transitions.to_string(),
             &format!("must not exceed {capacity_key} ({})", pace.buffer_capacity),
         );
+        let rows = self.envs().saturating_mul(self.ppo.rollout_steps);
+        check(
+            self.ppo.minibatches <= rows,
+            "ppo.minibatches",
+            self.ppo.minibatches.to_string(),
+            &format!(
+                "must not exceed the rollout's rows per UAV ({} x ppo.rollout_steps = {rows}): each minibatch needs one",
+                self.envs_key()
+            ),
+        );
         self.validate_hyper_parameters(&mut check);
         if s.layout == LayoutMode::Fixed {
             self.validate_fixed(&mut errs);
@@ -248,7 +258,17 @@ impl Config {
         const LAMBDA: (I, &str) = (I::closed(0.0, 1.0), "the TD(lambda) weight");
         const HIDDEN: (usize, usize, &str) = (1, 4096, "units per hidden layer");
         const DECAY: (u64, &str) = (1, "a schedule length in transitions");
-        let (a, d, c, v) = (&self.masac, &self.maddpg, &self.coma, &self.vdn);
+        const RATIO_CLIP: (I, &str) = (
+            I::open_closed(0.0, 1.0),
+            "the ratio clip; at 1 or more the lower clip bound reaches 0 and the objective is no longer clipped below",
+        );
+        const VALUE_CLIP: (I, &str) =
+            (I::closed(0.0, 100.0), "the value clip in normalised units, 0 turns it off; above 100 it never clips");
+        const HUBER: (I, &str) = (
+            I::closed(0.0, 1000.0),
+            "the Huber delta in normalised units, 0 = the squared loss; above 1000 it is the squared loss",
+        );
+        let (a, d, c, v, p) = (&self.masac, &self.maddpg, &self.coma, &self.vdn, &self.ppo);
         // An f32 compares by its shortest decimal form, so `0.01` meets a bound of 0.01.
         let f = |x: f32| (x.to_string().parse().unwrap_or(f64::NAN), x.to_string());
         let g = |x: f64| (x, x.to_string());
@@ -280,6 +300,15 @@ impl Config {
             ("vdn.epsilon_start", f(v.epsilon_start), PROB),
             ("vdn.epsilon_end", f(v.epsilon_end), PROB),
             ("vdn.grad_clip_norm", f(v.grad_clip_norm), CLIP),
+            ("ppo.lr_actor", g(p.lr_actor), LR),
+            ("ppo.lr_critic", g(p.lr_critic), LR),
+            ("ppo.gamma", f(p.gamma), GAMMA),
+            ("ppo.gae_lambda", f(p.gae_lambda), LAMBDA),
+            ("ppo.clip", f(p.clip), RATIO_CLIP),
+            ("ppo.value_clip", f(p.value_clip), VALUE_CLIP),
+            ("ppo.huber_delta", f(p.huber_delta), HUBER),
+            ("ppo.entropy_coef", f(p.entropy_coef), ENTROPY_COEF),
+            ("ppo.grad_clip_norm", f(p.grad_clip_norm), CLIP),
         ];
         for (key, (value, text), (range, why)) in reals {
             check(range.contains(value), key, text, &format!("must be in {range}: {why}"));
@@ -289,6 +318,9 @@ impl Config {
             ("maddpg.hidden", d.hidden),
             ("coma.hidden", c.hidden),
             ("vdn.hidden", v.hidden),
+            ("ppo.hidden", p.hidden),
+            ("qmix.mixing_embed", self.qmix.mixing_embed),
+            ("qmix.hypernet_embed", self.qmix.hypernet_embed),
         ] {
             let (lo, hi, why) = HIDDEN;
             check((lo..=hi).contains(&value), key, value.to_string(), &format!("must be in {lo}..={hi}: {why}"));
@@ -296,6 +328,9 @@ impl Config {
         for (key, value, hi, why) in [
             ("coma.rollout_steps", c.rollout_steps, 100_000, "lockstep steps per on-policy update"),
             ("coma.critic_passes", c.critic_passes, 100, "sweeps of the critic fit per rollout; each costs a full fit"),
+            ("ppo.epochs", p.epochs, 100, "sweeps over each rollout; each costs a full pass of every network"),
+            ("ppo.minibatches", p.minibatches, 4096, "minibatches per sweep"),
+            ("ppo.rollout_steps", p.rollout_steps, 100_000, "lockstep steps per on-policy update"),
         ] {
             check((1..=hi).contains(&value), key, value.to_string(), &format!("must be in 1..={hi}: {why}"));
         }

@@ -16,6 +16,8 @@ use crate::algo::coma::ComaConfig;
 use crate::algo::critic_state::CriticState;
 use crate::algo::maddpg::MaddpgConfig;
 use crate::algo::masac::MasacConfig;
+use crate::algo::ppo::PpoConfig;
+use crate::algo::qmix::QmixConfig;
 use crate::algo::vdn::VdnConfig;
 use crate::env::params::RewardKind;
 use crate::env::{EnvParams, Layout, LayoutMode};
@@ -65,7 +67,8 @@ impl std::str::FromStr for Setting {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
-    /// The algorithm `train` runs: `masac` (the paper's), `maddpg`, `coma` or `vdn`.
+    /// The algorithm `train` runs: `masac` (the paper's), `maddpg`, `coma`, `vdn`, `mappo` or
+    /// `ippo` or `qmix`.
     pub algorithm: Algorithm,
     /// Counts of UAVs, tasks and obstacles, episode length, layout mode.
     pub scenario: Scenario,
@@ -97,6 +100,10 @@ pub struct Config {
     pub coma: ComaConfig,
     /// VDN hyper-parameters (baseline).
     pub vdn: VdnConfig,
+    /// MAPPO and IPPO hyper-parameters (baselines).
+    pub ppo: PpoConfig,
+    /// QMIX's mixer (baseline; its other settings are VDN's).
+    pub qmix: QmixConfig,
     /// A curriculum over team size (none by default).
     pub curriculum: Curriculum,
 }
@@ -359,6 +366,8 @@ impl Default for Config {
             maddpg: MaddpgConfig::default(),
             coma: ComaConfig::default(),
             vdn: VdnConfig::default(),
+            ppo: PpoConfig::default(),
+            qmix: QmixConfig::default(),
             curriculum: Curriculum::default(),
         }
     }
@@ -595,10 +604,10 @@ impl Config {
     /// How this config's replay learner draws from its buffer: `train`'s batch size, updates
     /// per lockstep step and buffer capacity, each replaced by VDN's own (`vdn.batch_size`,
     /// `vdn.updates_per_step`, `vdn.buffer_capacity`) where the algorithm is VDN and that key is
-    /// not 0.
+    /// not 0 (QMIX, VDN's learner with a mixer, takes VDN's pace too).
     pub fn replay_pace(&self) -> ReplayPace {
         let (t, v) = (&self.train, &self.vdn);
-        let vdn = self.algorithm == Algorithm::Vdn;
+        let vdn = matches!(self.algorithm, Algorithm::Vdn | Algorithm::Qmix);
         let pick = |own: usize, shared: usize, own_key: &'static str, shared_key: &'static str| {
             if vdn && own > 0 { (own, own_key) } else { (shared, shared_key) }
         };
@@ -608,6 +617,19 @@ impl Config {
         let (buffer_capacity, capacity_key) =
             pick(v.buffer_capacity, t.buffer_capacity, "vdn.buffer_capacity", "train.buffer_capacity");
         ReplayPace { batch_size, updates_per_step, buffer_capacity, batch_key, capacity_key }
+    }
+
+    /// The environments stepping in lockstep: `ppo.envs` for MAPPO and IPPO where it is not 0,
+    /// else `train.envs`.
+    pub fn envs(&self) -> usize {
+        let ppo = matches!(self.algorithm, Algorithm::Mappo | Algorithm::Ippo);
+        if ppo && self.ppo.envs > 0 { self.ppo.envs } else { self.train.envs }
+    }
+
+    /// The config key [`Config::envs`] comes from (for messages).
+    pub fn envs_key(&self) -> &'static str {
+        let ppo = matches!(self.algorithm, Algorithm::Mappo | Algorithm::Ippo);
+        if ppo && self.ppo.envs > 0 { "ppo.envs" } else { "train.envs" }
     }
 
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP

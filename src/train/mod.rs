@@ -55,7 +55,11 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
     };
     crate::memory::ensure_fits(
         &[
-            ("the environments", BatchedEnv::bytes_needed(&p, t.envs.saturating_mul(seeds), engine), "train.envs"),
+            (
+                "the environments",
+                BatchedEnv::bytes_needed(&p, cfg.envs().saturating_mul(seeds), engine),
+                cfg.envs_key(),
+            ),
             ("the replay buffer", replay_bytes, pace.capacity_key),
         ],
         crate::memory::available_bytes(),
@@ -219,8 +223,9 @@ pub fn train(
         )
     );
     check_fits(cfg, ns, engine)?;
-    let mut env = BatchedEnv::with_seeds(&cfg.env_params()?, t.envs, &env_seeds(seeds, &firsts), device, engine)?;
-    let (e, n, d) = (t.envs, env.params().n_uavs, env.params().obs_dim());
+    let e = cfg.envs();
+    let mut env = BatchedEnv::with_seeds(&cfg.env_params()?, e, &env_seeds(seeds, &firsts), device, engine)?;
+    let (n, d) = (env.params().n_uavs, env.params().obs_dim());
     let se = ns * e;
     let m = env.params().n_tasks as f64;
     learner.streams().restart(&firsts);
@@ -318,7 +323,14 @@ pub fn train(
         episodes_stats.read_into(&mut logs)?;
         let due = Due::of(&logs, target, next_checkpoint);
         if progress && furthest < imitation && due.furthest >= imitation {
-            say(&bar, format!("episode {}: imitation of the oracle ends; MA-SAC goes on alone", due.furthest));
+            say(
+                &bar,
+                format!(
+                    "episode {}: imitation of the oracle ends; {} goes on alone",
+                    due.furthest,
+                    cfg.learner_label()
+                ),
+            );
         }
         furthest = due.furthest;
         bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());

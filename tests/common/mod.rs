@@ -121,12 +121,14 @@ pub fn large() -> Config {
 }
 
 /// Writes the small scenario with a training schedule of seconds (16 envs, batch 64, 300
-/// warm-up transitions, a row and a checkpoint every 100 episodes) into `dir/tiny.toml`.
+/// warm-up transitions, a row and a checkpoint every 100 episodes; MAPPO and IPPO on the same
+/// 16 envs with rollouts of 8 steps in 2 minibatches) into `dir/tiny.toml`.
 pub fn tiny_config(dir: &std::path::Path) -> std::path::PathBuf {
     let smoke = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/smoke.toml")).unwrap();
     let path = dir.join("tiny.toml");
     let train = "[train]\nenvs = 16\nbatch_size = 64\nwarmup_transitions = 300\nbuffer_capacity = 5000\n\
-                 log_every_episodes = 100\ncheckpoint_every_episodes = 100\n";
+                 log_every_episodes = 100\ncheckpoint_every_episodes = 100\n\
+                 [ppo]\nenvs = 0\nrollout_steps = 8\nminibatches = 2\n";
     std::fs::write(&path, format!("{smoke}\n{train}")).unwrap();
     path
 }

@@ -1,0 +1,673 @@
+//! MAPPO and IPPO (Yu et al. 2022, "The Surprising Effectiveness of PPO in Cooperative
+//! Multi-Agent Games"): on-policy PPO over the whole lockstep batch, a rollout of E environments
+//! x T steps collected by the current policies, then epochs of minibatches.
+//!
+//! - actors: softmax policies over the 5 actions, one MLP per UAV or one shared
+//!   (`train.share_params`); acting for all E environments is one batched forward pass;
+//! - critics: a value per UAV, on the agent-specific centralized state (MAPPO:
+//!   `train.critic_state`, see [`super::critic_state`]) or the UAV's own observation (IPPO);
+//! - advantages: GAE(gamma, lambda) per UAV ([`gae`]): a truncation (the step limit, or the
+//!   rollout's cut) bootstraps from the value of the observation it reached (`next_obs`, the
+//!   final observation before an auto-reset), a termination does not, and a UAV's trajectory
+//!   ends where it stops working (crashed, or holding a task: its own rewards end there);
+//! - value normalisation (MAPPO's `ValueNorm`, [`ValueNorm`]): the critics predict returns in
+//!   units of running statistics of the value targets;
+//! - losses: the clipped ratio objective with the advantages standardised per minibatch, an
+//!   entropy bonus, the clipped Huber value loss (MAPPO's `use_clipped_value_loss` and
+//!   `use_huber_loss`); death masking: only the rows where a UAV still works count in any term;
+//! - every network's gradient norm clipped, Adam for actors and critics apart.
+//!
+//! The gradients come from one of two engines, chosen when the learner is built: the host
+//! passes on the CPU backends ([`crate::algo::kernels::cpu_ppo`]) or burn's autodiff of the same
+//! losses as tensor ops (every backend; the reference the host passes are tested against).
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use burn::module::Module;
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+use super::critic_state::StateView;
+use super::nets::{StackedMlp, descend_clipped_along, load_module, load_optimizer, policy_actions, save_part};
+use super::{Algorithm, Learner, UpdateStats};
+use crate::algo::kernels::cpu_optim::adam;
+use crate::algo::kernels::cpu_ppo::{PpoBatch, PpoCoefs, PpoWorkspace, ppo_grads};
+use crate::algo::kernels::host::{self, HostF32};
+use crate::env::{NUM_ACTIONS, OBS_WORKING};
+use crate::replay::Batch;
+use crate::rng::{Purpose, SeedStreams};
+
+/// MAPPO and IPPO hyper-parameters (`[ppo]`, both algorithms). The defaults follow the MAPPO
+/// paper's MPE settings (clip 0.2, GAE lambda 0.95, Huber delta 10, value clipping, gradient
+/// norm 10, entropy 0.01, value normalisation, separate actor and critic optimizers) with Table
+/// 2's width and discount; the rollout, epochs, minibatches and learning rates were measured on
+/// the paper scenario (docs/baselines.md, "MAPPO and IPPO").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Adam learning rate of the actors.
+    pub lr_actor: f64,
+    /// Adam learning rate of the critics.
+    pub lr_critic: f64,
+    /// Discount factor.
+    pub gamma: f32,
+    /// Lambda of GAE.
+    pub gae_lambda: f32,
+    /// Ratio clip epsilon of the surrogate objective.
+    pub clip: f32,
+    /// Range of the value clipping around the rollout's values (normalised units); 0 = off.
+    pub value_clip: f32,
+    /// Huber delta of the value loss (normalised units); 0 = the squared loss `e^2 / 2`.
+    pub huber_delta: f32,
+    /// Weight of the entropy bonus.
+    pub entropy_coef: f32,
+    /// Sweeps over each rollout.
+    pub epochs: usize,
+    /// Minibatches per sweep (the rollout's rows split evenly; a remainder sits out that sweep).
+    pub minibatches: usize,
+    /// Lockstep steps per rollout T (one update per rollout of E x T transitions).
+    pub rollout_steps: usize,
+    /// Environments stepping in lockstep E for MAPPO and IPPO; 0 = `train.envs`.
+    pub envs: usize,
+    /// Hidden units per layer (two hidden layers).
+    pub hidden: usize,
+    /// Per-network gradient-norm limit of actors and critics; 0 = off.
+    pub grad_clip_norm: f32,
+    /// Normalise the value targets with running statistics (MAPPO's `ValueNorm`).
+    pub value_norm: bool,
+    /// Train every UAV on the team reward (the sum of the UAVs' rewards); else each UAV on its
+    /// own reward.
+    pub common_reward: bool,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            lr_actor: 1e-3,
+            lr_critic: 1e-3,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            value_clip: 0.2,
+            huber_delta: 10.0,
+            entropy_coef: 0.01,
+            epochs: 5,
+            minibatches: 8,
+            rollout_steps: 4,
+            envs: 1024,
+            hidden: 128,
+            grad_clip_norm: 10.0,
+            value_norm: true,
+            common_reward: false,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// The loss coefficients.
+    fn coefs(&self) -> PpoCoefs {
+        PpoCoefs {
+            clip: self.clip,
+            value_clip: self.value_clip,
+            huber_delta: self.huber_delta,
+            entropy_coef: self.entropy_coef,
+        }
+    }
+}
+
+/// Where a PPO learner's gradients come from (fixed when it is built).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GradEngine {
+    /// burn's autodiff of the losses as tensor ops (every backend).
+    Autodiff,
+    /// The host passes ([`crate::algo::kernels::cpu_ppo`]; CPU backends, f32).
+    Host,
+}
+
+/// MAPPO's `ValueNorm`: running, debiased means of the value targets and of their squares
+/// (`beta` = 0.99999, one update per rollout over the rows that count), giving the mean and the
+/// deviation (variance at least 1e-2) the critics' outputs are read in; the identity when off.
+#[derive(Debug, Clone)]
+pub struct ValueNorm {
+    /// `[3]`: the running mean, the running mean of squares, the debiasing weight.
+    state: Option<Tensor<1>>,
+}
+
+/// Decay of [`ValueNorm`]'s running means (MAPPO's).
+const VALUE_NORM_BETA: f32 = 0.99999;
+
+/// File of a PPO checkpoint that holds its [`ValueNorm`].
+const VALUE_NORM_FILE: &str = "value_norm.json";
+
+impl ValueNorm {
+    /// Fresh statistics on `device` (none when `on` is false).
+    pub fn new(on: bool, device: &Device) -> Self {
+        Self { state: on.then(|| Tensor::zeros([3], device)) }
+    }
+
+    /// The mean and deviation, `[1]` each (0 and 1 when off).
+    fn stats(&self) -> Option<(Tensor<1>, Tensor<1>)> {
+        let s = self.state.as_ref()?;
+        let debias = s.clone().narrow(0, 2, 1).clamp_min(1e-5);
+        let mean = s.clone().narrow(0, 0, 1) / debias.clone();
+        let mean_sq = s.clone().narrow(0, 1, 1) / debias;
+        let var = (mean_sq - mean.clone().powi_scalar(2)).clamp_min(1e-2);
+        Some((mean, var.sqrt()))
+    }
+
+    /// Values in the critics' units read as returns.
+    pub fn denormalize<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        match self.stats() {
+            Some((mean, std)) => x * std.reshape([1; D]) + mean.reshape([1; D]),
+            None => x,
+        }
+    }
+
+    /// Returns in the critics' units.
+    pub fn normalize<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        match self.stats() {
+            Some((mean, std)) => (x - mean.reshape([1; D])) / std.reshape([1; D]),
+            None => x,
+        }
+    }
+
+    /// Updates the statistics with the targets `x` where `mask` is 1.
+    pub fn update<const D: usize>(&mut self, x: Tensor<D>, mask: Tensor<D>) {
+        let Some(s) = &self.state else { return };
+        let count = mask.clone().sum().clamp_min(1.0);
+        let mean = (x.clone() * mask.clone()).sum() / count.clone();
+        let mean_sq = (x.powi_scalar(2) * mask).sum() / count.clone();
+        let batch = Tensor::cat(vec![mean, mean_sq, count.ones_like()], 0);
+        self.state = Some(s.clone() * VALUE_NORM_BETA + batch * (1.0 - VALUE_NORM_BETA));
+    }
+
+    /// Writes the statistics into `dir` (nothing when off).
+    fn save(&self, dir: &Path) -> Result<()> {
+        let Some(s) = &self.state else { return Ok(()) };
+        let values: Vec<f32> = s
+            .clone()
+            .into_data()
+            .try_to_vec()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .context("reading the value statistics")?;
+        let path = dir.join(VALUE_NORM_FILE);
+        std::fs::write(&path, serde_json::to_string(&values)?).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The statistics of `dir` (when on); a missing or malformed file is an error naming it.
+    fn load(self, dir: &Path) -> Result<Self> {
+        let Some(s) = &self.state else { return Ok(self) };
+        let path = dir.join(VALUE_NORM_FILE);
+        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+        let values: Vec<f32> =
+            serde_json::from_str(&text).with_context(|| format!("cannot load checkpoint file {}", path.display()))?;
+        anyhow::ensure!(values.len() == 3, "cannot load checkpoint file {}: 3 values expected", path.display());
+        Ok(Self { state: Some(Tensor::from_data(TensorData::new(values, [3]), &s.device())) })
+    }
+}
+
+/// GAE advantages `[N, T, E]` of a rollout of T lockstep steps: per UAV,
+/// `delta_t = r_t + gamma b_t V(o'_t) - V(o_t)` and `A_t = delta_t + gamma lambda c_t A_{t+1}`,
+/// with `b_t = (1 - terminated_t) w'_t` (a termination does not bootstrap, a truncation does)
+/// and `c_t = (1 - done_t) w'_t` (an episode's end, or the UAV stopping, cuts the chain; so does
+/// the rollout's end), `w'_t` 1 where the UAV still works in `next_obs`. `reward`, `value` (of
+/// each step's observation), `next_value` (of its `next_obs`, before any auto-reset) and
+/// `next_working` are `[N, T, E]`; `terminated` and `done` (terminated or truncated: the
+/// environment reset after the step) are `[T, E]`.
+pub fn gae(
+    reward: Tensor<3>,
+    value: Tensor<3>,
+    next_value: Tensor<3>,
+    next_working: Tensor<3>,
+    (terminated, done): (Tensor<2>, Tensor<2>),
+    gamma: f32,
+    lambda: f32,
+) -> Tensor<3> {
+    let [n, steps, e] = reward.dims();
+    let not = |flags: Tensor<2>| (flags.neg() + 1.0).reshape([1, steps, e]);
+    let boot = not(terminated) * next_working.clone();
+    let chain = not(done) * next_working;
+    let delta = reward + boot * next_value * gamma - value;
+    let at = |x: &Tensor<3>, t: usize| x.clone().narrow(1, t, 1);
+    let mut adv: Vec<Tensor<3>> = Vec::with_capacity(steps);
+    let mut next: Option<Tensor<3>> = None;
+    for t in (0..steps).rev() {
+        let a = match next {
+            Some(after) => at(&delta, t) + at(&chain, t) * after * (gamma * lambda),
+            None => at(&delta, t),
+        };
+        adv.push(a.clone());
+        next = Some(a);
+    }
+    adv.reverse();
+    Tensor::cat(adv, 1).reshape([n, steps, e])
+}
+
+/// A rollout's rows ready for the minibatches, every tensor per UAV `[N, R, ..]` over its R =
+/// T E rows (no autodiff).
+#[derive(Debug, Clone)]
+pub struct Rollout {
+    /// `[N, R, D]` observations.
+    pub obs: Tensor<3>,
+    /// `[N, R, Dc]` the critics' inputs.
+    pub critic_in: Tensor<3>,
+    /// `[N, R, 1]` taken actions.
+    pub actions: Tensor<3, Int>,
+    /// `[N, R, 1]` their log-probabilities when taken.
+    pub old_logp: Tensor<3>,
+    /// `[N, R, 1]` GAE advantages.
+    pub adv: Tensor<3>,
+    /// `[N, R, 1]` value targets (normalised units).
+    pub targets: Tensor<3>,
+    /// `[N, R, 1]` the critics' values when collected (normalised units).
+    pub old_v: Tensor<3>,
+    /// `[N, R, 1]` 1 where the UAV still works.
+    pub mask: Tensor<3>,
+}
+
+impl Rollout {
+    /// Rows `idx` of every tensor (a minibatch).
+    pub fn rows(&self, idx: Tensor<1, Int>) -> Self {
+        let pick = |t: &Tensor<3>| t.clone().select(1, idx.clone());
+        Self {
+            obs: pick(&self.obs),
+            critic_in: pick(&self.critic_in),
+            actions: self.actions.clone().select(1, idx.clone()),
+            old_logp: pick(&self.old_logp),
+            adv: pick(&self.adv),
+            targets: pick(&self.targets),
+            old_v: pick(&self.old_v),
+            mask: pick(&self.mask),
+        }
+    }
+
+    /// Rows per UAV.
+    pub fn len(&self) -> usize {
+        self.obs.dims()[1]
+    }
+
+    /// Whether it has no rows.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// One minibatch's gradients (tensors without autodiff, per layer `[weight, bias]` shaped as the
+/// parameters) and losses.
+#[derive(Debug, Clone)]
+pub struct MinibatchGrads {
+    /// Of the actor loss.
+    pub actor: Vec<[Tensor<3>; 2]>,
+    /// Of the value loss.
+    pub critic: Vec<[Tensor<3>; 2]>,
+    /// `[3]`: actor loss, value loss, mean entropy.
+    pub losses: Tensor<1>,
+}
+
+/// The MAPPO or IPPO learner.
+pub struct Ppo {
+    cfg: PpoConfig,
+    algorithm: Algorithm,
+    n: usize,
+    /// The critics' centralized state (MAPPO); `None`: the own observation (IPPO).
+    view: Option<StateView>,
+    actor: StackedMlp,
+    critic: StackedMlp,
+    actor_opt: ModuleOptimizer,
+    critic_opt: ModuleOptimizer,
+    value_norm: ValueNorm,
+    engine: GradEngine,
+    /// The rollout so far: each lockstep step and its `done` flags `[E]`.
+    steps: Vec<(Batch, Tensor<1>)>,
+    rng: SeedStreams,
+    workspace: PpoWorkspace,
+}
+
+impl Ppo {
+    /// Fresh networks for `algorithm` (MAPPO or IPPO) on the scenario of `view` (`view.n` UAVs
+    /// with `view.d` observation values; MAPPO's critics see `view`'s state), one actor and one
+    /// critic per UAV or one of each shared when `share`; the host engine on the CPU backends.
+    pub fn new(cfg: PpoConfig, algorithm: Algorithm, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
+        assert!(matches!(algorithm, Algorithm::Mappo | Algorithm::Ippo), "PPO trains MAPPO or IPPO");
+        let ad = device.clone().autodiff();
+        let (n, d) = (view.n, view.d);
+        let view = (algorithm == Algorithm::Mappo).then_some(view);
+        let critic_dim = view.map_or(d, |v| v.dim());
+        let actor = StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad);
+        let critic = StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad);
+        let dtype = actor.layers[0].weight.val().dtype();
+        let engine = if host::serves(device, dtype) { GradEngine::Host } else { GradEngine::Autodiff };
+        Self {
+            algorithm,
+            n,
+            view,
+            actor,
+            critic,
+            actor_opt: adam(),
+            critic_opt: adam(),
+            value_norm: ValueNorm::new(cfg.value_norm, device),
+            engine,
+            steps: Vec::new(),
+            rng: SeedStreams::new(&[seed], Purpose::Learner),
+            workspace: PpoWorkspace::default(),
+            cfg,
+        }
+    }
+
+    /// This learner with its gradients from `engine`; the host engine only on the CPU backends.
+    pub fn with_engine(self, engine: GradEngine) -> Result<Self> {
+        let device = self.actor.layers[0].weight.val().device();
+        let dtype = self.actor.layers[0].weight.val().dtype();
+        anyhow::ensure!(
+            engine == GradEngine::Autodiff || host::serves(&device, dtype),
+            "the host passes run on the CPU backends with f32 values"
+        );
+        Ok(Self { engine, ..self })
+    }
+
+    /// The engine its gradients come from.
+    pub fn engine(&self) -> GradEngine {
+        self.engine
+    }
+
+    /// Restores into this (fresh) learner what [`Learner::save`] wrote (actors only when
+    /// `policy_only`).
+    pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
+        let mut m = self;
+        m.actor = load_module(dir, "actor", m.actor)?;
+        if !policy_only {
+            m.critic = load_module(dir, "critic", m.critic)?;
+            m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
+            m.critic_opt = load_optimizer(dir, "critic_opt", m.critic_opt)?;
+            m.value_norm = m.value_norm.clone().load(dir)?;
+        }
+        Ok(m)
+    }
+
+    /// The critics' inputs `[N, B, Dc]` for observations `obs` `[B, N, D]` in episodes of layout
+    /// rows `layout`.
+    fn critic_input(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>) -> Tensor<3> {
+        match &self.view {
+            Some(view) => view.per_uav(obs, layout, 1),
+            None => obs.clone().swap_dims(0, 1),
+        }
+    }
+
+    /// The rows of the lockstep steps `steps` (each with its `done` flags) ready for the
+    /// minibatches: the old log-probabilities and values, GAE, the value statistics updated with
+    /// the returns, the targets.
+    pub fn prepare(&mut self, steps: &[(Batch, Tensor<1>)]) -> Rollout {
+        let (n, t) = (self.n, steps.len());
+        let [e, _, _] = steps[0].0.obs.dims();
+        let cat3 = |f: fn(&Batch) -> Tensor<3>| Tensor::cat(steps.iter().map(|(b, _)| f(b)).collect(), 0);
+        let cat2 = |f: fn(&Batch) -> Tensor<2>| Tensor::cat(steps.iter().map(|(b, _)| f(b)).collect(), 0);
+        let (obs, next_obs) = (cat3(|b| b.obs.clone()), cat3(|b| b.next_obs.clone())); // [T E, N, D]
+        let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
+        let layout = self
+            .view
+            .filter(StateView::needs_layouts)
+            .map(|_| cat2(|b| b.layout.clone().expect("the steps carry layout rows")));
+        let reward = if self.cfg.common_reward { reward.sum_dim(1).expand([t * e, n]) } else { reward };
+        let flags = |f: &dyn Fn(&(Batch, Tensor<1>)) -> Tensor<1>| {
+            Tensor::stack::<2>(steps.iter().map(f).collect(), 0) // [T, E]
+        };
+        let terminated = flags(&|(b, _)| b.terminated.clone());
+        let done = flags(&|(_, d)| d.clone());
+        let critic_in = self.critic_input(&obs, layout.as_ref());
+        let next_in = self.critic_input(&next_obs, layout.as_ref());
+        let (actor, critic) = (self.actor.valid(), self.critic.valid());
+        let obs = obs.swap_dims(0, 1); // [N, T E, D]
+        let actions = actions.swap_dims(0, 1).reshape([n, t * e, 1]).int();
+        let old_logp = log_softmax(actor.forward(obs.clone()), 2).gather(2, actions.clone());
+        let old_v = critic.forward(critic_in.clone());
+        let next_v = self.value_norm.denormalize(critic.forward(next_in));
+        let per_step = |x: Tensor<3>| x.reshape([n, t, e]);
+        let mask = obs.clone().narrow(2, OBS_WORKING, 1); // [N, T E, 1]
+        let next_working = next_obs.swap_dims(0, 1).narrow(2, OBS_WORKING, 1);
+        let value = self.value_norm.denormalize(old_v.clone());
+        let adv = gae(
+            reward.swap_dims(0, 1).reshape([n, t, e]),
+            per_step(value.clone()),
+            per_step(next_v),
+            per_step(next_working),
+            (terminated, done),
+            self.cfg.gamma,
+            self.cfg.gae_lambda,
+        )
+        .reshape([n, t * e, 1]);
+        let returns = adv.clone() + value;
+        self.value_norm.update(returns.clone(), mask.clone());
+        let targets = self.value_norm.normalize(returns);
+        Rollout { obs, critic_in, actions, old_logp, adv, targets, old_v, mask }
+    }
+
+    /// The gradients of one minibatch `mb` from `engine` (the learner's own in training; both
+    /// are available for comparing them).
+    ///
+    /// # Panics
+    /// For the host engine on a GPU device.
+    pub fn minibatch_grads(&mut self, mb: &Rollout, engine: GradEngine) -> MinibatchGrads {
+        match engine {
+            GradEngine::Autodiff => self.grads_autodiff(mb),
+            GradEngine::Host => self.grads_host(mb),
+        }
+    }
+
+    /// [`Ppo::minibatch_grads`] by burn's autodiff of the losses as tensor ops.
+    fn grads_autodiff(&self, mb: &Rollout) -> MinibatchGrads {
+        let c = &self.cfg;
+        let ad = |t: &Tensor<3>| t.clone().autodiff();
+        let mask = ad(&mb.mask);
+        let count = mask.clone().sum().clamp_min(1.0);
+        let masked_mean = |x: Tensor<3>| (x * mask.clone()).sum() / count.clone();
+        // Advantages standardised over the rows that count (population deviation).
+        let adv = ad(&mb.adv);
+        let mean = masked_mean(adv.clone()).reshape([1, 1, 1]);
+        let std = masked_mean((adv.clone() - mean.clone()).powi_scalar(2)).sqrt().reshape([1, 1, 1]);
+        let adv = (adv - mean) / (std + 1e-8);
+        let logp_all = log_softmax(self.actor.forward(ad(&mb.obs)), 2);
+        let logp = logp_all.clone().gather(2, mb.actions.clone().autodiff());
+        let ratio = (logp - ad(&mb.old_logp)).exp();
+        let surrogate = (ratio.clone() * adv.clone()).min_pair(ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv);
+        let entropy = masked_mean((logp_all.clone().exp() * logp_all).sum_dim(2).neg());
+        let actor_loss = masked_mean(surrogate).neg() - entropy.clone() * c.entropy_coef;
+        let v = self.critic.forward(ad(&mb.critic_in));
+        let targets = ad(&mb.targets);
+        let huber = |e: Tensor<3>| {
+            let quad = e.clone().powi_scalar(2) * 0.5;
+            if c.huber_delta > 0.0 {
+                let d = c.huber_delta;
+                let far = e.clone().abs().greater_elem(d);
+                quad.mask_where(far, (e.abs() - 0.5 * d) * d)
+            } else {
+                quad
+            }
+        };
+        let plain = huber(targets.clone() - v.clone());
+        let per_row = if c.value_clip > 0.0 {
+            let old = ad(&mb.old_v);
+            let v_clip = old.clone() + (v - old).clamp(-c.value_clip, c.value_clip);
+            plain.max_pair(huber(targets - v_clip))
+        } else {
+            plain
+        };
+        let value_loss = masked_mean(per_row);
+        let losses = Tensor::cat(
+            vec![
+                actor_loss.clone().without_autodiff(),
+                value_loss.clone().without_autodiff(),
+                entropy.without_autodiff(),
+            ],
+            0,
+        );
+        let layer_grads = |grads: GradientsParams, net: &StackedMlp| {
+            net.layers
+                .iter()
+                .map(|l| {
+                    let get = |id| grads.get::<3>(id).expect("every parameter has a gradient");
+                    [get(l.weight.id), get(l.bias.id)]
+                })
+                .collect()
+        };
+        let actor = layer_grads(GradientsParams::from_grads(actor_loss.backward(), &self.actor), &self.actor);
+        let critic = layer_grads(GradientsParams::from_grads(value_loss.backward(), &self.critic), &self.critic);
+        MinibatchGrads { actor, critic, losses }
+    }
+
+    /// [`Ppo::minibatch_grads`] by the host passes.
+    fn grads_host(&mut self, mb: &Rollout) -> MinibatchGrads {
+        let [n, b, _] = mb.obs.dims();
+        let device = mb.obs.device();
+        let grads = {
+            let read = |t: &Tensor<3>| HostF32::of(t.clone());
+            let (obs, critic_in) = (read(&mb.obs), read(&mb.critic_in));
+            let actions = HostF32::of(mb.actions.clone().float());
+            let (old_logp, adv, targets) = (read(&mb.old_logp), read(&mb.adv), read(&mb.targets));
+            let (old_v, mask) = (read(&mb.old_v), read(&mb.mask));
+            let batch = PpoBatch {
+                n,
+                rows: b,
+                obs: obs.as_slice(),
+                critic_in: critic_in.as_slice(),
+                actions: actions.as_slice(),
+                old_logp: old_logp.as_slice(),
+                adv: adv.as_slice(),
+                targets: targets.as_slice(),
+                old_v: old_v.as_slice(),
+                mask: mask.as_slice(),
+            };
+            // The parameters' host views end with this block, before an optimizer takes them.
+            let (actor, critic) = (self.actor.host(), self.critic.host());
+            ppo_grads(&actor.params(), &critic.params(), &batch, &self.cfg.coefs(), &mut self.workspace)
+        };
+        let tensors = |net: &StackedMlp, g: crate::algo::kernels::cpu_mlp::StackGrads| {
+            net.layers
+                .iter()
+                .zip(g.weights)
+                .zip(g.biases)
+                .map(|((layer, w), b)| {
+                    let [nets, d_in, d_out] = layer.weight.val().dims();
+                    [host::tensor(w, [nets, d_in, d_out], &device), host::tensor(b, [nets, 1, d_out], &device)]
+                })
+                .collect()
+        };
+        MinibatchGrads {
+            actor: tensors(&self.actor, grads.actor),
+            critic: tensors(&self.critic, grads.critic),
+            losses: host::tensor(vec![grads.actor_loss, grads.value_loss, grads.entropy], [3], &device),
+        }
+    }
+
+    /// One optimizer step of actors and critics along `grads` (each network's norm clipped).
+    fn apply(&mut self, grads: MinibatchGrads) {
+        let clip = (self.cfg.grad_clip_norm > 0.0).then_some(self.cfg.grad_clip_norm);
+        let actor_grads = self.actor.gradients_of(grads.actor);
+        descend_clipped_along(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_grads, clip);
+        let critic_grads = self.critic.gradients_of(grads.critic);
+        descend_clipped_along(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, critic_grads, clip);
+    }
+
+    /// A random order of `rows` rows, from the learner's stream.
+    fn permutation(&self, rows: usize) -> Vec<i64> {
+        let keys = self.rng.uniform_vec(rows);
+        let mut order: Vec<i64> = (0..rows as i64).collect();
+        order.sort_by(|&a, &b| keys[a as usize].total_cmp(&keys[b as usize]));
+        order
+    }
+
+    /// The epochs of minibatch updates on a prepared rollout; returns the mean losses `[3]`
+    /// (actor, value, entropy) over its minibatches.
+    pub fn train_on(&mut self, rollout: &Rollout) -> Tensor<1> {
+        let rows = rollout.len();
+        let device = rollout.obs.device();
+        let per = (rows / self.cfg.minibatches.max(1)).max(1);
+        let mut total: Option<Tensor<1>> = None;
+        let mut count = 0;
+        for _ in 0..self.cfg.epochs.max(1) {
+            let order = self.permutation(rows);
+            for chunk in order.chunks_exact(per) {
+                let idx = Tensor::<1, Int>::from_data(TensorData::new(chunk.to_vec(), [per]), &device);
+                let grads = self.minibatch_grads(&rollout.rows(idx), self.engine);
+                let losses = grads.losses.clone();
+                self.apply(grads);
+                total = Some(match total {
+                    Some(sum) => sum + losses,
+                    None => losses,
+                });
+                count += 1;
+            }
+        }
+        if self.engine == GradEngine::Host {
+            host::sweep_autodiff_graph(&device);
+        }
+        total.expect("one minibatch at least") / count as f32
+    }
+}
+
+impl Learner for Ppo {
+    fn algorithm(&self) -> Algorithm {
+        self.algorithm
+    }
+
+    fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
+        policy_actions(softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2), explore, &self.rng)
+    }
+
+    fn on_policy(&self) -> bool {
+        true
+    }
+
+    fn needs_layouts(&self) -> bool {
+        self.view.is_some_and(|v| v.needs_layouts())
+    }
+
+    /// One rollout of one step.
+    fn update(&mut self, batch: &Batch) -> UpdateStats {
+        let done = batch.terminated.clone();
+        let rollout = self.prepare(&[(batch.clone(), done)]);
+        let losses = self.train_on(&rollout);
+        stats(losses)
+    }
+
+    fn update_on_policy(&mut self, step: &Batch, done: &Tensor<1>) -> Option<UpdateStats> {
+        self.steps.push((step.clone(), done.clone()));
+        if self.steps.len() < self.cfg.rollout_steps.max(1) {
+            return None;
+        }
+        let steps = std::mem::take(&mut self.steps);
+        let rollout = self.prepare(&steps);
+        let losses = self.train_on(&rollout);
+        Some(stats(losses))
+    }
+
+    fn streams(&self) -> &SeedStreams {
+        &self.rng
+    }
+
+    fn restore(self: Box<Self>, dir: &Path, policy_only: bool) -> Result<Box<dyn Learner>> {
+        Ok(Box::new(self.load(dir, policy_only)?))
+    }
+
+    fn save(&self, dir: &Path) -> Result<()> {
+        save_part(dir, "actor", |p| self.actor.valid().save_file(p))?;
+        save_part(dir, "critic", |p| self.critic.valid().save_file(p))?;
+        save_part(dir, "actor_opt", |p| self.actor_opt.save(p))?;
+        save_part(dir, "critic_opt", |p| self.critic_opt.save(p))?;
+        self.value_norm.save(dir)
+    }
+}
+
+/// The update's statistics from the mean losses `[3]` (actor, value, entropy).
+fn stats(losses: Tensor<1>) -> UpdateStats {
+    UpdateStats {
+        critic_loss: losses.clone().narrow(0, 1, 1),
+        actor_loss: Some(losses.clone().narrow(0, 0, 1)),
+        alpha: None,
+        entropy: Some(losses.narrow(0, 2, 1)),
+        epsilon: None,
+        q_mean: None,
+    }
+}

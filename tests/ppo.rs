@@ -1,0 +1,221 @@
+//! MAPPO and IPPO (`src/algo/ppo.rs`): GAE against a hand-computed rollout, the host passes'
+//! minibatch gradients (`kernels/cpu_ppo.rs`) against burn's autodiff of the same losses,
+//! death masking, value normalisation, and checkpoints.
+
+mod common;
+
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
+use common::updates::*;
+use common::*;
+use uav_marl::algo::critic_state::StateView;
+use uav_marl::algo::ppo::{GradEngine, MinibatchGrads, Ppo, PpoConfig, Rollout, ValueNorm, gae};
+use uav_marl::algo::{Algorithm, Learner};
+use uav_marl::env::NUM_ACTIONS;
+
+/// `[N, T, E]` from `v[i][t][e]`.
+fn per_uav(v: &[[[f32; 2]; 3]], device: &Device) -> Tensor<3> {
+    let flat: Vec<f32> = v.iter().flat_map(|t| t.iter().flat_map(|e| e.iter().copied())).collect();
+    Tensor::from_data(TensorData::new(flat, [v.len(), 3, 2]), device)
+}
+
+/// `[T, E]` from `v[t][e]`.
+fn per_step(v: [[f32; 2]; 3], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v.concat(), [3, 2]), device)
+}
+
+/// Two UAVs, three steps of two environments (gamma 0.9, lambda 0.5). Environment 0's episode
+/// terminates at step 1 and resets (step 2 is a new episode); environment 1's is truncated at
+/// step 1 (its final observation's value bootstraps) and resets; the rollout cuts both at step 2
+/// (bootstrapped). UAV 1 crashes in environment 0's step 0: its trajectory ends there.
+#[test]
+fn gae_follows_a_hand_computed_rollout() {
+    let dev = cpu();
+    let r = [[1.0, 0.0], [2.0, -1.0], [3.0, 0.5]];
+    let v = [[0.5, 1.0], [0.25, 2.0], [1.0, 0.0]];
+    let nv = [[0.25, 2.0], [9.0, 4.0], [2.0, 1.0]];
+    let working = [[1.0, 1.0], [1.0, 1.0], [1.0, 1.0]];
+    let crashed = [[0.0, 1.0], [0.0, 1.0], [1.0, 1.0]];
+    let terminated = per_step([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0]], &dev);
+    let done = per_step([[0.0, 0.0], [1.0, 1.0], [0.0, 0.0]], &dev);
+    let adv = gae(
+        per_uav(&[r, r], &dev),
+        per_uav(&[v, v], &dev),
+        per_uav(&[nv, nv], &dev),
+        per_uav(&[working, crashed], &dev),
+        (terminated, done),
+        0.9,
+        0.5,
+    );
+    // Environment 0: delta = 1 + 0.9 0.25 - 0.5, 2 - 0.25 (terminal), 3 + 0.9 2 - 1;
+    // A_0 = 0.725 + 0.45 1.75. Environment 1: delta = 0 + 0.9 2 - 1, -1 + 0.9 4 - 2 (the
+    // truncation bootstraps), 0.5 + 0.9 1; A_0 = 0.8 + 0.45 0.6. UAV 1 in environment 0:
+    // delta_0 = 1 - 0.5, and nothing follows it.
+    let want = [
+        [[1.5125, 1.07], [1.75, 0.6], [3.8, 1.4]], // UAV 0: [t][e]
+        [[0.5, 1.07], [1.75, 0.6], [3.8, 1.4]],    // UAV 1
+    ];
+    let want: Vec<f32> = want.iter().flat_map(|t| t.iter().flat_map(|e| e.iter().copied())).collect();
+    assert_near(&values(adv), &want, 1e-6, "advantages");
+}
+
+/// A learner of `algo` for 3 UAVs with 7 observation values (the critics of MAPPO on the
+/// concatenated observations), with the losses' branches all within reach of random rows.
+fn learner(algo: Algorithm, share: bool, device: &Device) -> Ppo {
+    let cfg = PpoConfig { huber_delta: 1.0, value_clip: 0.2, clip: 0.2, entropy_coef: 0.05, ..PpoConfig::default() };
+    Ppo::new(cfg, algo, StateView::observations(3, 7), share, 0, device)
+}
+
+/// Random rows of a rollout for 3 UAVs with 7 observation values: log-probabilities spread
+/// around the initial policy's (ratios inside and outside the clip range), targets far from
+/// the values (Huber's linear part), old values around them (clipped and not), a third of the
+/// rows masked.
+fn rows(algo: Algorithm, b: usize, device: &Device) -> Rollout {
+    let (n, d) = (3, 7);
+    let dc = if algo == Algorithm::Mappo { n * d } else { d };
+    let normal = |shape: [usize; 3], sd: f64| Tensor::<3>::random(shape, Distribution::Normal(0.0, sd), device);
+    let obs = normal([n, b, d], 1.0);
+    let critic_in = normal([n, b, dc], 1.0);
+    let actions = Tensor::<3>::random([n, b, 1], Distribution::Uniform(0.0, NUM_ACTIONS as f64), device).floor().int();
+    let old_logp = normal([n, b, 1], 0.3) + (1.0f32 / NUM_ACTIONS as f32).ln();
+    let mask = Tensor::<3>::random([n, b, 1], Distribution::Uniform(0.0, 1.0), device).greater_elem(0.33).float();
+    Rollout {
+        obs,
+        critic_in,
+        actions,
+        old_logp,
+        adv: normal([n, b, 1], 2.0) + 0.5,
+        targets: normal([n, b, 1], 2.0),
+        old_v: normal([n, b, 1], 0.3),
+        mask,
+    }
+}
+
+/// Every gradient and loss of `a` and `b` within `tol` (relative).
+fn assert_grads_near(a: &MinibatchGrads, b: &MinibatchGrads, tol: f32, what: &str) {
+    let flat = |t: &Tensor<3>| values(t.clone());
+    for (net, (x, y)) in [("actor", (&a.actor, &b.actor)), ("critic", (&a.critic, &b.critic))] {
+        for (l, (gx, gy)) in x.iter().zip(y.iter()).enumerate() {
+            for (k, part) in ["weight", "bias"].iter().enumerate() {
+                let (u, v) = (flat(&gx[k]), flat(&gy[k]));
+                assert!(v.iter().any(|g| g.abs() > 1e-4), "{what}: {net} layer {l} {part}: a gradient to compare");
+                assert_near(&u, &v, tol, &format!("{what}: {net} layer {l} {part} gradient"));
+            }
+        }
+    }
+    let losses = |g: &MinibatchGrads| g.losses.clone().into_data().try_to_vec::<f32>().unwrap();
+    assert_near(&losses(a), &losses(b), tol, &format!("{what}: losses"));
+}
+
+/// The host passes' gradients of a minibatch equal burn's autodiff of the losses (MAPPO and
+/// IPPO, per-UAV and shared networks, ndarray and flex).
+#[test]
+fn host_minibatch_gradients_match_autodiff() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
+    for (name, dev) in cpu_devices() {
+        for algo in [Algorithm::Mappo, Algorithm::Ippo] {
+            for share in [false, true] {
+                dev.seed(3);
+                let mut ppo = learner(algo, share, &dev);
+                assert_eq!(ppo.engine(), GradEngine::Host, "the CPU backends take the host passes");
+                let mb = rows(algo, 96, &dev);
+                let host = ppo.minibatch_grads(&mb, GradEngine::Host);
+                let reference = ppo.minibatch_grads(&mb, GradEngine::Autodiff);
+                assert_grads_near(&host, &reference, 1e-5, &format!("{name} {algo:?} shared {share}"));
+            }
+        }
+    }
+}
+
+/// The clipped objective's gradient vanishes on the rows whose ratio left the clip range on
+/// the side their advantage favours, in both engines: with the first half of the rows far above
+/// 1 + eps (their old log-probabilities -10) at positive advantages, their observations do not
+/// matter to the actor's gradient; the other half's do.
+#[test]
+fn the_clipped_objective_stops_where_the_ratio_left_its_range() {
+    let dev = cpu();
+    dev.seed(4);
+    let cfg = PpoConfig { entropy_coef: 0.0, ..PpoConfig::default() };
+    let mut ppo = Ppo::new(cfg, Algorithm::Ippo, StateView::observations(3, 7), false, 0, &dev);
+    let (b, half) = (64, 32);
+    let mut mb = rows(Algorithm::Ippo, b, &dev);
+    let halves = |first: Tensor<3>, second: Tensor<3>| Tensor::cat(vec![first, second], 1);
+    mb.old_logp = halves(mb.old_logp.clone().narrow(1, 0, half).zeros_like() - 10.0, mb.old_logp.narrow(1, half, half));
+    let ones = mb.adv.clone().narrow(1, 0, half).ones_like();
+    mb.adv = halves(ones.clone() * 3.0, ones.clone().neg());
+    mb.mask = mb.mask.ones_like();
+    let other = rows(Algorithm::Ippo, b, &dev).obs;
+    let with_obs = |obs: Tensor<3>| Rollout { obs, ..mb.clone() };
+    let clipped_changed = with_obs(halves(other.clone().narrow(1, 0, half), mb.obs.clone().narrow(1, half, half)));
+    let kept_changed = with_obs(halves(mb.obs.clone().narrow(1, 0, half), other.narrow(1, half, half)));
+    let actor = |g: &MinibatchGrads| g.actor.iter().flat_map(|l| values(l[0].clone())).collect::<Vec<f32>>();
+    for engine in [GradEngine::Host, GradEngine::Autodiff] {
+        let base = actor(&ppo.minibatch_grads(&mb, engine));
+        assert!(base.iter().any(|g| g.abs() > 1e-4), "{engine:?}: the unclipped rows pull");
+        assert_near(&actor(&ppo.minibatch_grads(&clipped_changed, engine)), &base, 1e-6, &format!("{engine:?}"));
+        let moved = actor(&ppo.minibatch_grads(&kept_changed, engine));
+        let diff = moved.iter().zip(&base).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        assert!(diff > 1e-4, "{engine:?}: the unclipped rows' observations change the gradient");
+    }
+}
+
+/// A row where a UAV no longer works changes no gradient: its observation, action, advantage,
+/// target and old values replaced by others give the same gradients (both engines).
+#[test]
+fn a_masked_uav_row_changes_no_gradient() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
+    let dev = cpu();
+    for algo in [Algorithm::Mappo, Algorithm::Ippo] {
+        dev.seed(5);
+        let mut ppo = learner(algo, false, &dev);
+        let mb = rows(algo, 80, &dev);
+        let other = rows(algo, 80, &dev);
+        let keep = mb.mask.clone().bool();
+        let swap = |a: &Tensor<3>, b: &Tensor<3>| {
+            let [_, _, k] = a.dims();
+            b.clone().mask_where(keep.clone().expand([3, 80, k]), a.clone())
+        };
+        let changed = Rollout {
+            obs: swap(&mb.obs, &other.obs),
+            critic_in: swap(&mb.critic_in, &other.critic_in),
+            actions: other.actions.clone().mask_where(keep.clone(), mb.actions.clone()),
+            old_logp: swap(&mb.old_logp, &other.old_logp),
+            adv: swap(&mb.adv, &other.adv),
+            targets: swap(&mb.targets, &other.targets),
+            old_v: swap(&mb.old_v, &other.old_v),
+            mask: mb.mask.clone(),
+        };
+        for engine in [GradEngine::Host, GradEngine::Autodiff] {
+            let (a, b) = (ppo.minibatch_grads(&mb, engine), ppo.minibatch_grads(&changed, engine));
+            assert_grads_near(&a, &b, 1e-6, &format!("{algo:?} {engine:?}"));
+        }
+    }
+}
+
+/// The value statistics: the identity's inverse pair at every stage, the debiased running
+/// mean and deviation of a stream of returns; and no greedy action changes with them at
+/// initialisation (the actors do not read them).
+#[test]
+fn value_normalisation_tracks_the_returns_and_leaves_the_policy() {
+    let dev = cpu();
+    let mut norm = ValueNorm::new(true, &dev);
+    let x = Tensor::<3>::random([3, 500, 1], Distribution::Normal(50.0, 5.0), &dev);
+    let mask = x.ones_like();
+    let back = values(norm.denormalize(norm.normalize(x.clone())));
+    assert_near(&back, &values(x.clone()), 1e-5, "normalize then denormalize, fresh");
+    for _ in 0..20 {
+        norm.update(x.clone(), mask.clone());
+    }
+    let z = values(norm.normalize(x.clone()));
+    let mean = z.iter().sum::<f32>() / z.len() as f32;
+    let sd = (z.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / z.len() as f32).sqrt();
+    assert!(mean.abs() < 0.05 && (sd - 1.0).abs() < 0.05, "standardised returns: mean {mean} sd {sd}");
+    assert_near(&values(norm.denormalize(norm.normalize(x.clone()))), &values(x), 1e-4, "round trip");
+    let obs = Tensor::<3>::random([16, 3, 7], Distribution::Normal(0.0, 1.0), &dev);
+    let greedy = |value_norm: bool| {
+        dev.seed(6);
+        let cfg = PpoConfig { value_norm, ..PpoConfig::default() };
+        let ppo = Ppo::new(cfg, Algorithm::Mappo, StateView::observations(3, 7), false, 0, &dev);
+        ppo.act(obs.clone(), false).into_data().try_to_vec::<i64>().unwrap()
+    };
+    assert_eq!(greedy(true), greedy(false));
+}
