@@ -54,14 +54,14 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     let res = uav_marl(&args);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let md = std::fs::read_to_string(out.join("table3.md")).unwrap();
-    for name in ["MA-SAC", "MADDPG", "COMA", "VDN", "MAPPO", "IPPO", "Oracle", "Random"] {
+    for name in ["MA-SAC", "MADDPG", "COMA", "VDN", "MAPPO", "IPPO", "QMIX", "Oracle", "Random"] {
         assert!(md.contains(&format!("| {name} |")), "{name} row missing:\n{md}");
     }
     let csv = std::fs::read_to_string(out.join("table3.csv")).unwrap();
     let mut lines = csv.lines();
     assert_eq!(lines.next().unwrap(), TABLE_HEADER);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    assert_eq!(rows.len(), 8);
+    assert_eq!(rows.len(), 9);
     let columns = TABLE_HEADER.split(',').count();
     for r in &rows {
         assert_eq!(r.len(), columns, "{r:?}");
@@ -76,7 +76,7 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     // marl-eval reads both files as they are: the trained algorithms with their steps, the
     // references (no training) on their own, at the same step counts.
     let algos = check_marl_eval(&out.join("results.json"));
-    assert_eq!(algos, ["COMA", "IPPO", "MA-SAC", "MADDPG", "MAPPO", "VDN"]);
+    assert_eq!(algos, ["COMA", "IPPO", "MA-SAC", "MADDPG", "MAPPO", "QMIX", "VDN"]);
     assert_eq!(check_marl_eval(&out.join("references.json")), ["Oracle", "Random"]);
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
     let run = &doc["uav_marl"]["uavs2_tasks2_obstacles1"]["VDN"]["run_1"];
@@ -98,7 +98,7 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     let again = uav_marl(&args);
     assert!(again.status.success());
     let log = String::from_utf8_lossy(&again.stderr);
-    assert_eq!(log.matches("done, read back").count(), 12, "{log}");
+    assert_eq!(log.matches("done, read back").count(), 14, "{log}");
     assert_eq!(std::fs::read_to_string(out.join("table3.csv")).unwrap(), csv);
     // Another config in the same folder is refused.
     let res = uav_marl(&["compare", "--episodes", "200", "--seeds", "2", "--out", out_s]);
