@@ -76,7 +76,7 @@ fn every_algorithm_shares_its_networks_and_trains_with_them() {
             std::fs::create_dir_all(out).unwrap();
             learner.save(out).unwrap();
         }
-        let policy = if algo == Algorithm::Vdn { "q.bpk" } else { "actor.bpk" };
+        let policy = if matches!(algo, Algorithm::Vdn | Algorithm::Qmix) { "q.bpk" } else { "actor.bpk" };
         let size = |d: &std::path::Path| std::fs::metadata(d.join(policy)).unwrap().len() as f64;
         let n = cfg.scenario.uavs as f64;
         assert!(size(&b) < size(&a) / n * 1.2, "{}: shared {} per-UAV {}", algo.name(), size(&b), size(&a));
