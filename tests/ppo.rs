@@ -1,4 +1,4 @@
-//! MAPPO and IPPO (`src/algo/ppo.rs`): GAE against a hand-computed rollout, the host passes'
+//! MAPPO and IPPO (`src/algo/ppo/`): GAE against a hand-computed rollout, the host passes'
 //! minibatch gradients (`kernels/cpu_ppo.rs`) against burn's autodiff of the same losses,
 //! death masking, value normalisation, and checkpoints.
 

@@ -23,9 +23,9 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::module::Module;
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
@@ -34,11 +34,16 @@ use super::critic_state::StateView;
 use super::nets::{StackedMlp, descend_clipped_along, load_module, load_optimizer, policy_actions, save_part};
 use super::{Algorithm, Learner, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
-use crate::algo::kernels::cpu_ppo::{PpoBatch, PpoCoefs, PpoWorkspace, ppo_grads};
-use crate::algo::kernels::host::{self, HostF32};
+use crate::algo::kernels::cpu_ppo::{PpoCoefs, PpoWorkspace};
+use crate::algo::kernels::host;
 use crate::env::{NUM_ACTIONS, OBS_WORKING};
 use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
+
+mod losses;
+mod returns;
+
+pub use returns::{ValueNorm, gae};
 
 /// MAPPO and IPPO hyper-parameters (`[ppo]`, both algorithms). The defaults follow the MAPPO
 /// paper's MPE settings (clip 0.2, GAE lambda 0.95, Huber delta 10, value clipping, gradient
@@ -125,125 +130,6 @@ pub enum GradEngine {
     Autodiff,
     /// The host passes ([`crate::algo::kernels::cpu_ppo`]; CPU backends, f32).
     Host,
-}
-
-/// MAPPO's `ValueNorm`: running, debiased means of the value targets and of their squares
-/// (`beta` = 0.99999, one update per rollout over the rows that count), giving the mean and the
-/// deviation (variance at least 1e-2) the critics' outputs are read in; the identity when off.
-#[derive(Debug, Clone)]
-pub struct ValueNorm {
-    /// `[3]`: the running mean, the running mean of squares, the debiasing weight.
-    state: Option<Tensor<1>>,
-}
-
-/// Decay of [`ValueNorm`]'s running means (MAPPO's).
-const VALUE_NORM_BETA: f32 = 0.99999;
-
-/// File of a PPO checkpoint that holds its [`ValueNorm`].
-const VALUE_NORM_FILE: &str = "value_norm.json";
-
-impl ValueNorm {
-    /// Fresh statistics on `device` (none when `on` is false).
-    pub fn new(on: bool, device: &Device) -> Self {
-        Self { state: on.then(|| Tensor::zeros([3], device)) }
-    }
-
-    /// The mean and deviation, `[1]` each (0 and 1 when off).
-    fn stats(&self) -> Option<(Tensor<1>, Tensor<1>)> {
-        let s = self.state.as_ref()?;
-        let debias = s.clone().narrow(0, 2, 1).clamp_min(1e-5);
-        let mean = s.clone().narrow(0, 0, 1) / debias.clone();
-        let mean_sq = s.clone().narrow(0, 1, 1) / debias;
-        let var = (mean_sq - mean.clone().powi_scalar(2)).clamp_min(1e-2);
-        Some((mean, var.sqrt()))
-    }
-
-    /// Values in the critics' units read as returns.
-    pub fn denormalize<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        match self.stats() {
-            Some((mean, std)) => x * std.reshape([1; D]) + mean.reshape([1; D]),
-            None => x,
-        }
-    }
-
-    /// Returns in the critics' units.
-    pub fn normalize<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        match self.stats() {
-            Some((mean, std)) => (x - mean.reshape([1; D])) / std.reshape([1; D]),
-            None => x,
-        }
-    }
-
-    /// Updates the statistics with the targets `x` where `mask` is 1.
-    pub fn update<const D: usize>(&mut self, x: Tensor<D>, mask: Tensor<D>) {
-        let Some(s) = &self.state else { return };
-        let count = mask.clone().sum().clamp_min(1.0);
-        let mean = (x.clone() * mask.clone()).sum() / count.clone();
-        let mean_sq = (x.powi_scalar(2) * mask).sum() / count.clone();
-        let batch = Tensor::cat(vec![mean, mean_sq, count.ones_like()], 0);
-        self.state = Some(s.clone() * VALUE_NORM_BETA + batch * (1.0 - VALUE_NORM_BETA));
-    }
-
-    /// Writes the statistics into `dir` (nothing when off).
-    fn save(&self, dir: &Path) -> Result<()> {
-        let Some(s) = &self.state else { return Ok(()) };
-        let values: Vec<f32> = s
-            .clone()
-            .into_data()
-            .try_to_vec()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .context("reading the value statistics")?;
-        let path = dir.join(VALUE_NORM_FILE);
-        std::fs::write(&path, serde_json::to_string(&values)?).with_context(|| format!("writing {}", path.display()))
-    }
-
-    /// The statistics of `dir` (when on); a missing or malformed file is an error naming it.
-    fn load(self, dir: &Path) -> Result<Self> {
-        let Some(s) = &self.state else { return Ok(self) };
-        let path = dir.join(VALUE_NORM_FILE);
-        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-        let values: Vec<f32> =
-            serde_json::from_str(&text).with_context(|| format!("cannot load checkpoint file {}", path.display()))?;
-        anyhow::ensure!(values.len() == 3, "cannot load checkpoint file {}: 3 values expected", path.display());
-        Ok(Self { state: Some(Tensor::from_data(TensorData::new(values, [3]), &s.device())) })
-    }
-}
-
-/// GAE advantages `[N, T, E]` of a rollout of T lockstep steps: per UAV,
-/// `delta_t = r_t + gamma b_t V(o'_t) - V(o_t)` and `A_t = delta_t + gamma lambda c_t A_{t+1}`,
-/// with `b_t = (1 - terminated_t) w'_t` (a termination does not bootstrap, a truncation does)
-/// and `c_t = (1 - done_t) w'_t` (an episode's end, or the UAV stopping, cuts the chain; so does
-/// the rollout's end), `w'_t` 1 where the UAV still works in `next_obs`. `reward`, `value` (of
-/// each step's observation), `next_value` (of its `next_obs`, before any auto-reset) and
-/// `next_working` are `[N, T, E]`; `terminated` and `done` (terminated or truncated: the
-/// environment reset after the step) are `[T, E]`.
-pub fn gae(
-    reward: Tensor<3>,
-    value: Tensor<3>,
-    next_value: Tensor<3>,
-    next_working: Tensor<3>,
-    (terminated, done): (Tensor<2>, Tensor<2>),
-    gamma: f32,
-    lambda: f32,
-) -> Tensor<3> {
-    let [n, steps, e] = reward.dims();
-    let not = |flags: Tensor<2>| (flags.neg() + 1.0).reshape([1, steps, e]);
-    let boot = not(terminated) * next_working.clone();
-    let chain = not(done) * next_working;
-    let delta = reward + boot * next_value * gamma - value;
-    let at = |x: &Tensor<3>, t: usize| x.clone().narrow(1, t, 1);
-    let mut adv: Vec<Tensor<3>> = Vec::with_capacity(steps);
-    let mut next: Option<Tensor<3>> = None;
-    for t in (0..steps).rev() {
-        let a = match next {
-            Some(after) => at(&delta, t) + at(&chain, t) * after * (gamma * lambda),
-            None => at(&delta, t),
-        };
-        adv.push(a.clone());
-        next = Some(a);
-    }
-    adv.reverse();
-    Tensor::cat(adv, 1).reshape([n, steps, e])
 }
 
 /// A rollout's rows ready for the minibatches, every tensor per UAV `[N, R, ..]` over its R =
@@ -453,111 +339,6 @@ impl Ppo {
         match engine {
             GradEngine::Autodiff => self.grads_autodiff(mb),
             GradEngine::Host => self.grads_host(mb),
-        }
-    }
-
-    /// [`Ppo::minibatch_grads`] by burn's autodiff of the losses as tensor ops.
-    fn grads_autodiff(&self, mb: &Rollout) -> MinibatchGrads {
-        let c = &self.cfg;
-        let ad = |t: &Tensor<3>| t.clone().autodiff();
-        let mask = ad(&mb.mask);
-        let count = mask.clone().sum().clamp_min(1.0);
-        let masked_mean = |x: Tensor<3>| (x * mask.clone()).sum() / count.clone();
-        // Advantages standardised over the rows that count (population deviation).
-        let adv = ad(&mb.adv);
-        let mean = masked_mean(adv.clone()).reshape([1, 1, 1]);
-        let std = masked_mean((adv.clone() - mean.clone()).powi_scalar(2)).sqrt().reshape([1, 1, 1]);
-        let adv = (adv - mean) / (std + 1e-8);
-        let logp_all = log_softmax(self.actor.forward(ad(&mb.obs)), 2);
-        let logp = logp_all.clone().gather(2, mb.actions.clone().autodiff());
-        let ratio = (logp - ad(&mb.old_logp)).exp();
-        let surrogate = (ratio.clone() * adv.clone()).min_pair(ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv);
-        let entropy = masked_mean((logp_all.clone().exp() * logp_all).sum_dim(2).neg());
-        let actor_loss = masked_mean(surrogate).neg() - entropy.clone() * c.entropy_coef;
-        let v = self.critic.forward(ad(&mb.critic_in));
-        let targets = ad(&mb.targets);
-        let huber = |e: Tensor<3>| {
-            let quad = e.clone().powi_scalar(2) * 0.5;
-            if c.huber_delta > 0.0 {
-                let d = c.huber_delta;
-                let far = e.clone().abs().greater_elem(d);
-                quad.mask_where(far, (e.abs() - 0.5 * d) * d)
-            } else {
-                quad
-            }
-        };
-        let plain = huber(targets.clone() - v.clone());
-        let per_row = if c.value_clip > 0.0 {
-            let old = ad(&mb.old_v);
-            let v_clip = old.clone() + (v - old).clamp(-c.value_clip, c.value_clip);
-            plain.max_pair(huber(targets - v_clip))
-        } else {
-            plain
-        };
-        let value_loss = masked_mean(per_row);
-        let losses = Tensor::cat(
-            vec![
-                actor_loss.clone().without_autodiff(),
-                value_loss.clone().without_autodiff(),
-                entropy.without_autodiff(),
-            ],
-            0,
-        );
-        let layer_grads = |grads: GradientsParams, net: &StackedMlp| {
-            net.layers
-                .iter()
-                .map(|l| {
-                    let get = |id| grads.get::<3>(id).expect("every parameter has a gradient");
-                    [get(l.weight.id), get(l.bias.id)]
-                })
-                .collect()
-        };
-        let actor = layer_grads(GradientsParams::from_grads(actor_loss.backward(), &self.actor), &self.actor);
-        let critic = layer_grads(GradientsParams::from_grads(value_loss.backward(), &self.critic), &self.critic);
-        MinibatchGrads { actor, critic, losses }
-    }
-
-    /// [`Ppo::minibatch_grads`] by the host passes.
-    fn grads_host(&mut self, mb: &Rollout) -> MinibatchGrads {
-        let [n, b, _] = mb.obs.dims();
-        let device = mb.obs.device();
-        let grads = {
-            let read = |t: &Tensor<3>| HostF32::of(t.clone());
-            let (obs, critic_in) = (read(&mb.obs), read(&mb.critic_in));
-            let actions = HostF32::of(mb.actions.clone().float());
-            let (old_logp, adv, targets) = (read(&mb.old_logp), read(&mb.adv), read(&mb.targets));
-            let (old_v, mask) = (read(&mb.old_v), read(&mb.mask));
-            let batch = PpoBatch {
-                n,
-                rows: b,
-                obs: obs.as_slice(),
-                critic_in: critic_in.as_slice(),
-                actions: actions.as_slice(),
-                old_logp: old_logp.as_slice(),
-                adv: adv.as_slice(),
-                targets: targets.as_slice(),
-                old_v: old_v.as_slice(),
-                mask: mask.as_slice(),
-            };
-            // The parameters' host views end with this block, before an optimizer takes them.
-            let (actor, critic) = (self.actor.host(), self.critic.host());
-            ppo_grads(&actor.params(), &critic.params(), &batch, &self.cfg.coefs(), &mut self.workspace)
-        };
-        let tensors = |net: &StackedMlp, g: crate::algo::kernels::cpu_mlp::StackGrads| {
-            net.layers
-                .iter()
-                .zip(g.weights)
-                .zip(g.biases)
-                .map(|((layer, w), b)| {
-                    let [nets, d_in, d_out] = layer.weight.val().dims();
-                    [host::tensor(w, [nets, d_in, d_out], &device), host::tensor(b, [nets, 1, d_out], &device)]
-                })
-                .collect()
-        };
-        MinibatchGrads {
-            actor: tensors(&self.actor, grads.actor),
-            critic: tensors(&self.critic, grads.critic),
-            losses: host::tensor(vec![grads.actor_loss, grads.value_loss, grads.entropy], [3], &device),
         }
     }
 
