@@ -242,12 +242,17 @@ fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()>
 }
 
 /// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds,
-/// against training episodes (the paper's axis) and, below it, against training wall time (the
-/// on-policy learners spend far more environment steps per second than the replay learners).
+/// against training episodes (the paper's axis) and, below it, against environment steps and
+/// against training wall time (the on-policy learners spend far more environment steps per
+/// second than the replay learners). A run whose log predates a quantity leaves its algorithm
+/// out of that panel.
 pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
     let curves = |x_of: fn(&LogRow) -> f64| {
         let mut series = Vec::new();
         for row in algos {
+            if row.seeds.iter().any(|s| s.rows.iter().any(|r| !x_of(r).is_finite())) {
+                continue;
+            }
             let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
             let mut points = Vec::new();
             let mut band = Vec::new();
@@ -267,6 +272,12 @@ pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
             x_label: "training episodes".into(),
             y_label: "mean team reward".into(),
             series: curves(|r| r.episodes as f64),
+        },
+        Panel {
+            title: "The same against environment steps (mean over seeds)".into(),
+            x_label: "environment steps (lockstep steps x environments)".into(),
+            y_label: "mean team reward".into(),
+            series: curves(|r| r.env_steps),
         },
         Panel {
             title: "The same against training wall time (mean over seeds)".into(),

@@ -72,7 +72,7 @@ fn compare_writes_table_figure_and_marl_eval_json_and_resumes() {
     let oracle = rows.iter().find(|r| r[0] == "Oracle").unwrap();
     assert!(oracle[2].parse::<f64>().unwrap() > 0.9, "{oracle:?}");
     let img = image::open(out.join("fig3.png")).unwrap();
-    assert_eq!((img.width(), img.height()), (900, 1040), "two panels: against episodes and against time");
+    assert_eq!((img.width(), img.height()), (900, 1560), "three panels: against episodes, steps and time");
     // marl-eval reads both files as they are: the trained algorithms with their steps, the
     // references (no training) on their own, at the same step counts.
     let algos = check_marl_eval(&out.join("results.json"));

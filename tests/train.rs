@@ -174,12 +174,12 @@ fn a_kill_mid_write_leaves_a_resumable_log_and_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     // A torn last row (no newline, too few values) is dropped on resume, an error otherwise.
     let csv = dir.path().join("metrics.csv");
-    let row = |k: u64| format!("{},100,1,1,0,0,0,0.5,0,0.2,1,1,0.5,{},{},0.05,NaN", k * 100, k, k);
+    let row = |k: u64| format!("{},100,1,1,0,0,0,0.5,0,0.2,1,1,0.5,{},{},0.05,NaN,{}", k * 100, k, k, k * 3500);
     std::fs::write(&csv, format!("{}\n{}\n{}\n300,100,1,", LogRow::CSV_HEADER, row(1), row(2))).unwrap();
     assert!(uav_marl::log::metrics::read_csv(&csv).is_err());
     let rows = uav_marl::log::metrics::read_csv_for_resume(&csv).unwrap();
     assert_eq!(rows.iter().map(|r| r.episodes).collect::<Vec<_>>(), [100, 200]);
-    assert_eq!(rows[0].epsilon, 0.05);
+    assert_eq!((rows[0].epsilon, rows[1].env_steps), (0.05, 7000.0));
     // A log of the older layout (no epsilon and q_mean columns) still reads, those as NaN;
     // a row of the newer layout under its header does not.
     let old_row = |k: u64| format!("{},100,1,1,0,0,0,0.5,0,0.2,1,1,0.5,{},{}", k * 100, k, k);
@@ -189,6 +189,11 @@ fn a_kill_mid_write_leaves_a_resumable_log_and_checkpoint() {
     assert!(rows[1].epsilon.is_nan() && rows[1].q_mean.is_nan() && rows[1].entropy == 0.5);
     std::fs::write(&csv, format!("{}\n{}\n", LogRow::CSV_HEADER_V1, row(1))).unwrap();
     assert!(uav_marl::log::metrics::read_csv(&csv).is_err());
+    // A log of the layout before `env_steps` reads too, that column as NaN.
+    let v2_row = |k: u64| format!("{},100,1,1,0,0,0,0.5,0,0.2,1,1,0.5,{},{},0.05,NaN", k * 100, k, k);
+    std::fs::write(&csv, format!("{}\n{}\n", LogRow::CSV_HEADER_V2, v2_row(1))).unwrap();
+    let rows = uav_marl::log::metrics::read_csv(&csv).unwrap();
+    assert!(rows[0].env_steps.is_nan() && rows[0].epsilon == 0.05);
     // A kill between the two renames of a checkpoint swap leaves only checkpoint.old.
     std::fs::create_dir_all(dir.path().join("checkpoint.old")).unwrap();
     std::fs::write(dir.path().join("checkpoint.old/meta.json"), "{\"episodes\":100}").unwrap();

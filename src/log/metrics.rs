@@ -42,11 +42,18 @@ pub struct LogRow {
     pub epsilon: f64,
     /// Mean greedy team value `sum_i max_a Q_i` of the last update (VDN; NaN otherwise).
     pub q_mean: f64,
+    /// Lockstep environment steps of this seed's environments so far (each step of one
+    /// environment counts once; NaN in logs written before it was logged).
+    pub env_steps: f64,
 }
 
 impl LogRow {
     /// Column names of [`LogRow::csv_line`].
-    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds,epsilon,q_mean";
+    pub const CSV_HEADER: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds,epsilon,q_mean,env_steps";
+
+    /// The header of logs written before `env_steps` was logged (still read; that column reads
+    /// as NaN).
+    pub const CSV_HEADER_V2: &'static str = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds,epsilon,q_mean";
 
     /// The header of logs written before `epsilon` and `q_mean` were logged (still read; those
     /// two columns read as NaN).
@@ -66,7 +73,7 @@ impl LogRow {
     /// The row as one CSV line.
     pub fn csv_line(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{},{},{}",
             self.episodes,
             self.row_episodes,
             self.mean_return,
@@ -83,15 +90,17 @@ impl LogRow {
             self.updates,
             self.seconds,
             self.epsilon,
-            self.q_mean
+            self.q_mean,
+            self.env_steps
         )
     }
 
-    /// Parses one line written by [`LogRow::csv_line`] (or in the older layout of
-    /// [`LogRow::CSV_HEADER_V1`]).
+    /// Parses one line written by [`LogRow::csv_line`] (or in the older layouts of
+    /// [`LogRow::CSV_HEADER_V1`] and [`LogRow::CSV_HEADER_V2`]).
     pub fn parse_csv_line(line: &str) -> Result<Self> {
-        let old = Self::CSV_HEADER_V1.split(',').count();
-        let columns = if line.trim().split(',').count() == old { old } else { Self::CSV_HEADER.split(',').count() };
+        let found = line.trim().split(',').count();
+        let older = [Self::CSV_HEADER_V1, Self::CSV_HEADER_V2].map(|h| h.split(',').count());
+        let columns = if older.contains(&found) { found } else { Self::CSV_HEADER.split(',').count() };
         Self::parse_fields(line, columns)
     }
 
@@ -125,6 +134,7 @@ impl LogRow {
             seconds: num(14)?,
             epsilon: if columns > 15 { num(15)? } else { f64::NAN },
             q_mean: if columns > 16 { num(16)? } else { f64::NAN },
+            env_steps: if columns > 17 { num(17)? } else { f64::NAN },
         })
     }
 }
@@ -145,6 +155,7 @@ fn parse_csv(path: &Path, drop_torn_last: bool) -> Result<Vec<LogRow>> {
     let header = lines.first().map(|h| h.trim());
     let columns = match header {
         Some(LogRow::CSV_HEADER) => LogRow::CSV_HEADER.split(',').count(),
+        Some(LogRow::CSV_HEADER_V2) => LogRow::CSV_HEADER_V2.split(',').count(),
         Some(LogRow::CSV_HEADER_V1) => LogRow::CSV_HEADER_V1.split(',').count(),
         _ => bail!("{} is not a training log: its first line is not `{}`", path.display(), LogRow::CSV_HEADER),
     };

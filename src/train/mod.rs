@@ -347,7 +347,7 @@ pub fn train(
         let counts = |k: usize| Counts { episodes: due.finished[k], updates, transitions, seconds };
         let mut stops = due.stops.clone();
         for k in (0..ns).filter(|&k| due.rows[k]) {
-            let row = logs[k].row(due.finished[k], m, &losses, k, updates, seconds);
+            let row = logs[k].row(due.finished[k], m, &losses, k, updates, seconds, transitions);
             if ns == 1 {
                 bar.set_message(format!(
                     "return {:.1} completion {:.3}{}",

@@ -41,8 +41,19 @@ impl SeedLog {
     }
 
     /// The log row of this seed (number `k` of the batch, `finished` episodes, `m` tasks per
-    /// episode) over the episodes since its last row.
-    pub(super) fn row(&self, finished: u64, m: f64, losses: &Losses, k: usize, updates: u64, seconds: f64) -> LogRow {
+    /// episode, `env_steps` lockstep steps of its environments) over the episodes since its last
+    /// row.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn row(
+        &self,
+        finished: u64,
+        m: f64,
+        losses: &Losses,
+        k: usize,
+        updates: u64,
+        seconds: f64,
+        env_steps: u64,
+    ) -> LogRow {
         let count = self.now[acc::EPISODES] - self.last_row[acc::EPISODES];
         let mean = |i: usize| if count > 0.0 { (self.now[i] - self.last_row[i]) / count } else { f64::NAN };
         LogRow {
@@ -63,6 +74,7 @@ impl SeedLog {
             seconds,
             epsilon: losses.epsilon[k],
             q_mean: losses.q_mean[k],
+            env_steps: env_steps as f64,
         }
     }
 }
