@@ -48,7 +48,7 @@ pub use returns::{ValueNorm, gae};
 /// MAPPO and IPPO hyper-parameters (`[ppo]`, both algorithms). The defaults follow the MAPPO
 /// paper's MPE settings (clip 0.2, GAE lambda 0.95, Huber delta 10, value clipping, gradient
 /// norm 10, entropy 0.01, value normalisation, separate actor and critic optimizers) with Table
-/// 2's width and discount; the rollout, epochs, minibatches and learning rates were measured on
+/// 2's width and discount; the rollout length, minibatches and learning rates were measured on
 /// the paper scenario (docs/baselines.md, "MAPPO and IPPO").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
