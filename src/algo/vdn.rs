@@ -142,6 +142,16 @@ impl Vdn {
     }
 }
 
+/// The TD target `[B]` of the tensor-op updates: the team reward of `batch` (rescaled by
+/// `stabilizers` as configured) plus `gamma` times the next states' team value `next_tot` `[B]`
+/// where the episode went on.
+fn team_target(stabilizers: &mut Stabilizers, batch: &Batch, next_tot: Tensor<1>, gamma: f32) -> Tensor<1> {
+    let b = batch.obs.dims()[0];
+    let team_reward = stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]);
+    let not_term = batch.terminated.clone().neg() + 1.0;
+    team_reward + next_tot * not_term * gamma
+}
+
 /// `Q_tot = sum_i Q_i(o_i, a_i)` from per-UAV values `q` `[N, B, 5]` and actions `[N, B, 1]`:
 /// `[B]`.
 pub fn q_total(q: Tensor<3>, actions: Tensor<3, Int>) -> Tensor<1> {
@@ -254,9 +264,7 @@ impl Vdn {
         let next = batch.next_obs.clone().swap_dims(0, 1); // [N, B, D]
         let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
         let next_tot = q_total(self.target_q.forward(next), best);
-        let team_reward = self.stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]);
-        let not_term = batch.terminated.clone().neg() + 1.0;
-        let y = team_reward + next_tot * not_term * self.cfg.gamma;
+        let y = team_target(&mut self.stabilizers, batch, next_tot, self.cfg.gamma);
         let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
         let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
         let greedy_tot = q.clone().without_autodiff().max_dim(2).sum_dim(0).mean().reshape([1]);
@@ -297,9 +305,7 @@ impl Vdn {
         let best = self.q.valid().forward(next.clone()).argmax(2); // [N, B, 1], double Q
         let next_q = self.target_q.forward(next).gather(2, best).reshape([n, b]).swap_dims(0, 1); // [B, N]
         let next_tot = mixing.target.forward(next_q, next_state);
-        let team_reward = self.stabilizers.reward(batch.reward.clone().sum_dim(1)).reshape([b]);
-        let not_term = batch.terminated.clone().neg() + 1.0;
-        let y = team_reward + next_tot * not_term * self.cfg.gamma;
+        let y = team_target(&mut self.stabilizers, batch, next_tot, self.cfg.gamma);
         let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
         let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
         let greedy_tot = q.clone().without_autodiff().max_dim(2).sum_dim(0).mean().reshape([1]);
