@@ -305,7 +305,7 @@ fn episode_metrics(e: &[f32; NUM_INFO], n_tasks: usize) -> [f64; 4] {
     ]
 }
 
-/// Writes the marl-eval raw-data layout (DESIGN section 4) into `dir`: `results.json` with the
+/// Writes the marl-eval raw-data layout (docs/design.md section 4) into `dir`: `results.json` with the
 /// trained rows of `table` (training log rows as evaluation steps, the test episodes as
 /// `absolute_metrics`, the metrics of [`MARL_EVAL_METRICS`] in each), and `references.json`
 /// with the rows that have no training (the oracle and random policies), when there are any:

@@ -1,4 +1,4 @@
-//! Test episodes and their metrics (DESIGN section 4).
+//! Test episodes and their metrics (docs/design.md section 4).
 
 use std::path::Path;
 use std::time::Instant;

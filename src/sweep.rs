@@ -1,4 +1,4 @@
-//! Sweeps (DESIGN section 7): a grid of config values x seeds expanded into independent runs with
+//! Sweeps (docs/design.md section 7): a grid of config values x seeds expanded into independent runs with
 //! stable names, run whole or as one shard of N (for Slurm job arrays or any set of machines),
 //! skipping finished runs and resuming interrupted ones; `merge` builds one results table.
 //!

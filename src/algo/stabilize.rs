@@ -48,7 +48,7 @@ pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f
 ///
 /// Every learner bootstraps through the step limit, so a constant added to every reward pays
 /// each step an episode goes on: with this task's mostly negative rewards, subtracting their
-/// mean makes a state that has not ended worth more than finishing (DESIGN section 3). Dividing
+/// mean makes a state that has not ended worth more than finishing (docs/design.md section 3). Dividing
 /// by a positive factor keeps every comparison of returns, so it cannot change the optimal
 /// policy.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,4 +1,4 @@
-//! The batched multi-UAV task environment (paper section 3 and 4.1; DESIGN section 2).
+//! The batched multi-UAV task environment (paper section 3 and 4.1; docs/design.md section 2).
 //!
 //! E environments x N UAVs step in lockstep. Per step, each UAV takes one of 5 actions
 //! `<front, back, left, right, hover>` (+y, -y, -x, +x thrust, or brake); working UAVs move as

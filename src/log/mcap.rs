@@ -1,4 +1,4 @@
-//! Recorded rollouts as MCAP files for Foxglove (DESIGN section 5), and their inspection.
+//! Recorded rollouts as MCAP files for Foxglove (docs/design.md section 5), and their inspection.
 //!
 //! Topics (all `json` messages with `jsonschema` schemas):
 //! - `/scene/static` (`foxglove.SceneUpdate`, shown by the 3D panel): once per episode, at its
