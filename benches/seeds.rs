@@ -8,7 +8,8 @@ use uav_marl::algo::Learner;
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::{Counts, Resume};
 use uav_marl::config::Config;
-use uav_marl::train::{LogRow, Sink, train};
+use uav_marl::state_file::StateFile;
+use uav_marl::train::{LogRow, Sink, Spec, train};
 
 /// Episodes per seed in one measured training.
 const EPISODES: usize = 128;
@@ -20,7 +21,7 @@ impl Sink for Discard {
     fn row(&mut self, _: usize, _: &LogRow, _: &dyn Learner) -> anyhow::Result<()> {
         Ok(())
     }
-    fn checkpoint(&mut self, _: &dyn Learner, _: &[Counts]) -> anyhow::Result<()> {
+    fn checkpoint(&mut self, _: &dyn Learner, _: &[Counts], _: Option<&StateFile>) -> anyhow::Result<()> {
         Ok(())
     }
     fn finished(&mut self, _: usize, _: &dyn Learner, _: Counts) -> anyhow::Result<()> {
@@ -40,7 +41,8 @@ fn bench_seeds(c: &mut Criterion) {
     group.sample_size(10).warm_up_time(std::time::Duration::from_secs(1));
     let train_seeds = |seeds: &[u64]| {
         let resume = Resume::fresh(&cfg, seeds, &device).expect("fresh learner");
-        train(&cfg, seeds, &device, engine, EPISODES, false, resume, &mut Discard).expect("training runs");
+        let spec = Spec { cfg: &cfg, seeds, device: &device, engine, episodes: EPISODES, progress: false };
+        train(&spec, resume, &mut Discard).expect("training runs");
     };
     for s in [1u64, 4, 16] {
         let seeds: Vec<u64> = (0..s).collect();

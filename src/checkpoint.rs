@@ -12,6 +12,7 @@ use burn::tensor::Device;
 
 use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, ppo, vdn};
 use crate::config::Config;
+use crate::state_file::StateFile;
 
 /// The key of `meta.json` that maps each file of the checkpoint to its checksum.
 const CHECKSUMS: &str = "checksums";
@@ -40,6 +41,9 @@ pub struct Resume {
     /// Whether the replay warm-up is collected by uniformly random actions (a fresh learner);
     /// a restored or initialized learner collects it with its own policy.
     pub random_warmup: bool,
+    /// The training loop's state where the checkpoint is exact (written at a stop, or with
+    /// `train.exact_checkpoints`): the resumed run goes on from it as if never stopped.
+    pub exact: Option<StateFile>,
 }
 
 /// The config keys that set the shapes of a learner's networks (besides `<algorithm>.hidden`):
@@ -54,6 +58,7 @@ impl Resume {
             learner: new_learner(cfg, seeds, device)?,
             counts: vec![Counts::default(); seeds.len()],
             random_warmup: true,
+            exact: None,
         })
     }
 
@@ -110,7 +115,7 @@ impl Resume {
         anyhow::ensure!(ckpt.join("meta.json").is_file(), "{} has no checkpoint to initialize from", run.display());
         let learner = load_learner(cfg, seeds, device, &ckpt, critics_differ)
             .with_context(|| format!("initializing from {}", ckpt.display()))?;
-        Ok(Self { learner, counts: vec![Counts::default()], random_warmup: false })
+        Ok(Self { learner, counts: vec![Counts::default()], random_warmup: false, exact: None })
     }
 }
 
@@ -207,13 +212,15 @@ pub fn recover_checkpoint(dir: &Path) -> Result<()> {
 /// newest is damaged. `meta.json` holds the algorithm, the seeds, the counts (for one seed:
 /// `episodes` as a number, else one per seed) and the checksum of every other file (see
 /// [`verify`]); `exported_from` names the batch a single-seed learner was cut from (its
-/// optimizer states then start afresh).
+/// optimizer states then start afresh). `exact` (the training loop's state) makes it an exact
+/// checkpoint (`exact.json`, `exact.bin`; `"exact": true` in `meta.json`).
 pub fn write_checkpoint(
     learner: &dyn Learner,
     dir: &Path,
     seeds: &[u64],
     counts: &[Counts],
     exported_from: Option<&Path>,
+    exact: Option<&StateFile>,
 ) -> Result<()> {
     recover_checkpoint(dir)?;
     let tmp = dir.join("checkpoint.tmp");
@@ -225,8 +232,22 @@ pub fn write_checkpoint(
         }
     }
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    learner.save(&tmp)?;
-    let checksums = checksums(&tmp)?;
+    let written = learner
+        .save(&tmp)
+        .and_then(|()| exact.map_or(Ok(()), |state| state.write(&tmp)))
+        .and_then(|()| checksums(&tmp));
+    let checksums = match written {
+        Ok(sums) => sums,
+        Err(e) => {
+            // A full disk: free what the half-written checkpoint took; the last one stays.
+            let _ = std::fs::remove_dir_all(&tmp);
+            return Err(e.context(format!(
+                "cannot write the checkpoint into {} (the previous one in {} is kept)",
+                tmp.display(),
+                target.display()
+            )));
+        }
+    };
     let episodes: Vec<u64> = counts.iter().map(|c| c.episodes).collect();
     let mut meta = serde_json::json!({
         "algorithm": learner.algorithm().name(),
@@ -235,12 +256,18 @@ pub fn write_checkpoint(
         "updates": counts[0].updates,
         "transitions": counts[0].transitions,
         "seconds": counts[0].seconds,
+        "exact": exact.is_some(),
         CHECKSUMS: checksums,
     });
     if let Some(batch) = exported_from {
         meta["exported_from"] = serde_json::json!(batch.display().to_string());
     }
-    std::fs::write(tmp.join("meta.json"), meta.to_string()).context("writing meta.json")?;
+    let meta_path = tmp.join("meta.json");
+    if let Err(e) = std::fs::write(&meta_path, meta.to_string()) {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(e)
+            .with_context(|| format!("cannot write {} (the previous checkpoint is kept)", meta_path.display()));
+    }
     if target.exists() {
         std::fs::rename(&target, &old).context("moving the previous checkpoint aside")?;
     }
@@ -322,7 +349,8 @@ pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device)
     let transitions = meta["transitions"].as_u64().unwrap_or(0);
     let seconds = meta["seconds"].as_f64().unwrap_or(0.0);
     let counts = episodes.into_iter().map(|episodes| Counts { episodes, updates, transitions, seconds }).collect();
-    Ok(Resume { learner, counts, random_warmup: false })
+    let exact = StateFile::read(&ckpt)?;
+    Ok(Resume { learner, counts, random_warmup: false, exact })
 }
 
 /// The checksum of one checkpoint file as `meta.json` records it: `xxh3:` and the 64-bit XXH3

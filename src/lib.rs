@@ -22,7 +22,7 @@
 //! use uav_marl::env::{BatchedEnv, Engine, kernels::cpu_step::HostStepOut};
 //! use uav_marl::eval::{evaluate, test_seed};
 //! use uav_marl::rng::SplitMix64;
-//! use uav_marl::train::{Greedy, LogRow, SoloSink, train};
+//! use uav_marl::train::{Greedy, LogRow, SoloSink, Spec, train};
 //!
 //! let device = BackendKind::default_cpu().device()?;
 //! let paper = Config::paper();
@@ -37,7 +37,8 @@
 //! let cfg = Config::from_toml_str(include_str!("../configs/smoke.toml"), "smoke.toml")?;
 //! let mut sink = SoloSink { dir: None, seed: 0, on_row: |_: &LogRow, _: &dyn Learner| Ok(()) };
 //! let fresh = Resume::fresh(&cfg, &[0], &device)?;
-//! let learner = train(&cfg, &[0], &device, Engine::Fused, 200, false, fresh, &mut sink)?;
+//! let spec = Spec { cfg: &cfg, seeds: &[0], device: &device, engine: Engine::Fused, episodes: 200, progress: false };
+//! let learner = train(&spec, fresh, &mut sink)?;
 //! let mut test = BatchedEnv::new(&cfg.env_params()?, 16, test_seed(0), &device, Engine::Fused)?;
 //! let run = evaluate(&mut test, &mut Greedy(learner.as_ref()), 64, false)?;
 //! assert!(run.metrics.completion_rate > 0.0);
@@ -59,5 +60,8 @@ pub mod oracle;
 pub mod replay;
 pub mod rng;
 pub mod run;
+pub mod run_folder;
+pub mod signals;
+pub mod state_file;
 pub mod sweep;
 pub mod train;

@@ -17,9 +17,15 @@ fn main() -> ExitCode {
     uav_marl::memory::keep_freed_memory();
     match cli::run(cli::Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
+        Err(e) => match e.chain().find_map(|c| c.downcast_ref::<uav_marl::signals::Interrupted>()) {
+            Some(stopped) => {
+                eprintln!("{stopped}");
+                ExitCode::from(uav_marl::signals::STOPPED_EXIT as u8)
+            }
+            None => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }

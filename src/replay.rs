@@ -5,7 +5,8 @@
 //! actions, rewards and the terminated flag); 676 bytes for the paper scenario (N = 3, D = 27),
 //! so the paper's capacity of 1,000,000 takes 676 MB per seed.
 
-use burn::tensor::{Bool, Device, Int, Tensor};
+use anyhow::{Context, Result};
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
 use crate::env::StepOutput;
 use crate::rng::SeedStreams;
@@ -178,6 +179,17 @@ pub struct ReplayBuffer {
     len: usize,
 }
 
+/// A replay buffer's stored transitions on the host ([`ReplayBuffer::to_host`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contents {
+    /// Where the next transition goes.
+    pub head: usize,
+    /// Transitions stored per seed.
+    pub len: usize,
+    /// Each kept field's `[S, len, K]` values, by name.
+    pub fields: Vec<(String, Vec<f32>)>,
+}
+
 /// Bytes one transition takes for `n` UAVs with `d` observation values each.
 pub fn bytes_per_transition(n: usize, d: usize) -> usize {
     4 * (2 * n * d + 2 * n + 1)
@@ -285,6 +297,11 @@ impl ReplayBuffer {
         Self::alloc(capacity, n, d, layout, expert, streams, &device, max_bytes)
     }
 
+    /// The per-seed streams that draw the sample indices.
+    pub fn streams(&self) -> &SeedStreams {
+        &self.streams
+    }
+
     /// Segments each field is split into.
     pub fn segments(&self) -> usize {
         self.obs.segments.len()
@@ -346,6 +363,78 @@ impl ReplayBuffer {
         }
         self.head = (self.head + e_kept) % self.capacity;
         self.len = (self.len + e_kept).min(self.capacity);
+    }
+
+    /// The fields by name, those this buffer keeps, in a fixed order.
+    fn named_fields(&mut self) -> Vec<(&'static str, &mut Field)> {
+        let mut fields = vec![
+            ("obs", &mut self.obs),
+            ("actions", &mut self.actions),
+            ("reward", &mut self.reward),
+            ("next_obs", &mut self.next_obs),
+            ("terminated", &mut self.terminated),
+        ];
+        fields.extend(self.layout.as_mut().map(|f| ("layout", f)));
+        fields.extend(self.expert.as_mut().map(|f| ("expert", f)));
+        fields
+    }
+
+    /// The stored transitions as host values, for an exact checkpoint: the ring's head and
+    /// length, and each kept field's first `len` rows per seed (`[S, len, K]`, seed-major; the
+    /// ring fills from row 0, so these are all it holds).
+    pub fn to_host(&mut self) -> Result<Contents> {
+        let (s, len, rows) = (self.streams.len(), self.len, self.rows);
+        let mut fields = Vec::new();
+        for (name, field) in self.named_fields() {
+            let k = field.segments[0].dims()[2];
+            let mut host = vec![0f32; s * len * k];
+            for (j, seg) in field.segments.iter().enumerate() {
+                let (a, r) = (j * rows, seg.dims()[1]);
+                let kept = len.saturating_sub(a).min(r);
+                if kept == 0 {
+                    break;
+                }
+                let values = seg.clone().slice([0..s, 0..kept, 0..k]).try_into_vec_as::<f32>()?;
+                for (seed, block) in values.chunks(kept * k).enumerate() {
+                    let at = (seed * len + a) * k;
+                    host[at..at + kept * k].copy_from_slice(block);
+                }
+            }
+            fields.push((name.to_string(), host));
+        }
+        Ok(Contents { head: self.head, len, fields })
+    }
+
+    /// Puts `contents` (from [`ReplayBuffer::to_host`] of a buffer with the same shape and kept
+    /// fields) into this empty buffer.
+    pub fn load_host(&mut self, contents: Contents) -> Result<()> {
+        let (s, rows, capacity) = (self.streams.len(), self.rows, self.capacity);
+        let Contents { head, len, fields } = contents;
+        anyhow::ensure!(
+            len <= capacity && head < capacity.max(1),
+            "exact checkpoint: a ring of {len} transitions at {head} does not fit {capacity}"
+        );
+        let device = self.device.clone();
+        let mut given: std::collections::BTreeMap<String, Vec<f32>> = fields.into_iter().collect();
+        for (name, field) in self.named_fields() {
+            let values =
+                given.remove(name).with_context(|| format!("exact checkpoint: the replay buffer has no `{name}`"))?;
+            let k = field.segments[0].dims()[2];
+            anyhow::ensure!(
+                values.len() == s * len * k,
+                "exact checkpoint: the replay field `{name}` does not match the buffer"
+            );
+            if len > 0 {
+                field.write(0, &Tensor::from_data(TensorData::new(values, [s, len, k]), &device), rows);
+            }
+        }
+        anyhow::ensure!(
+            given.is_empty(),
+            "exact checkpoint: the replay buffer keeps fields this training does not: {:?}",
+            given.keys()
+        );
+        (self.head, self.len) = (head, len);
+        Ok(())
     }
 
     /// Where the ring positions `idx` `[S, B]` (per seed) sit in each segment, computed once

@@ -68,6 +68,22 @@ impl SeedStreams {
         self.draws.set(0);
     }
 
+    /// Where the streams stand: each seed's epoch and the draws since the last restart (what
+    /// an exact checkpoint keeps, see [`SeedStreams::seek`]).
+    pub fn position(&self) -> (Vec<u64>, u64) {
+        (self.epochs.iter().map(Cell::get).collect(), self.draws.get())
+    }
+
+    /// Puts the streams where [`SeedStreams::position`] found them, so that they go on with the
+    /// numbers they would have drawn next.
+    ///
+    /// # Panics
+    /// If `epochs` does not hold one value per seed.
+    pub fn seek(&self, epochs: &[u64], draws: u64) {
+        self.restart(epochs);
+        self.draws.set(draws);
+    }
+
     /// One host generator per seed for the next draw.
     fn next_draw(&self) -> impl Iterator<Item = SplitMix64> + '_ {
         let k = self.draws.get();
@@ -120,6 +136,11 @@ mod tests {
         alone.restart(&[100]);
         batch.restart(&[5, 100, 6]);
         assert_eq!(alone.uniform_vec(4), batch.uniform_vec(4)[4..8]);
+        let (epochs, draws) = batch.position();
+        let next = batch.uniform_vec(3);
+        let again = SeedStreams::new(&[3, 7, 9], Purpose::Learner);
+        again.seek(&epochs, draws);
+        assert_eq!(again.uniform_vec(3), next);
         let other = SeedStreams::new(&[7], Purpose::Replay);
         other.restart(&[100]);
         assert_ne!(other.uniform_vec(4), SeedStreams::new(&[7], Purpose::Learner).uniform_vec(4));

@@ -18,7 +18,10 @@ use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::train::{Greedy, Phases, Sink, train};
+use crate::run_folder::RunLock;
+use crate::signals::Interrupted;
+use crate::state_file::StateFile;
+use crate::train::{Greedy, Phases, Sink, Spec, train};
 
 /// What one run does (see `uav-marl train --help` for each option).
 #[derive(Debug, Clone)]
@@ -158,7 +161,7 @@ impl FolderSink<'_> {
     /// Exports seed number `s`'s part into its own folder's checkpoint (several seeds only).
     fn export(&self, s: usize, part: &dyn Learner, counts: Counts) -> Result<()> {
         let out = &self.runs[s].o.out;
-        write_checkpoint(part, out, &self.seeds[s..=s], &[counts], Some(&self.batch_dir))
+        write_checkpoint(part, out, &self.seeds[s..=s], &[counts], Some(&self.batch_dir), None)
     }
 }
 
@@ -174,11 +177,15 @@ impl Sink for FolderSink<'_> {
         let (o, out) = (r.o, r.o.out.as_path());
         let csv = r.csv.as_mut().context("a finished seed got a log row")?;
         // One write per row, so that a kill leaves at most one torn last line.
-        csv.write_all(format!("{}\n", row.csv_line()).as_bytes())?;
-        csv.flush()?;
+        let log = out.join("metrics.csv");
+        csv.write_all(format!("{}\n", row.csv_line()).as_bytes())
+            .and_then(|()| csv.flush())
+            .with_context(|| format!("cannot write a log row to {}", log.display()))?;
         // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
         let rows = read_csv(&out.join("metrics.csv"))?;
-        crate::log::reward_curve(&rows, o.cfg.algorithm.label(), &out.join("reward_curve.png"))?;
+        let curve = out.join("reward_curve.png");
+        crate::log::reward_curve(&rows, o.cfg.algorithm.label(), &curve)
+            .with_context(|| format!("cannot draw {}", curve.display()))?;
         if o.progress {
             let who = if self.seeds.len() > 1 { format!("seed {:>3}  ", o.seed) } else { String::new() };
             eprintln!(
@@ -209,8 +216,8 @@ impl Sink for FolderSink<'_> {
         Ok(())
     }
 
-    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()> {
-        write_checkpoint(learner, &self.batch_dir, &self.seeds, counts, None)?;
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts], exact: Option<&StateFile>) -> Result<()> {
+        write_checkpoint(learner, &self.batch_dir, &self.seeds, counts, None, exact)?;
         if self.seeds.len() > 1 {
             for s in (0..self.seeds.len()).filter(|&s| self.runs[s].csv.is_some()) {
                 self.export(s, learner.seed_slice(s)?.as_ref(), counts[s])?;
@@ -222,7 +229,7 @@ impl Sink for FolderSink<'_> {
     fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()> {
         self.runs[s].csv = None;
         if self.seeds.len() == 1 {
-            return write_checkpoint(learner, &self.batch_dir, &self.seeds, &[counts], None);
+            return write_checkpoint(learner, &self.batch_dir, &self.seeds, &[counts], None, None);
         }
         let part = learner.seed_slice(s)?;
         self.export(s, part.as_ref(), counts)?;
@@ -250,7 +257,9 @@ fn snapshot(o: &RunOptions, device: &Device, policy: &dyn Learner, at: u64, rend
             policy: cfg.algorithm.name().into(),
             checkpoint: Some(format!("{} at episode {at}", out.display())),
         };
-        mcap_log::write(&dir.join(format!("ep{at:06}.mcap")), &cfg.env_params()?, &eps, &info)?;
+        let file = dir.join(format!("ep{at:06}.mcap"));
+        mcap_log::write(&file, &cfg.env_params()?, &eps, &info)
+            .with_context(|| format!("cannot write {}", file.display()))?;
     }
     Ok(())
 }
@@ -292,7 +301,8 @@ fn open_log(o: &RunOptions, start: u64) -> Result<std::fs::File> {
             .open(&csv_path)
             .with_context(|| format!("cannot append to {}", csv_path.display()))
     } else {
-        std::fs::write(out.join("config.toml"), o.cfg.to_toml()).context("writing config.toml")?;
+        let config = out.join("config.toml");
+        std::fs::write(&config, o.cfg.to_toml()).with_context(|| format!("cannot write {}", config.display()))?;
         if let Some(source) = &o.init_from {
             let from = serde_json::json!({
                 "run": source.display().to_string(),
@@ -302,7 +312,7 @@ fn open_log(o: &RunOptions, start: u64) -> Result<std::fs::File> {
         }
         let mut f =
             std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-        writeln!(f, "{}", LogRow::CSV_HEADER)?;
+        writeln!(f, "{}", LogRow::CSV_HEADER).with_context(|| format!("cannot write {}", csv_path.display()))?;
         Ok(f)
     }
 }
@@ -333,6 +343,12 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         (_, None) => anyhow::bail!("a batch of several seeds needs a folder for its checkpoint"),
     };
     let (cfg, episodes, target) = (&first.cfg, first.episodes, first.episodes as u64);
+    // One writer per run folder, held to the end (evaluation included).
+    let mut folders: Vec<&Path> = opts.iter().map(|o| o.out.as_path()).collect();
+    if opts.len() > 1 {
+        folders.push(&batch_dir);
+    }
+    let _locks = folders.into_iter().map(RunLock::acquire).collect::<Result<Vec<_>>>()?;
     // Before any network, environment or buffer is built.
     crate::train::check_fits(cfg, seeds.len(), first.engine)?;
     let mut resume = match (first.resume, &first.init_from) {
@@ -382,7 +398,17 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
     if opts.len() > 1 && first.progress {
         eprintln!("training seeds {seeds:?} as one batch ({} environments)", seeds.len() * cfg.envs());
     }
-    let learner = train(cfg, &seeds, device, first.engine, episodes, first.progress, resume, &mut sink)?;
+    let spec = Spec { cfg, seeds: &seeds, device, engine: first.engine, episodes, progress: first.progress };
+    let learner = train(&spec, resume, &mut sink).map_err(|e| match e.downcast::<Interrupted>() {
+        Ok(stopped) => {
+            let resume = match opts.len() {
+                1 => sink.batch_dir.clone(),
+                _ => sink.batch_dir.parent().map_or_else(|| sink.batch_dir.clone(), Path::to_path_buf),
+            };
+            Interrupted { dir: sink.batch_dir.clone(), resume, ..stopped }.into()
+        }
+        Err(e) => e,
+    })?;
     let mut results = Vec::with_capacity(opts.len());
     for (s, r) in sink.runs.iter_mut().enumerate() {
         let o = r.o;
@@ -395,7 +421,9 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         let mut env =
             BatchedEnv::new(&o.cfg.env_params()?, o.eval_episodes.min(256), test_seed(o.seed), device, o.engine)?;
         let run = evaluate(&mut env, &mut Greedy(policy), o.eval_episodes, o.progress)?;
-        std::fs::write(o.out.join("eval.json"), serde_json::to_string(&run.metrics)?).context("writing eval.json")?;
+        let eval_json = o.out.join("eval.json");
+        std::fs::write(&eval_json, serde_json::to_string(&run.metrics)?)
+            .with_context(|| format!("cannot write {}", eval_json.display()))?;
         write_episodes(&o.out.join("eval_episodes.csv"), &run.episodes)?;
         results.push(run);
     }

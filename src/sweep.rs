@@ -413,25 +413,44 @@ pub struct SlurmResources {
 
 /// An `sbatch` job-array script running one shard per array task (shard `SLURM_ARRAY_TASK_ID`
 /// of the fixed count `r.shards`, so that resubmitting some tasks with `--array=2,5` runs the
-/// same shares); merge afterwards with `uav-marl sweep merge OUT`.
+/// same shares); merge afterwards with `uav-marl sweep merge OUT`. Each task asks for SIGUSR1
+/// two minutes before its time limit and may be requeued: on the warning its shard stops with
+/// an exact checkpoint (exit 75) and the task requeues itself; preemption or `scontrol requeue`
+/// (SIGTERM to every process of the job) stops it the same way and Slurm requeues it. A
+/// requeued task skips its finished runs and resumes the stopped one exactly; `scancel` ends
+/// it for good.
 pub fn slurm_script(exe: &Path, sweep_file: &Path, out: &Path, backend: &str, r: &SlurmResources) -> String {
     let mut s = String::from("#!/bin/bash\n#SBATCH --job-name=uav-marl-sweep\n");
     s += &format!("#SBATCH --array=0-{}\n", r.shards.saturating_sub(1));
     s += &format!("#SBATCH --cpus-per-task={}\n#SBATCH --mem={}\n#SBATCH --time={}\n", r.cpus, r.mem, r.time);
-    s += &format!("#SBATCH --output={}/slurm-%A_%a.out\n", out.display());
+    s += &format!("#SBATCH --output={}/slurm-%A_%a.out\n#SBATCH --open-mode=append\n", out.display());
+    s += "#SBATCH --signal=B:USR1@120\n#SBATCH --requeue\n";
     if let Some(p) = &r.partition {
         s += &format!("#SBATCH --partition={p}\n");
     }
     if r.gpus > 0 {
         s += &format!("#SBATCH --gres=gpu:{}\n", r.gpus);
     }
-    s += "set -euo pipefail\n";
+    s += "set -uo pipefail\n";
     s += &format!(
-        "exec '{}' sweep '{}' --out '{}' --backend {backend} --shard \"${{SLURM_ARRAY_TASK_ID}}/{}\"\n",
+        "'{}' sweep '{}' --out '{}' --backend {backend} --shard \"${{SLURM_ARRAY_TASK_ID}}/{}\" &\n",
         exe.display(),
         sweep_file.display(),
         out.display(),
         r.shards
     );
+    s += r#"pid=$!
+# The time-limit warning reaches this shell only: pass it on. SIGTERM (preemption, requeue,
+# scancel) reaches every process of the job, uav-marl too: the shell only waits for it.
+warned=0
+trap 'warned=1; kill -USR1 "$pid" 2>/dev/null' USR1
+trap ':' TERM
+rc=0
+wait "$pid" || rc=$?
+while kill -0 "$pid" 2>/dev/null; do rc=0; wait "$pid" || rc=$?; done
+# Stopped with an exact checkpoint before the time limit: back into the queue to go on.
+if [ "$rc" -eq 75 ] && [ "$warned" -eq 1 ]; then scontrol requeue "$SLURM_JOB_ID"; fi
+exit "$rc"
+"#;
     s
 }

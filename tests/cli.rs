@@ -365,8 +365,21 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     assert_eq!(acts(init.learner.as_ref()), acts(source.as_ref()));
     // MLP actors have the team's size: the same start is refused.
     let res = uav_marl(
-        &[&["train", "--config", cfg_s, "--init-from", a_s, "--set", "masac.actor=mlp", "--out", b_s][..], &quick]
-            .concat(),
+        &[
+            &[
+                "train",
+                "--config",
+                cfg_s,
+                "--init-from",
+                a_s,
+                "--set",
+                "masac.actor=mlp",
+                "--out",
+                &format!("{b_s}_mlp"),
+            ][..],
+            &quick,
+        ]
+        .concat(),
     );
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(!res.status.success() && err.contains("masac.actor = \"mlp\" (\"attention\")"), "{err}");
@@ -509,7 +522,7 @@ fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
     assert_eq!(std::fs::read_to_string(stage.join("metrics.csv")).unwrap(), before);
     let (b, c) = (dir.path().join("b"), dir.path().join("c"));
     let refusals: [(&[&str], &str); 3] = [
-        (&["--out", out_s], "already holds a curriculum stage"),
+        (&["--out", out_s], "holds a finished run"),
         (&["--seeds", "0,1", "--out", b.to_str().unwrap()], "one seed"),
         (&["--set", "masac.actor=mlp", "--out", c.to_str().unwrap()], "curriculum.uavs"),
     ];

@@ -193,6 +193,10 @@ fn slurm_script_runs_one_shard_per_array_task() {
         "#SBATCH --gres=gpu:1",
         "--shard \"${SLURM_ARRAY_TASK_ID}/4\"",
         "'/opt/uav-marl' sweep '/w/sweep.toml' --out '/w/out' --backend wgpu",
+        "#SBATCH --signal=B:USR1@120",
+        "#SBATCH --requeue",
+        "trap 'warned=1; kill -USR1 \"$pid\" 2>/dev/null' USR1",
+        "if [ \"$rc\" -eq 75 ] && [ \"$warned\" -eq 1 ]; then scontrol requeue \"$SLURM_JOB_ID\"; fi",
     ] {
         assert!(s.contains(part), "{part} missing in:\n{s}");
     }

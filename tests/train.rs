@@ -11,7 +11,7 @@ use uav_marl::config::Config;
 use uav_marl::env::Engine;
 use uav_marl::eval::{evaluate, test_seed};
 use uav_marl::oracle::RandomPolicy;
-use uav_marl::train::{Greedy, LogRow, SoloSink, train};
+use uav_marl::train::{Greedy, LogRow, SoloSink, Spec, train};
 
 /// A fresh learner for seed 0 on the CPU backend.
 fn fresh(cfg: &Config) -> Resume {
@@ -36,7 +36,12 @@ fn train_and_compare(cfg: &Config, episodes: usize) -> (f64, f64, f64, f64) {
         Ok(())
     };
     let mut sink = SoloSink { dir: Some(dir.path()), seed: 0, on_row };
-    let learner = train(cfg, &[0], &device, Engine::Fused, episodes, false, fresh(cfg), &mut sink).unwrap();
+    let learner = train(
+        &Spec { cfg, seeds: &[0], device: &device, engine: Engine::Fused, episodes, progress: false },
+        fresh(cfg),
+        &mut sink,
+    )
+    .unwrap();
     assert!(rows.len() >= episodes / cfg.train.log_every_episodes, "a row per log interval: {}", rows.len());
     assert!(rows.last().unwrap().episodes >= episodes as u64);
     assert!(rows.iter().skip(1).all(|r| r.critic_loss.is_finite()));
@@ -137,7 +142,13 @@ fn divergence_stops_training_and_keeps_the_last_good_checkpoint() {
     device.seed(0);
     let dir = tempfile::tempdir().unwrap();
     let mut sink = SoloSink { dir: Some(dir.path()), seed: 0, on_row: |_: &LogRow, _: &dyn Learner| Ok(()) };
-    let err = train(&cfg, &[0], &device, Engine::Fused, 1000, false, fresh(&cfg), &mut sink).err().unwrap();
+    let err = train(
+        &Spec { cfg: &cfg, seeds: &[0], device: &device, engine: Engine::Fused, episodes: 1000, progress: false },
+        fresh(&cfg),
+        &mut sink,
+    )
+    .err()
+    .unwrap();
     let msg = format!("{err:#}");
     assert!(msg.contains("training diverged") && msg.contains("last good checkpoint"), "{msg}");
     let meta: serde_json::Value =
@@ -164,8 +175,12 @@ fn a_single_uav_trains_too() {
         assert!(r.updates == 0 || r.critic_loss.is_finite());
         Ok(())
     };
-    train(&cfg, &[0], &device, Engine::Fused, 100, false, fresh(&cfg), &mut SoloSink { dir: None, seed: 0, on_row })
-        .unwrap();
+    train(
+        &Spec { cfg: &cfg, seeds: &[0], device: &device, engine: Engine::Fused, episodes: 100, progress: false },
+        fresh(&cfg),
+        &mut SoloSink { dir: None, seed: 0, on_row },
+    )
+    .unwrap();
     assert!(rows >= 2);
 }
 

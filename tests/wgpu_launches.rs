@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::wgpu_turn;
+
 /// Held by each test while it counts: the count is global to the process.
 static COUNTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
@@ -28,6 +30,7 @@ use uav_marl::launches;
 
 #[test]
 fn launches_are_counted_on_wgpu_and_not_on_flex() {
+    let _turn = wgpu_turn();
     let _counting = counting();
     let cfg = Config::paper();
     let step_on = |device: &Device, engine| {
@@ -55,6 +58,7 @@ fn launches_are_counted_on_wgpu_and_not_on_flex() {
 #[test]
 #[cfg(not(feature = "fusion"))]
 fn a_fused_update_takes_at_most_60_launches() {
+    let _turn = wgpu_turn();
     let _counting = counting();
     let p = Config::paper().env_params().unwrap();
     let view = StateView::new(CriticState::Observations, &p);

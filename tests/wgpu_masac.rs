@@ -5,6 +5,8 @@
 
 mod common;
 
+use common::wgpu_turn;
+
 use burn::tensor::{Device, DeviceKind};
 use common::updates::*;
 use uav_marl::algo::critic_state::{CriticState, StateView};
@@ -41,6 +43,7 @@ fn with_expert(batch: Batch) -> Batch {
 /// stabilizers on.
 #[test]
 fn fused_update_matches_autodiff_on_wgpu() {
+    let _turn = wgpu_turn();
     let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
     let p = Config::paper().env_params().unwrap();
     let view = StateView::new(CriticState::Observations, &p);
@@ -83,6 +86,7 @@ fn fused_update_matches_autodiff_on_wgpu() {
 /// wgpu give the host update's statistics on flex, and the same policies after.
 #[test]
 fn fused_update_matches_the_host_update() {
+    let _turn = wgpu_turn();
     let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
     let p = Config::paper().env_params().unwrap();
     let view = StateView::new(CriticState::Observations, &p);

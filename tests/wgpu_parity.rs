@@ -12,6 +12,7 @@ use uav_marl::rng::SplitMix64;
 
 #[test]
 fn wgpu_tensor_engine_matches_ndarray() {
+    let _turn = wgpu_turn();
     for kind in [RewardKind::Nearest, RewardKind::Coverage, RewardKind::Assignment] {
         let mut cfg = Config::paper();
         cfg.reward.kind = kind;
@@ -43,6 +44,7 @@ fn tensor_engine_matches_ndarray(cfg: &Config, what: &str) {
 
 #[test]
 fn cube_kernel_matches_tensor_reference() {
+    let _turn = wgpu_turn();
     // Random actions (and out-of-range values, which coast) over several auto-resets on every
     // shape of `parity_configs`: 120 steps, past the layout bank's refill every 32 steps.
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
@@ -72,6 +74,7 @@ fn cube_kernel_matches_tensor_reference() {
 
 #[test]
 fn cube_kernel_follows_the_oracle_like_the_reference() {
+    let _turn = wgpu_turn();
     // The oracle drives UAVs into tasks, buffers and near each other: binding and penalties are
     // exercised far more than by random actions.
     use uav_marl::oracle::{OraclePolicy, Policy};
@@ -97,6 +100,7 @@ fn cube_kernel_follows_the_oracle_like_the_reference() {
 
 #[test]
 fn cube_engine_refuses_a_cpu_device() {
+    let _turn = wgpu_turn();
     let err = BatchedEnv::new(&Config::paper().env_params().unwrap(), 4, 0, &cpu(), Engine::Cube)
         .err()
         .expect("a CPU device is refused");
@@ -105,6 +109,7 @@ fn cube_engine_refuses_a_cpu_device() {
 
 #[test]
 fn cube_engine_refuses_the_other_reward_kinds() {
+    let _turn = wgpu_turn();
     let gpu = Device::wgpu(DeviceKind::DefaultDevice);
     for kind in [RewardKind::Coverage, RewardKind::Assignment] {
         let mut cfg = Config::paper();

@@ -6,6 +6,8 @@
 
 mod common;
 
+use common::wgpu_turn;
+
 use common::run_options;
 
 use std::path::Path;
@@ -39,6 +41,7 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 
 #[test]
 fn wgpu_trains_at_the_paper_capacity_like_flex_and_its_checkpoint_moves_to_flex() {
+    let _turn = wgpu_turn();
     let dir = tempfile::tempdir().unwrap();
     let cfg = config(dir.path());
     let (gpu, flex) = (Device::wgpu(DeviceKind::DefaultDevice), Device::flex());

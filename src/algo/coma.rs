@@ -455,6 +455,10 @@ impl Learner for Coma {
         Some(self.update_rollout(&rollout))
     }
 
+    fn mid_rollout(&self) -> bool {
+        !self.rollout.is_empty()
+    }
+
     fn streams(&self) -> &SeedStreams {
         &self.rng
     }

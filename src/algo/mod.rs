@@ -161,6 +161,12 @@ pub trait Learner {
         None
     }
 
+    /// Whether it holds the steps of a rollout it has not yet updated on (on-policy learners);
+    /// a training stops only where it does not, so that a checkpoint holds all it knows.
+    fn mid_rollout(&self) -> bool {
+        false
+    }
+
     /// Tells the learner how many transitions have been collected (exploration schedules).
     fn set_progress(&mut self, _transitions: u64) {}
 

@@ -161,6 +161,11 @@ fn policy_of<'a>(learner: &'a Option<Box<dyn Learner>>, kind: PolicyKind) -> Box
 
 /// Runs the command that `cli` names.
 pub fn run(cli: Cli) -> Result<()> {
+    // The training commands stop at a step boundary with an exact checkpoint on SIGTERM, SIGINT
+    // or SIGUSR1; the others keep the default actions.
+    if matches!(cli.command, Command::Train(_) | Command::Compare(_) | Command::Sweep(_)) {
+        uav_marl::signals::install()?;
+    }
     match cli.command {
         Command::Eval(args) => eval::eval(args),
         Command::Train(args) => train::train(args),

@@ -32,7 +32,9 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 500)]
     eval_episodes: usize,
     /// Continue the run in this folder (a former `--out`) from its last checkpoint, with its
-    /// config.toml, up to the same episode count; metrics.csv is appended to.
+    /// config.toml, up to the same episode count; metrics.csv is appended to. From an exact
+    /// checkpoint (a stop by signal, or `train.exact_checkpoints`) the run goes on exactly as if
+    /// it had never stopped.
     #[arg(long)]
     resume: Option<PathBuf>,
     /// Start a new run (counts at zero) from the learner in this run folder's last checkpoint:
@@ -66,6 +68,10 @@ pub struct TrainArgs {
     /// loop then waits for the device at each phase boundary).
     #[arg(long)]
     profile: bool,
+    /// Replace the run that `--out` holds: the files a run writes there are removed first (other
+    /// files stay). Without it, `train --out DIR` on a folder holding a run is refused.
+    #[arg(long, conflicts_with = "resume")]
+    overwrite: bool,
 }
 
 /// The seeds of `train --seeds`.
@@ -112,6 +118,25 @@ fn seed_dir(out: &std::path::Path, seed: u64) -> PathBuf {
 
 pub fn train(args: TrainArgs) -> Result<()> {
     let out = args.resume.clone().unwrap_or(args.out.clone());
+    // Before the folder is read: one writer per run folder.
+    anyhow::ensure!(args.resume.as_ref().is_none_or(|d| d.is_dir()), "--resume {}: no such run folder", out.display());
+    let _lock = uav_marl::run_folder::RunLock::acquire(&out)?;
+    // (`--init-from` the output folder itself is refused with its own reason.)
+    let init_is_out = args.init_from.as_ref().is_some_and(|i| i.canonicalize().ok() == out.canonicalize().ok());
+    if args.resume.is_none()
+        && !init_is_out
+        && let Some(held) = uav_marl::run_folder::held_run(&out)
+    {
+        anyhow::ensure!(
+            args.overwrite,
+            "{} holds {held}: `--resume {}` goes on with it, another `--out` starts a new run beside it, \
+             `--overwrite` replaces it",
+            out.display(),
+            out.display()
+        );
+        let removed = uav_marl::run_folder::remove_run(&out)?;
+        eprintln!("--overwrite: removed {} entries of the run in {}", removed.len(), out.display());
+    }
     let batch_dir = out.join("batch");
     // A resumed batch names its seeds in its checkpoint.
     let seeds = match (&args.resume, &args.seeds) {

@@ -33,15 +33,39 @@ impl Config {
             s.max_steps.to_string(),
             "must be in 1..=100000",
         );
+        // Every float: NaN never compares equal (a batch's runs could not share the config) and
+        // infinities poison the kernels' sums.
+        for (key, value) in non_finite(&toml::Value::try_from(self).expect("a config always serializes"), "") {
+            check(false, &key, value, "must be a finite number");
+        }
         let pos = |v: f32| v.is_finite() && v > 0.0;
         let nonneg = |v: f32| v.is_finite() && v >= 0.0;
+        let within = |v: f32, hi: f32| pos(v) && v <= hi;
         let a = &self.arena;
-        check(pos(a.size_m), "arena.size_m", a.size_m.to_string(), "must be a positive length in m");
-        check(nonneg(a.altitude_m), "arena.altitude_m", a.altitude_m.to_string(), "must be >= 0 m");
+        // The f32 kernels square distances (eqs. 4-5: d^2 of up to 2 size^2 + h^2) and sum them
+        // over the team; 1,000 km keeps those, and positions to the centimetre, inside f32.
+        check(within(a.size_m, MAX_LENGTH_M), "arena.size_m", a.size_m.to_string(), LENGTH_REASON);
+        check(
+            nonneg(a.altitude_m) && a.altitude_m <= MAX_LENGTH_M,
+            "arena.altitude_m",
+            a.altitude_m.to_string(),
+            "must be in [0, 1e6] m (squared with the distances in eqs. 4-5, in f32)",
+        );
         let d = &self.dynamics;
-        check(pos(d.dt_s), "dynamics.dt_s", d.dt_s.to_string(), "must be a positive time in s");
-        check(pos(d.accel_mps2), "dynamics.accel_mps2", d.accel_mps2.to_string(), "must be > 0");
-        check(pos(d.max_speed_mps), "dynamics.max_speed_mps", d.max_speed_mps.to_string(), "must be > 0");
+        // Speeds times steps and accelerations times steps squared stay lengths the kernels hold.
+        check(within(d.dt_s, 3600.0), "dynamics.dt_s", d.dt_s.to_string(), "must be a time in (0, 3600] s");
+        check(
+            within(d.accel_mps2, 1e5),
+            "dynamics.accel_mps2",
+            d.accel_mps2.to_string(),
+            "must be in (0, 1e5] m/s^2 (integrated in f32 over dynamics.dt_s)",
+        );
+        check(
+            within(d.max_speed_mps, 1e5),
+            "dynamics.max_speed_mps",
+            d.max_speed_mps.to_string(),
+            "must be in (0, 1e5] m/s (integrated in f32 over dynamics.dt_s)",
+        );
         check(nonneg(d.drag) && d.drag < 1.0, "dynamics.drag", d.drag.to_string(), "must be in [0, 1)");
         check(
             nonneg(d.hover_brake) && d.hover_brake <= 1.0,
@@ -151,6 +175,12 @@ impl Config {
             "is a completion rate: between 0 (off) and 1",
         );
         let c = &self.curriculum;
+        check(
+            c.advance_at > 0.0 && c.advance_at <= 1.0,
+            "curriculum.advance_at",
+            c.advance_at.to_string(),
+            "is a completion rate: above 0, at most 1",
+        );
         if !c.uavs.is_empty() {
             let uavs = format!("{:?}", c.uavs);
             check(
@@ -171,12 +201,6 @@ impl Config {
                 "curriculum.uavs",
                 uavs,
                 "a fixed layout has one team size: use scenario.layout = \"random\"",
-            );
-            check(
-                c.advance_at > 0.0 && c.advance_at <= 1.0,
-                "curriculum.advance_at",
-                c.advance_at.to_string(),
-                "is a completion rate: above 0, at most 1",
             );
             check(
                 c.stage_episodes >= 1,
@@ -377,6 +401,24 @@ impl Config {
                 errs.push(format!("fixed_layout.obstacles[{i}] radius = {}: must be > 0 m", o[2]));
             }
         }
+    }
+}
+
+/// The longest arena side and altitude, m.
+const MAX_LENGTH_M: f32 = 1e6;
+
+/// Why lengths are bounded by [`MAX_LENGTH_M`].
+const LENGTH_REASON: &str =
+    "must be a length in (0, 1e6] m (the f32 kernels square distances, eqs. 4-5, and sum them over the team)";
+
+/// The dotted keys (under `prefix`) of `value`'s non-finite floats, with their values.
+fn non_finite(value: &toml::Value, prefix: &str) -> Vec<(String, String)> {
+    let key = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+    match value {
+        toml::Value::Float(f) if !f.is_finite() => vec![(prefix.to_string(), f.to_string())],
+        toml::Value::Table(t) => t.iter().flat_map(|(k, v)| non_finite(v, &key(k))).collect(),
+        toml::Value::Array(a) => a.iter().flat_map(|v| non_finite(v, prefix)).collect(),
+        _ => Vec::new(),
     }
 }
 

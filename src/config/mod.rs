@@ -296,6 +296,11 @@ pub struct Train {
     /// it bootstrapped; the default) or `terminal` (as EPyMARL stores it on Gymnasium
     /// environments).
     pub step_limit: StepLimit,
+    /// Whether the periodic checkpoints are exact too (the loop's whole state beside the
+    /// learner's: the replay ring, the environments, the random streams), so that a run killed
+    /// without warning resumes exactly from the last one; false (the default) keeps them light
+    /// (the learner only). A stop by signal always writes an exact one. See `docs/cli.md`.
+    pub exact_checkpoints: bool,
 }
 
 impl Default for Train {
@@ -314,6 +319,7 @@ impl Default for Train {
             imitation_episodes: 0,
             stop_at_completion: 0.0,
             step_limit: StepLimit::Bootstrap,
+            exact_checkpoints: false,
         }
     }
 }

@@ -1,7 +1,9 @@
-//! The lockstep training loop (paper Algorithm 1): act -> step -> store -> update over E
-//! environments per seed, for one seed or several seeds trained as one batch. Episode
-//! statistics accumulate on the device and are read back once per `SYNC_STEPS` lockstep steps
-//! (progress, logging, stopping); `act` and `update` never read back.
+//! The lockstep training loop (paper Algorithm 1) over E environments per seed, for one seed or
+//! several seeds trained as one batch, as named phases of one lockstep step: act, step, learn
+//! (store and update), tally; every `SYNC_STEPS` steps a read-back of the episode statistics
+//! and the report (rows, checkpoints, ends, and the stop a signal asked for). `act` and `learn`
+//! never read back. A stop writes an exact checkpoint ([`state`]) from which the run goes on as
+//! if it had never stopped.
 
 use std::time::Instant;
 
@@ -9,8 +11,9 @@ use anyhow::Result;
 use burn::tensor::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::algo::Learner;
 use crate::algo::critic_state::CriticState;
+use crate::algo::masac::NetKind;
+use crate::algo::{Learner, UpdateStats};
 use crate::checkpoint::{Counts, Resume};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_ACTIONS};
@@ -18,12 +21,14 @@ pub use crate::log::metrics::LogRow;
 use crate::oracle::{OraclePolicy, Policy};
 use crate::replay::{self, Batch, ReplayBuffer};
 use crate::rng::{Purpose, SeedStreams};
+use crate::signals::Interrupted;
 
 mod sink;
+mod state;
 mod stats;
 
 pub use sink::{Phase, Phases, Sink, SoloSink};
-use stats::{EpisodeStats, Losses, SeedLog, acc};
+use stats::{EpisodeStats, Losses, SeedLog};
 
 /// Lockstep steps between two read-backs of the episode counters.
 const SYNC_STEPS: usize = 8;
@@ -31,6 +36,39 @@ const SYNC_STEPS: usize = 8;
 /// Most seeds that one batched training takes: each holds `train.envs` environments and a
 /// replay buffer of its own.
 pub const MAX_BATCH_SEEDS: usize = 1024;
+
+/// What a training of a config needs besides its learner, read from the config in one place
+/// (the memory estimate and the loop both take it from here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Needs {
+    /// The learner trains on its own rollouts: no replay buffer.
+    pub on_policy: bool,
+    /// Layout values kept per transition, where the critics read the entity state.
+    pub layouts: Option<usize>,
+    /// Transitions the buffer holds before updates start (Algorithm 1, line 11); 0 on-policy.
+    pub warmup: usize,
+    /// Episodes of the furthest seed during which the actors imitate the oracle.
+    pub imitation: u64,
+}
+
+impl Needs {
+    /// What a training of `cfg` needs.
+    pub fn of(cfg: &Config) -> Result<Self> {
+        let p = cfg.env_params()?;
+        let on_policy = cfg.algorithm.on_policy();
+        // MA-SAC's attention critics build their state from the layout rows whatever
+        // `train.critic_state` says.
+        let attention = cfg.algorithm == crate::algo::Algorithm::Masac && cfg.masac.critic == NetKind::Attention;
+        let entities =
+            cfg.algorithm.reads_critic_state() && (cfg.train.critic_state == CriticState::Entities || attention);
+        Ok(Self {
+            on_policy,
+            layouts: entities.then(|| p.layout_len()),
+            warmup: if on_policy { 0 } else { cfg.train.warmup_transitions },
+            imitation: cfg.train.imitation_episodes as u64,
+        })
+    }
+}
 
 /// Refuses, before anything is built, a training of `seeds` seeds of `cfg` on `engine` whose
 /// environments and replay buffers would not fit in memory, or of more than
@@ -41,17 +79,15 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
         "{seeds} seeds in one batch: at most {MAX_BATCH_SEEDS} train as one batch (each seed holds train.envs environments and a replay buffer); run more as a sweep"
     );
     let p = cfg.env_params()?;
-    let reads_layouts = cfg.algorithm.reads_critic_state() && cfg.train.critic_state == CriticState::Entities;
-    let on_policy = cfg.algorithm.on_policy();
-    let layouts = reads_layouts.then(|| p.layout_len());
-    let (t, pace) = (&cfg.train, cfg.replay_pace());
-    let replay_bytes = if on_policy {
+    let needs = Needs::of(cfg)?;
+    let pace = cfg.replay_pace();
+    let replay_bytes = if needs.on_policy {
         0
     } else {
         // While imitating, each transition also keeps the oracle's N actions.
         let capacity = pace.buffer_capacity;
-        let labels = if t.imitation_episodes > 0 { 4 * p.n_uavs * capacity * seeds } else { 0 };
-        replay::bytes_needed(capacity, seeds, p.n_uavs, p.obs_dim(), layouts) + labels as u64
+        let labels = if needs.imitation > 0 { 4 * p.n_uavs * capacity * seeds } else { 0 };
+        replay::bytes_needed(capacity, seeds, p.n_uavs, p.obs_dim(), needs.layouts) + labels as u64
     };
     crate::memory::ensure_fits(
         &[
@@ -64,6 +100,24 @@ pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
         ],
         crate::memory::available_bytes(),
     )
+}
+
+/// A training: the config, the seeds of its batch (see [`crate::rng`]), where it runs, how far
+/// (episodes per seed) and whether it draws a progress bar.
+#[derive(Clone, Copy)]
+pub struct Spec<'a> {
+    /// The config.
+    pub cfg: &'a Config,
+    /// The seeds trained as one batch.
+    pub seeds: &'a [u64],
+    /// The device.
+    pub device: &'a Device,
+    /// The environment engine.
+    pub engine: Engine,
+    /// Episodes each seed trains to.
+    pub episodes: usize,
+    /// A progress bar and progress lines on stderr.
+    pub progress: bool,
 }
 
 /// The training's progress bar over `len` episodes (hidden unless `shown`), at `position`.
@@ -165,7 +219,7 @@ impl Due {
     /// What is due for `logs`, trained to `target` episodes, with the next periodic checkpoint
     /// at `next_checkpoint` episodes of the furthest seed.
     fn of(logs: &[SeedLog], target: u64, next_checkpoint: u64) -> Self {
-        let finished: Vec<u64> = logs.iter().map(|l| l.first + l.now[acc::EPISODES] as u64).collect();
+        let finished: Vec<u64> = logs.iter().map(SeedLog::finished).collect();
         let stops: Vec<bool> = logs.iter().zip(&finished).map(|(l, &f)| l.active && f >= target).collect();
         let rows = logs
             .iter()
@@ -184,186 +238,281 @@ impl Due {
     }
 }
 
-/// Trains `cfg.algorithm` on `cfg` for each of `seeds` (one batch, see [`crate::rng`]) until
-/// each seed has finished `episodes` episodes, counting those of `resume`; reports rows,
-/// periodic checkpoints (every `train.checkpoint_every_episodes` episodes of the furthest
-/// seed) and each seed's end to `sink`. Seeds already at the target in `resume` are trained
-/// along but not reported on. Returns the learner at the end.
-#[allow(clippy::too_many_arguments)]
-pub fn train(
-    cfg: &Config,
-    seeds: &[u64],
-    device: &Device,
-    engine: Engine,
-    episodes: usize,
-    progress: bool,
-    resume: Resume,
-    sink: &mut dyn Sink,
-) -> Result<Box<dyn Learner>> {
-    let t = &cfg.train;
-    let ns = seeds.len();
-    anyhow::ensure!(resume.counts.len() == ns, "one count per seed is needed");
-    let target = episodes as u64;
-    let firsts: Vec<u64> = resume.counts.iter().map(|c| c.episodes).collect();
-    let base = resume.counts[0];
-    let random_warmup_wanted = resume.random_warmup;
-    let mut learner = resume.learner;
-    if firsts.iter().all(|&f| f >= target) {
-        return Ok(learner);
+/// The counters of a training (over every part of a resumed run, but `steps`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Counters {
+    /// Gradient updates.
+    updates: u64,
+    /// Transitions collected per seed.
+    transitions: u64,
+    /// Lockstep steps of this part (read-backs fall on multiples of `SYNC_STEPS`).
+    steps: u64,
+    /// Episodes of the furthest seed still trained, at the last read-back.
+    furthest: u64,
+    /// The furthest seed's episodes at which the next periodic checkpoint falls.
+    next_checkpoint: u64,
+    /// Transitions collected by uniformly random actions before the policy acts.
+    random_warmup: usize,
+}
+
+/// The state of a training between two lockstep steps: everything the phases read and write.
+struct Training<'a> {
+    spec: Spec<'a>,
+    needs: Needs,
+    /// The environments' layout seeds (one per seed of the batch).
+    env_seeds: Vec<u64>,
+    env: BatchedEnv,
+    obs: Tensor<3>,
+    learner: Box<dyn Learner>,
+    buffer: Option<ReplayBuffer>,
+    warmup_actions: SeedStreams,
+    episode_stats: EpisodeStats,
+    logs: Vec<SeedLog>,
+    /// The last update's statistics (read back at rows only).
+    stats: Option<UpdateStats>,
+    counters: Counters,
+    /// Wall time of the parts before this one, s.
+    base_seconds: f64,
+    start: Instant,
+    bar: ProgressBar,
+}
+
+/// What the act phase chose: the actions, and the oracle's while imitating.
+struct Chosen {
+    actions: Tensor<2, burn::tensor::Int>,
+    expert: Option<Tensor<2, burn::tensor::Int>>,
+    imitating: bool,
+}
+
+impl<'a> Training<'a> {
+    /// The training of `spec` from `resume`: fresh environments and buffer after a light
+    /// checkpoint (a resumed seed goes on with fresh layouts and random numbers), or the very
+    /// state a stop left after an exact one ([`state`]).
+    fn start(spec: Spec<'a>, resume: Resume) -> Result<Self> {
+        let (cfg, seeds, device) = (spec.cfg, spec.seeds, spec.device);
+        let t = &cfg.train;
+        let ns = seeds.len();
+        anyhow::ensure!(resume.counts.len() == ns, "one count per seed is needed");
+        let needs = Needs::of(cfg)?;
+        anyhow::ensure!(
+            (needs.on_policy, needs.layouts.is_some()) == (resume.learner.on_policy(), resume.learner.needs_layouts()),
+            "the {} learner does not train as its config says (on-policy or entity critics)",
+            cfg.learner_label()
+        );
+        check_fits(cfg, ns, spec.engine)?;
+        let target = spec.episodes as u64;
+        let firsts: Vec<u64> = resume.counts.iter().map(|c| c.episodes).collect();
+        let base = resume.counts[0];
+        let p = cfg.env_params()?;
+        let (n, d) = (p.n_uavs, p.obs_dim());
+        let e = cfg.envs();
+        let mut exact = resume.exact;
+        let env_seeds = match &exact {
+            Some(file) => state::env_seeds(file, ns)?,
+            None => env_seeds(seeds, &firsts),
+        };
+        let env = BatchedEnv::with_seeds(&p, e, &env_seeds, device, spec.engine)?;
+        let learner = resume.learner;
+        learner.streams().restart(&firsts);
+        let warmup_actions = SeedStreams::new(seeds, Purpose::Warmup);
+        warmup_actions.restart(&firsts);
+        let furthest = firsts.iter().copied().max().unwrap_or(0);
+        let keeps_expert = match &exact {
+            Some(file) => state::keeps_expert(file),
+            None => furthest < needs.imitation,
+        };
+        let buffer = (!needs.on_policy).then(|| {
+            let buffer = replay_buffer(cfg, seeds, &firsts, (n, d), needs.layouts, device);
+            if keeps_expert { buffer.keeping_expert() } else { buffer }
+        });
+        let bar = progress_bar(spec.progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
+        let logs = firsts
+            .iter()
+            .map(|&first| SeedLog::new(first, first_multiple_after(first, t.log_every_episodes), target))
+            .collect();
+        // Updates start once the buffer holds the warm-up transitions, which random actions
+        // collect; after a light resume (or from `--init-from`) the restored policy collects
+        // them (the buffer is not saved there).
+        let random_warmup = if resume.random_warmup { needs.warmup } else { 0 };
+        let counters = Counters {
+            updates: base.updates,
+            transitions: base.transitions,
+            steps: 0,
+            furthest,
+            next_checkpoint: first_multiple_after(
+                firsts.iter().copied().filter(|&f| f < target).max().unwrap_or(0),
+                t.checkpoint_every_episodes,
+            ),
+            random_warmup,
+        };
+        let mut run = Self {
+            spec,
+            needs,
+            env_seeds,
+            obs: env.observe(),
+            env,
+            learner,
+            buffer,
+            warmup_actions,
+            episode_stats: EpisodeStats::new(ns, e, device),
+            logs,
+            stats: None,
+            counters,
+            base_seconds: base.seconds,
+            start: Instant::now(),
+            bar,
+        };
+        if let Some(file) = exact.take() {
+            run.restore(file)?;
+            run.bar.set_position(run.logs.iter().map(|l| l.finished().min(target)).sum());
+        }
+        Ok(run)
     }
-    let on_policy = learner.on_policy();
-    let p = cfg.env_params()?;
-    let layouts = learner.needs_layouts().then(|| p.layout_len());
-    // check_fits estimates from the config what the learner says: the two must agree.
-    debug_assert_eq!(
-        (on_policy, layouts.is_some()),
-        (
-            cfg.algorithm.on_policy(),
-            cfg.algorithm.reads_critic_state() && cfg.train.critic_state == CriticState::Entities
-        )
-    );
-    check_fits(cfg, ns, engine)?;
-    let e = cfg.envs();
-    let mut env = BatchedEnv::with_seeds(&cfg.env_params()?, e, &env_seeds(seeds, &firsts), device, engine)?;
-    let (n, d) = (env.params().n_uavs, env.params().obs_dim());
-    let se = ns * e;
-    let m = env.params().n_tasks as f64;
-    learner.streams().restart(&firsts);
-    let warmup_actions = SeedStreams::new(seeds, Purpose::Warmup);
-    warmup_actions.restart(&firsts);
-    // Updates start once the buffer holds the warm-up transitions (Algorithm 1, line 11), which
-    // random actions collect; after a resume (or from `--init-from`) the restored policy
-    // collects them (the buffer is not saved). On-policy learners keep no buffer.
-    let warmup = if on_policy { 0 } else { t.warmup_transitions };
-    let pace = cfg.replay_pace();
-    let random_warmup = if random_warmup_wanted { warmup } else { 0 };
-    // Imitation of the oracle (DAgger) while the furthest seed has finished fewer than
-    // `train.imitation_episodes` episodes: the oracle labels every observation and acts for
-    // each UAV with probability beta, falling linearly from 1 to 0 over those episodes.
-    let imitation = t.imitation_episodes as u64;
-    let mut furthest = firsts.iter().copied().max().unwrap_or(0);
-    let mut buffer = (!on_policy).then(|| {
-        let buffer = replay_buffer(cfg, seeds, &firsts, (n, d), layouts, device);
-        if furthest < imitation { buffer.keeping_expert() } else { buffer }
-    });
-    let bar = progress_bar(progress, target * ns as u64, firsts.iter().map(|&f| f.min(target)).sum());
-    let start = Instant::now();
-    let mut obs = env.observe();
-    let mut episodes_stats = EpisodeStats::new(ns, e, device);
-    let mut logs: Vec<SeedLog> = firsts
-        .iter()
-        .map(|&first| SeedLog::new(first, first_multiple_after(first, t.log_every_episodes), target))
-        .collect();
-    let mut next_checkpoint = first_multiple_after(
-        firsts.iter().copied().filter(|&f| f < target).max().unwrap_or(0),
-        t.checkpoint_every_episodes,
-    );
-    let mut stats = None;
-    let (mut updates, mut steps, mut transitions) = (base.updates, 0usize, base.transitions);
-    let mut phases = Phases::default();
-    let mut clock = PhaseClock::new(device);
-    loop {
-        phases.add(Phase::Bookkeeping, clock.lap());
-        let stored = buffer.as_ref().map_or(0, ReplayBuffer::len);
-        learner.set_progress(transitions);
-        let imitating = buffer.is_some() && furthest < imitation;
-        let expert = imitating.then(|| OraclePolicy.act(&env, &obs));
+
+    /// Whether every seed has reached its target.
+    fn done(&self) -> bool {
+        self.logs.iter().all(|l| !l.active)
+    }
+
+    /// Act: the actions of every environment, as one batched forward pass (the oracle's mixed
+    /// in while imitating, uniformly random ones during the random warm-up).
+    fn act(&mut self) -> Chosen {
+        let (device, c) = (self.spec.device, &self.counters);
+        let [se, n, _] = self.obs.dims();
+        let stored = self.buffer.as_ref().map_or(0, ReplayBuffer::len);
+        self.learner.set_progress(c.transitions);
+        // DAgger while the furthest seed has finished fewer than `train.imitation_episodes`
+        // episodes: the oracle labels every observation and acts for each UAV with probability
+        // beta, falling linearly from 1 to 0 over those episodes.
+        let imitating = self.buffer.is_some() && c.furthest < self.needs.imitation;
+        let expert = imitating.then(|| OraclePolicy.act(&self.env, &self.obs));
         let actions = match &expert {
             Some(oracle) => {
-                let beta = 1.0 - furthest as f32 / imitation as f32;
-                let by_oracle = warmup_actions.uniform([se, n], device).lower_elem(beta);
-                learner.act(obs.clone(), true).mask_where(by_oracle, oracle.clone())
+                let beta = 1.0 - c.furthest as f32 / self.needs.imitation as f32;
+                let by_oracle = self.warmup_actions.uniform([se, n], device).lower_elem(beta);
+                self.learner.act(self.obs.clone(), true).mask_where(by_oracle, oracle.clone())
             }
-            None if stored < random_warmup => warmup_actions.below([se, n], NUM_ACTIONS as u32, device),
-            None => learner.act(obs.clone(), true),
+            None if stored < c.random_warmup => self.warmup_actions.below([se, n], NUM_ACTIONS as u32, device),
+            None => self.learner.act(self.obs.clone(), true),
         };
-        phases.add(Phase::Act, clock.lap());
+        Chosen { actions, expert, imitating }
+    }
+
+    /// Step: every environment one step (auto-resetting those that end), and the transitions.
+    fn step(&mut self, chosen: &Chosen) -> (crate::env::StepOutput, Batch) {
         // The episodes' layout rows, before the step's auto-resets (critics on the entity state).
-        let layout = layouts.map(|_| env.layouts());
-        let out = env.step(actions.clone());
-        transitions += e as u64;
+        let layout = self.needs.layouts.map(|_| self.env.layouts());
+        let out = self.env.step(chosen.actions.clone());
+        self.counters.transitions += self.spec.cfg.envs() as u64;
         // Once imitation is over, a buffer that keeps expert actions gets the actions taken.
-        let labels = buffer.as_ref().filter(|b| b.keeps_expert()).map(|_| expert.unwrap_or_else(|| actions.clone()));
-        let step = Batch::transition(obs, actions, &out)
-            .with_step_limit(t.step_limit, &out)
+        let labels = self
+            .buffer
+            .as_ref()
+            .filter(|b| b.keeps_expert())
+            .map(|_| chosen.expert.clone().unwrap_or_else(|| chosen.actions.clone()));
+        let step = Batch::transition(self.obs.clone(), chosen.actions.clone(), &out)
+            .with_step_limit(self.spec.cfg.train.step_limit, &out)
             .with_layout(layout)
             .with_expert(labels);
-        phases.add(Phase::Step, clock.lap());
-        phases.steps += 1;
-        match &mut buffer {
-            // On-policy: the learner collects its rollout and updates when it is complete.
+        (out, step)
+    }
+
+    /// Store: the step's transitions into the replay ring (replay learners).
+    fn store(&mut self, step: &Batch) {
+        if let Some(buffer) = &mut self.buffer {
+            buffer.push(step);
+        }
+    }
+
+    /// Learn: replay learners update on sampled batches once the buffer holds the warm-up;
+    /// on-policy learners collect the step into their rollout and update when it is complete.
+    /// Returns the updates done.
+    fn update(&mut self, step: &Batch, out: &crate::env::StepOutput, imitating: bool) -> Result<u64> {
+        let before = self.counters.updates;
+        match &self.buffer {
             None => {
-                if let Some(s) = learner.update_on_policy(&step, &out.done) {
-                    stats = Some(s);
-                    updates += 1;
-                    phases.updates += 1;
+                if let Some(s) = self.learner.update_on_policy(step, &out.done) {
+                    self.stats = Some(s);
+                    self.counters.updates += 1;
                 }
-                phases.add(Phase::Update, clock.lap());
             }
             Some(buffer) => {
-                buffer.push(&step);
-                phases.add(Phase::Store, clock.lap());
-                if buffer.len() >= warmup.max(pace.batch_size) {
+                let pace = self.spec.cfg.replay_pace();
+                if buffer.len() >= self.needs.warmup.max(pace.batch_size) {
                     for _ in 0..pace.updates_per_step {
                         let batch = buffer.sample(pace.batch_size);
-                        stats = Some(if imitating { learner.imitate(&batch)? } else { learner.update(&batch) });
-                        updates += 1;
-                        phases.updates += 1;
+                        let s = if imitating { self.learner.imitate(&batch)? } else { self.learner.update(&batch) };
+                        self.stats = Some(s);
+                        self.counters.updates += 1;
                     }
                 }
-                phases.add(Phase::Update, clock.lap());
             }
         }
-        episodes_stats.add(&out);
-        obs = out.obs;
-        steps += 1;
-        if steps % SYNC_STEPS != 0 {
-            continue;
-        }
-        episodes_stats.read_into(&mut logs)?;
-        let due = Due::of(&logs, target, next_checkpoint);
-        if progress && furthest < imitation && due.furthest >= imitation {
-            say(
-                &bar,
-                format!(
-                    "episode {}: imitation of the oracle ends; {} goes on alone",
-                    due.furthest,
-                    cfg.learner_label()
-                ),
+        Ok(self.counters.updates - before)
+    }
+
+    /// Tally: the step's episode statistics (on the device), and its observations as the next.
+    fn tally(&mut self, out: crate::env::StepOutput) {
+        self.episode_stats.add(&out);
+        self.obs = out.obs;
+        self.counters.steps += 1;
+    }
+
+    /// The counts of seed number `k` at `finished` episodes.
+    fn counts(&self, finished: u64) -> Counts {
+        let c = &self.counters;
+        let seconds = self.base_seconds + self.start.elapsed().as_secs_f64();
+        Counts { episodes: finished, updates: c.updates, transitions: c.transitions, seconds }
+    }
+
+    /// Report, at a read-back: the episode statistics onto the host, then what falls due (rows,
+    /// the periodic checkpoint, ends of seeds) to `sink`.
+    fn report(&mut self, sink: &mut dyn Sink) -> Result<()> {
+        let (cfg, t, seeds) = (self.spec.cfg, &self.spec.cfg.train, self.spec.seeds);
+        let (ns, target, progress) = (seeds.len(), self.spec.episodes as u64, self.spec.progress);
+        let imitation = self.needs.imitation;
+        self.episode_stats.read_into(&mut self.logs)?;
+        let due = Due::of(&self.logs, target, self.counters.next_checkpoint);
+        if progress && self.counters.furthest < imitation && due.furthest >= imitation {
+            let line = format!(
+                "episode {}: imitation of the oracle ends; {} goes on alone",
+                due.furthest,
+                cfg.learner_label()
             );
+            say(&self.bar, line);
         }
-        furthest = due.furthest;
-        bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());
+        self.counters.furthest = due.furthest;
+        self.bar.set_position(due.finished.iter().map(|&f| f.min(target)).sum());
         if !due.any() {
-            continue;
+            return Ok(());
         }
         // Losses are read back only here, once per row or checkpoint; a non-finite one stops
         // the run before anything is logged or saved, so the last checkpoint stays good.
-        let losses = Losses::read(stats.as_ref(), ns)?;
-        if stats.is_some() {
-            losses.ensure_finite(&logs, seeds, updates)?;
+        let losses = Losses::read(self.stats.as_ref(), ns)?;
+        if self.stats.is_some() {
+            losses.ensure_finite(&self.logs, seeds, self.counters.updates)?;
         }
-        let seconds = base.seconds + start.elapsed().as_secs_f64();
-        let counts = |k: usize| Counts { episodes: due.finished[k], updates, transitions, seconds };
+        let m = self.env.params().n_tasks as f64;
         let mut stops = due.stops.clone();
         for k in (0..ns).filter(|&k| due.rows[k]) {
-            let row = logs[k].row(due.finished[k], m, &losses, k, updates, seconds, transitions);
+            let c = self.counts(due.finished[k]);
+            let row = self.logs[k].row(due.finished[k], m, &losses, k, c.updates, c.seconds, c.transitions);
             if ns == 1 {
-                bar.set_message(format!(
+                self.bar.set_message(format!(
                     "return {:.1} completion {:.3}{}",
                     row.mean_return,
                     row.completion_rate,
                     row.signals()
                 ));
             }
-            sink.row(k, &row, learner.as_ref())?;
+            sink.row(k, &row, self.learner.as_ref())?;
             // `train.stop_at_completion`: the seed ends at its first row past imitation that
             // reaches the rate (the oracle's share of the actions would inflate earlier rows).
             let reached = t.stop_at_completion > 0.0 && row.completion_rate >= t.stop_at_completion;
             if reached && due.finished[k] >= imitation && !stops[k] {
                 if progress {
                     say(
-                        &bar,
+                        &self.bar,
                         format!(
                             "episode {}: training completion {:.3} reaches train.stop_at_completion = {}; the training ends",
                             due.finished[k], row.completion_rate, t.stop_at_completion
@@ -372,26 +521,82 @@ pub fn train(
                 }
                 stops[k] = true;
             }
-            let log = &mut logs[k];
+            let log = &mut self.logs[k];
             log.last_row.clone_from(&log.now);
             log.next_row = after_now(log.next_row, t.log_every_episodes, due.finished[k]);
         }
         for k in (0..ns).filter(|&k| stops[k]) {
-            sink.finished(k, learner.as_ref(), counts(k))?;
-            logs[k].active = false;
+            sink.finished(k, self.learner.as_ref(), self.counts(due.finished[k]))?;
+            self.logs[k].active = false;
         }
         if due.checkpoint && stops.iter().all(|s| !s) {
-            sink.checkpoint(learner.as_ref(), &(0..ns).map(counts).collect::<Vec<_>>())?;
-            next_checkpoint = after_now(next_checkpoint, t.checkpoint_every_episodes, due.furthest);
+            let counts: Vec<Counts> = due.finished.iter().map(|&f| self.counts(f)).collect();
+            let exact = if t.exact_checkpoints { Some(self.snapshot()?) } else { None };
+            sink.checkpoint(self.learner.as_ref(), &counts, exact.as_ref())?;
+            let c = &mut self.counters;
+            c.next_checkpoint = after_now(c.next_checkpoint, t.checkpoint_every_episodes, due.furthest);
         }
-        if logs.iter().all(|l| !l.active) {
+        Ok(())
+    }
+
+    /// Stop: the exact checkpoint of this moment to `sink`; the error that ends the training
+    /// ([`Interrupted`], or why the checkpoint could not be written).
+    fn stop(&mut self, signal: i32, sink: &mut dyn Sink) -> anyhow::Error {
+        say(&self.bar, format!("{}: writing an exact checkpoint", crate::signals::name(signal)));
+        let counts: Vec<Counts> = self.logs.iter().map(|l| self.counts(l.finished())).collect();
+        let written = self.snapshot().and_then(|exact| sink.checkpoint(self.learner.as_ref(), &counts, Some(&exact)));
+        self.bar.finish_and_clear();
+        match written {
+            Ok(()) => Interrupted { signal, dir: Default::default(), resume: Default::default() }.into(),
+            Err(e) => e.context(format!("stopping on {}", crate::signals::name(signal))),
+        }
+    }
+}
+
+/// Trains `spec.cfg.algorithm` for each of `spec.seeds` (one batch, see [`crate::rng`]) until
+/// each seed has finished `spec.episodes` episodes, counting those of `resume`; reports rows,
+/// periodic checkpoints (every `train.checkpoint_every_episodes` episodes of the furthest
+/// seed) and each seed's end to `sink`. Seeds already at the target in `resume` are trained
+/// along but not reported on. Returns the learner at the end; a stop signal
+/// ([`crate::signals`]) ends it at the next read-back outside a rollout, with an exact
+/// checkpoint to `sink` and the error [`Interrupted`].
+pub fn train(spec: &Spec<'_>, resume: Resume, sink: &mut dyn Sink) -> Result<Box<dyn Learner>> {
+    let target = spec.episodes as u64;
+    if resume.counts.iter().all(|c| c.episodes >= target) {
+        return Ok(resume.learner);
+    }
+    let mut run = Training::start(*spec, resume)?;
+    let mut phases = Phases::default();
+    let mut clock = PhaseClock::new(spec.device);
+    loop {
+        phases.add(Phase::Bookkeeping, clock.lap());
+        let chosen = run.act();
+        phases.add(Phase::Act, clock.lap());
+        let (out, step) = run.step(&chosen);
+        phases.add(Phase::Step, clock.lap());
+        phases.steps += 1;
+        run.store(&step);
+        phases.add(Phase::Store, clock.lap());
+        phases.updates += run.update(&step, &out, chosen.imitating)?;
+        phases.add(Phase::Update, clock.lap());
+        run.tally(out);
+        if run.counters.steps % SYNC_STEPS as u64 != 0 {
+            continue;
+        }
+        run.report(sink)?;
+        if run.done() {
             break;
+        }
+        if let Some(signal) = crate::signals::requested()
+            && !run.learner.mid_rollout()
+        {
+            return Err(run.stop(signal, sink));
         }
     }
     phases.add(Phase::Bookkeeping, clock.lap());
     sink.phases(&phases);
-    bar.finish_and_clear();
-    Ok(learner)
+    run.bar.finish_and_clear();
+    Ok(run.learner)
 }
 
 /// The first multiple of `every` (counting on from `next`) beyond `finished`.

@@ -8,14 +8,17 @@ use crate::algo::Learner;
 use crate::checkpoint::Counts;
 use crate::checkpoint::write_checkpoint;
 use crate::log::metrics::LogRow;
+use crate::state_file::StateFile;
 
 /// What a training reports to, per seed of its batch. The learner passed is the whole batch's
 /// (see [`Learner::seed_slice`] for one seed's part).
 pub trait Sink {
     /// A log row of seed number `s`.
     fn row(&mut self, s: usize, row: &LogRow, learner: &dyn Learner) -> Result<()>;
-    /// A periodic checkpoint of the whole batch, `counts` per seed.
-    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()>;
+    /// A checkpoint of the whole batch, `counts` per seed: periodic, or where a signal stopped
+    /// the training; `exact` is the loop's state beside the learner's (at a stop, and
+    /// periodically with `train.exact_checkpoints`), from which a resumed run goes on exactly.
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts], exact: Option<&StateFile>) -> Result<()>;
     /// Seed number `s` reached its episode target (it is not reported on again; the batch may
     /// go on training the others).
     fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()>;
@@ -117,14 +120,14 @@ impl<F: FnMut(&LogRow, &dyn Learner) -> Result<()>> Sink for SoloSink<'_, F> {
         (self.on_row)(row, learner)
     }
 
-    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts]) -> Result<()> {
+    fn checkpoint(&mut self, learner: &dyn Learner, counts: &[Counts], exact: Option<&StateFile>) -> Result<()> {
         match self.dir {
-            Some(dir) => write_checkpoint(learner, dir, &[self.seed], counts, None),
+            Some(dir) => write_checkpoint(learner, dir, &[self.seed], counts, None, exact),
             None => Ok(()),
         }
     }
 
     fn finished(&mut self, _s: usize, learner: &dyn Learner, counts: Counts) -> Result<()> {
-        self.checkpoint(learner, &[counts])
+        self.checkpoint(learner, &[counts], None)
     }
 }

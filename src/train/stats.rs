@@ -40,6 +40,11 @@ impl SeedLog {
         Self { first, now: vec![0.0; acc::LEN], last_row: vec![0.0; acc::LEN], next_row, active: first < target }
     }
 
+    /// Episodes this seed has finished (over every part).
+    pub(super) fn finished(&self) -> u64 {
+        self.first + self.now[acc::EPISODES] as u64
+    }
+
     /// The log row of this seed (number `k` of the batch, `finished` episodes, `m` tasks per
     /// episode, `env_steps` lockstep steps of its environments) over the episodes since its last
     /// row.

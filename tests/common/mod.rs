@@ -18,6 +18,15 @@ pub fn cpu_devices() -> Vec<(&'static str, Device)> {
     devices
 }
 
+/// One wgpu test at a time in a test binary: hold the guard for the whole test. A binary's
+/// tests run in parallel threads on one wgpu device, and where wgpu runs on GL (no Vulkan
+/// driver) its context lock times out under load ("Could not lock adapter context. This is
+/// most-likely a deadlock.") while another thread's long submission holds it.
+pub fn wgpu_turn() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    TURN.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 /// The CPU test device.
 #[allow(deprecated)]
 pub fn cpu() -> Device {

@@ -424,6 +424,10 @@ impl Learner for Ppo {
         Some(stats(losses))
     }
 
+    fn mid_rollout(&self) -> bool {
+        !self.steps.is_empty()
+    }
+
     fn streams(&self) -> &SeedStreams {
         &self.rng
     }

@@ -1,0 +1,85 @@
+//! Stop requests by signal: SIGTERM (what Slurm sends before it preempts or cancels a job),
+//! SIGINT (Ctrl-C) and SIGUSR1 (Slurm's `--signal` warning) ask a training to stop at its next
+//! step boundary with an exact checkpoint ([`crate::train`]); a second signal ends the process
+//! at once (exit `128 + signal`), leaving the last checkpoint as it was. The exit codes are in
+//! `docs/cli.md`, "Exit codes".
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use anyhow::Result;
+
+/// The exit code of a run stopped by a signal after writing its exact checkpoint (EX_TEMPFAIL:
+/// the work is not done, and `--resume` goes on with it).
+pub const STOPPED_EXIT: i32 = 75;
+
+/// The signals that ask a training to stop.
+pub const STOP_SIGNALS: [i32; 3] =
+    [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT, signal_hook::consts::SIGUSR1];
+
+/// The last stop signal received (0: none), once [`install`] has run.
+static REQUESTED: OnceLock<Arc<AtomicUsize>> = OnceLock::new();
+
+/// Installs the handlers of [`STOP_SIGNALS`] (once per process; later calls do nothing).
+pub fn install() -> Result<()> {
+    if REQUESTED.get().is_some() {
+        return Ok(());
+    }
+    let which = Arc::new(AtomicUsize::new(0));
+    let seen = Arc::new(AtomicBool::new(false));
+    for sig in STOP_SIGNALS {
+        // Registered first, so that it sees the flag as the previous signal left it: the second
+        // signal exits at once.
+        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&seen))?;
+        signal_hook::flag::register(sig, Arc::clone(&seen))?;
+        signal_hook::flag::register_usize(sig, Arc::clone(&which), sig as usize)?;
+    }
+    let _ = REQUESTED.set(which);
+    Ok(())
+}
+
+/// The stop signal received so far, if any (never without [`install`]).
+pub fn requested() -> Option<i32> {
+    let sig = REQUESTED.get()?.load(Ordering::Relaxed);
+    (sig != 0).then_some(sig as i32)
+}
+
+/// The name of signal `sig`.
+pub fn name(sig: i32) -> &'static str {
+    match sig {
+        signal_hook::consts::SIGTERM => "SIGTERM",
+        signal_hook::consts::SIGINT => "SIGINT",
+        signal_hook::consts::SIGUSR1 => "SIGUSR1",
+        _ => "a signal",
+    }
+}
+
+/// The error of a training stopped by a signal at a step boundary, with an exact checkpoint
+/// from which `--resume` goes on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Interrupted {
+    /// The signal.
+    pub signal: i32,
+    /// The folder whose `checkpoint/` holds the exact checkpoint (the run folder, or a batch's
+    /// own folder; empty until the run that trained names it).
+    pub dir: PathBuf,
+    /// The folder to pass to `train --resume` (the run folder; for a batch of seeds, the
+    /// folder above its `batch/`).
+    pub resume: PathBuf,
+}
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "stopped by {} at a step boundary; the exact checkpoint is {}: `uav-marl train --resume {}` (or the same compare or sweep again) goes on from it",
+            name(self.signal),
+            self.dir.join("checkpoint").display(),
+            self.resume.display()
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
