@@ -17,12 +17,12 @@ pid=$!
 echo "seconds,episodes,rss_mb,open_files" >"$csv"
 start=$(date +%s)
 while kill -0 "$pid" 2>/dev/null; do
-  rss_kb="$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || echo 0)"
-  fds="$(ls "/proc/$pid/fd" 2>/dev/null | wc -l)"
-  logged="$(tail -n 1 "$run/metrics.csv" 2>/dev/null | cut -d, -f1)"
+  rss_kb="$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || true)"
+  fds="$(ls "/proc/$pid/fd" 2>/dev/null | wc -l || true)"
+  logged="$( (tail -n 1 "$run/metrics.csv" | cut -d, -f1) 2>/dev/null || true)"
   [[ "$logged" =~ ^[0-9]+$ ]] || logged=0
   echo "$(( $(date +%s) - start )),$logged,$(( ${rss_kb:-0} / 1024 )),$fds" >>"$csv"
   sleep "$every"
 done
-wait "$pid"
+wait "$pid" || { echo "soak: the training failed, see $run.log" >&2; exit 1; }
 echo "soak: $(tail -n 1 "$csv"); the run is in $run"

@@ -343,12 +343,16 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         (_, None) => anyhow::bail!("a batch of several seeds needs a folder for its checkpoint"),
     };
     let (cfg, episodes, target) = (&first.cfg, first.episodes, first.episodes as u64);
-    // One writer per run folder, held to the end (evaluation included).
+    // One writer per run folder, held to the end (evaluation included): taken before a folder
+    // that exists is read, and before one that does not is made (a refused run makes none).
     let mut folders: Vec<&Path> = opts.iter().map(|o| o.out.as_path()).collect();
     if opts.len() > 1 {
         folders.push(&batch_dir);
     }
-    let _locks = folders.into_iter().map(RunLock::acquire).collect::<Result<Vec<_>>>()?;
+    let lock = |existing: bool| -> Result<Vec<RunLock>> {
+        folders.iter().filter(|d| !existing || d.is_dir()).map(|d| RunLock::acquire(d)).collect()
+    };
+    let _read_locks = lock(true)?;
     // Before any network, environment or buffer is built.
     crate::train::check_fits(cfg, seeds.len(), first.engine)?;
     let mut resume = match (first.resume, &first.init_from) {
@@ -356,6 +360,7 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         (false, Some(source)) => Resume::init_from(cfg, &seeds, device, source)?,
         (false, None) => Resume::fresh(cfg, &seeds, device)?,
     };
+    let _locks = lock(false)?;
     if opts.len() > 1 {
         // A seed whose own checkpoint reached the target finished before the batch's last
         // checkpoint: it trains along but is not reported on again.

@@ -430,7 +430,17 @@ fn attention_critics_come_along_to_another_team_size() {
     // The critics' kind must match the source's.
     let res = uav_marl(
         &[
-            &["train", "--config", cfg_s, "--init-from", a_s, "--set", "masac.actor=attention", "--out", b_s][..],
+            &[
+                "train",
+                "--config",
+                cfg_s,
+                "--init-from",
+                a_s,
+                "--set",
+                "masac.actor=attention",
+                "--out",
+                &format!("{b_s}_mlp"),
+            ][..],
             &quick,
         ]
         .concat(),

@@ -211,11 +211,16 @@ fn value_normalisation_tracks_the_returns_and_leaves_the_policy() {
     assert!(mean.abs() < 0.05 && (sd - 1.0).abs() < 0.05, "standardised returns: mean {mean} sd {sd}");
     assert_near(&values(norm.denormalize(norm.normalize(x.clone()))), &values(x), 1e-4, "round trip");
     let obs = Tensor::<3>::random([16, 3, 7], Distribution::Normal(0.0, 1.0), &dev);
-    let greedy = |value_norm: bool| {
-        dev.seed(6);
+    // The same actor weights in both (loaded from one checkpoint: the device generator is shared
+    // with the other tests of this binary, which run in parallel).
+    let build = |value_norm: bool| {
         let cfg = PpoConfig { value_norm, ..PpoConfig::default() };
-        let ppo = Ppo::new(cfg, Algorithm::Mappo, StateView::observations(3, 7), false, 0, &dev);
-        ppo.act(obs.clone(), false).into_data().try_to_vec::<i64>().unwrap()
+        Ppo::new(cfg, Algorithm::Mappo, StateView::observations(3, 7), false, 0, &dev)
     };
-    assert_eq!(greedy(true), greedy(false));
+    let dir = tempfile::tempdir().unwrap();
+    let with_norm = build(true);
+    with_norm.save(dir.path()).unwrap();
+    let without = Box::new(build(false)).restore(dir.path(), true).unwrap();
+    let greedy = |l: &dyn Learner| l.act(obs.clone(), false).into_data().try_to_vec::<i64>().unwrap();
+    assert_eq!(greedy(&with_norm), greedy(without.as_ref()));
 }

@@ -118,9 +118,10 @@ fn seed_dir(out: &std::path::Path, seed: u64) -> PathBuf {
 
 pub fn train(args: TrainArgs) -> Result<()> {
     let out = args.resume.clone().unwrap_or(args.out.clone());
-    // Before the folder is read: one writer per run folder.
+    // Before the folder is read: one writer per run folder (a folder not made yet is locked
+    // when the run makes it, so that a refused run makes nothing).
     anyhow::ensure!(args.resume.as_ref().is_none_or(|d| d.is_dir()), "--resume {}: no such run folder", out.display());
-    let _lock = uav_marl::run_folder::RunLock::acquire(&out)?;
+    let _lock = out.is_dir().then(|| uav_marl::run_folder::RunLock::acquire(&out)).transpose()?;
     // (`--init-from` the output folder itself is refused with its own reason.)
     let init_is_out = args.init_from.as_ref().is_some_and(|i| i.canonicalize().ok() == out.canonicalize().ok());
     if args.resume.is_none()
