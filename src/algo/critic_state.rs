@@ -10,8 +10,8 @@
 //!   (the static scene: tasks, obstacles, base station), so it holds what the environment's
 //!   state holds, sensed or not. Each UAV's critic also gets that UAV's own observation (MAPPO's
 //!   agent-specific global state), `D` values that grow with N, not N^2: the offsets to the
-//!   tasks and the others that the absolute positions would make it learn first (measured: a
-//!   short training without them stayed at 0.14 completion where the observations gave 0.26).
+//!   tasks and the others that the absolute positions would make it learn first (a short
+//!   training without them learned less: docs/baselines.md, "The critics' global state").
 
 use burn::tensor::{Int, Tensor};
 use serde::{Deserialize, Serialize};

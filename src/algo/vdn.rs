@@ -36,8 +36,8 @@ use crate::rng::{Purpose, SeedStreams};
 /// transitions, a buffer of 5,000 episodes), with Table 2's width and discount, a soft target
 /// update of about the pace of EPyMARL's hard copy every 200 updates, and raw rewards:
 /// EPyMARL's standardisation subtracts the reward mean, which makes finishing cost value
-/// where the step limit is bootstrapped through (measured: 0.502 test completion against
-/// 0.901 raw on seed 0, docs/baselines.md).
+/// where the step limit is bootstrapped through (measured in docs/baselines.md, "Reward
+/// standardisation: raw, shifted or scaled").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VdnConfig {

@@ -2,7 +2,7 @@
 //! several seeds trained as one batch, as named phases of one lockstep step: act, step, learn
 //! (store and update), tally; every `SYNC_STEPS` steps a read-back of the episode statistics
 //! and the report (rows, checkpoints, ends, and the stop a signal asked for). `act` and `learn`
-//! never read back. A stop writes an exact checkpoint ([`state`]) from which the run goes on as
+//! never read back. A stop writes an exact checkpoint (`state.rs`) from which the run goes on as
 //! if it had never stopped.
 
 use std::time::Instant;
@@ -287,7 +287,7 @@ struct Chosen {
 impl<'a> Training<'a> {
     /// The training of `spec` from `resume`: fresh environments and buffer after a light
     /// checkpoint (a resumed seed goes on with fresh layouts and random numbers), or the very
-    /// state a stop left after an exact one ([`state`]).
+    /// state a stop left after an exact one (`state.rs`).
     fn start(spec: Spec<'a>, resume: Resume) -> Result<Self> {
         let (cfg, seeds, device) = (spec.cfg, spec.seeds, spec.device);
         let t = &cfg.train;
