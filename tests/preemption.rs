@@ -112,6 +112,34 @@ fn mappo_stopped_by_sigusr1_resumes_to_the_uninterrupted_result() {
 }
 
 #[test]
+fn a_kill_after_an_exact_periodic_checkpoint_resumes_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, killed) = (dir.path().join("whole"), dir.path().join("killed"));
+    let exact = ["--set", "train.exact_checkpoints=true", "--set", "train.checkpoint_every_episodes=400"];
+    assert!(run(&as_refs(&train_args(&whole, "1400", &exact))).status.success());
+    let mut child = uav_marl(&as_refs(&train_args(&killed, "1400", &exact))).spawn().unwrap();
+    // Rows past the first checkpoint: the resumed run drops them and trains them again.
+    wait_for_rows(&mut child, &killed, 4);
+    signal(&child, libc::SIGKILL);
+    child.wait().unwrap();
+    let meta = std::fs::read_to_string(killed.join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains("\"exact\":true"), "{meta}");
+    let res = run(&[
+        "train",
+        "--resume",
+        killed.to_str().unwrap(),
+        "--episodes",
+        "1400",
+        "--eval-episodes",
+        "60",
+        "--render-at",
+        "1400",
+    ]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    assert_eq!(results(&killed), results(&whole), "the resumed run differs from the uninterrupted one");
+}
+
+#[test]
 fn a_second_signal_exits_at_once_and_the_last_checkpoint_stays_loadable() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
