@@ -92,6 +92,7 @@ impl Training<'_> {
             present
         });
         let mut file = StateFile::new(json!({
+            "target": self.spec.episodes,
             "counters": {
                 "updates": c.updates,
                 "transitions": c.transitions,
@@ -170,6 +171,10 @@ impl Training<'_> {
         let now = file.take_u64("logs.now", ns * width)?;
         let last = file.take_u64("logs.last_row", ns * width)?;
         let saved_logs = meta["logs"].as_array().filter(|l| l.len() == ns).context("exact checkpoint: logs")?;
+        // Resumed to another episode count, a seed trains on while it is short of it (one that
+        // had reached the stopped run's count, or its completion goal, goes on too).
+        let target = self.spec.episodes as u64;
+        let same_target = meta["target"].as_u64() == Some(target);
         for (k, (log, saved)) in self.logs.iter_mut().zip(saved_logs).enumerate() {
             let range = k * width..(k + 1) * width;
             *log = SeedLog {
@@ -179,6 +184,9 @@ impl Training<'_> {
                 next_row: num(&saved["next_row"], "logs.next_row")?,
                 active: saved["active"].as_bool().context("exact checkpoint: logs.active")?,
             };
+            if !same_target {
+                log.active = log.finished() < target;
+            }
         }
         // The random streams.
         seek(self.learner.streams(), &meta["streams"]["learner"], "the learner's stream")?;
