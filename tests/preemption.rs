@@ -84,17 +84,8 @@ fn stop_and_resume_equal_one_run(extra: &[&str], episodes: &str, sig: i32) {
     let meta = std::fs::read_to_string(parts.join("checkpoint/meta.json")).unwrap();
     assert!(meta.contains("\"exact\":true"), "{meta}");
     assert!(!parts.join("eval.json").exists(), "a stopped run is not evaluated");
-    let res = run(&[
-        "train",
-        "--resume",
-        parts.to_str().unwrap(),
-        "--episodes",
-        episodes,
-        "--eval-episodes",
-        "60",
-        "--render-at",
-        episodes,
-    ]);
+    // Without --episodes: the run folder's config.toml holds the count it was started with.
+    let res = run(&["train", "--resume", parts.to_str().unwrap(), "--eval-episodes", "60", "--render-at", episodes]);
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(res.status.success(), "{err}");
     assert!(err.contains("resuming"), "{err}");

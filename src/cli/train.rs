@@ -16,7 +16,9 @@ use super::*;
 pub struct TrainArgs {
     #[command(flatten)]
     run: RunArgs,
-    /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000).
+    /// Episodes to train (default: `train.episodes` of the config, the paper's 50,000). A new
+    /// run writes the count into its `config.toml` as `train.episodes`, so that `--resume`
+    /// without `--episodes` goes on to it.
     #[arg(long)]
     episodes: Option<usize>,
     /// Algorithm to train (default: `algorithm` of the config, the paper's MA-SAC).
@@ -167,6 +169,11 @@ pub fn train(args: TrainArgs) -> Result<()> {
             cfg.algorithm.name()
         );
         cfg.algorithm = algo;
+    }
+    // A new run's folder records its episode count as `train.episodes`, so that a plain
+    // `--resume DIR` (a requeued job, say) goes on to the count the run was started with.
+    if let (None, Some(episodes)) = (&args.resume, args.episodes) {
+        cfg.train.episodes = episodes;
     }
     // A resumed one-seed run goes on with the seed its checkpoint names.
     let seed = match (&args.resume, &seeds) {
