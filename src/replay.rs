@@ -5,7 +5,7 @@
 //! actions, rewards and the terminated flag); 676 bytes for the paper scenario (N = 3, D = 27),
 //! so the paper's capacity of 1,000,000 takes 676 MB per seed.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
 use crate::env::StepOutput;
@@ -405,34 +405,29 @@ impl ReplayBuffer {
         Ok(Contents { head: self.head, len, fields })
     }
 
-    /// Puts `contents` (from [`ReplayBuffer::to_host`] of a buffer with the same shape and kept
-    /// fields) into this empty buffer.
-    pub fn load_host(&mut self, contents: Contents) -> Result<()> {
+    /// Puts a ring of `len` transitions with its next write at `head` (from
+    /// [`ReplayBuffer::to_host`] of a buffer of the same shape) into this empty buffer: `take`
+    /// gives each field this buffer keeps, by name, as its `[S, len, K]` values of the length
+    /// asked for (an error where it has none of that length).
+    pub fn load_host(
+        &mut self,
+        head: usize,
+        len: usize,
+        mut take: impl FnMut(&str, usize) -> Result<Vec<f32>>,
+    ) -> Result<()> {
         let (s, rows, capacity) = (self.streams.len(), self.rows, self.capacity);
-        let Contents { head, len, fields } = contents;
         anyhow::ensure!(
             len <= capacity && head < capacity.max(1),
             "exact checkpoint: a ring of {len} transitions at {head} does not fit {capacity}"
         );
         let device = self.device.clone();
-        let mut given: std::collections::BTreeMap<String, Vec<f32>> = fields.into_iter().collect();
         for (name, field) in self.named_fields() {
-            let values =
-                given.remove(name).with_context(|| format!("exact checkpoint: the replay buffer has no `{name}`"))?;
             let k = field.segments[0].dims()[2];
-            anyhow::ensure!(
-                values.len() == s * len * k,
-                "exact checkpoint: the replay field `{name}` does not match the buffer"
-            );
+            let values = take(name, s * len * k)?;
             if len > 0 {
                 field.write(0, &Tensor::from_data(TensorData::new(values, [s, len, k]), &device), rows);
             }
         }
-        anyhow::ensure!(
-            given.is_empty(),
-            "exact checkpoint: the replay buffer keeps fields this training does not: {:?}",
-            given.keys()
-        );
         (self.head, self.len) = (head, len);
         Ok(())
     }

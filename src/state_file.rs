@@ -45,19 +45,6 @@ impl StateFile {
         self.arrays.insert(name.into(), Array::U64(values));
     }
 
-    /// Whether an array `name` is kept.
-    pub fn has(&self, name: &str) -> bool {
-        self.arrays.contains_key(name)
-    }
-
-    /// The number of values of the array `name`, if kept.
-    pub fn len_of(&self, name: &str) -> Option<usize> {
-        self.arrays.get(name).map(|a| match a {
-            Array::F32(v) => v.len(),
-            Array::U64(v) => v.len(),
-        })
-    }
-
     /// Takes the f32 array `name` out, which must hold `len` values.
     pub fn take_f32(&mut self, name: &str, len: usize) -> Result<Vec<f32>> {
         match self.arrays.remove(name) {

@@ -439,7 +439,7 @@ fn attention_critics_come_along_to_another_team_size() {
                 "--set",
                 "masac.actor=attention",
                 "--out",
-                &format!("{b_s}_mlp"),
+                &format!("{b_s}_attention"),
             ][..],
             &quick,
         ]

@@ -13,7 +13,6 @@ use super::stats::SeedLog;
 use super::{Counters, Training};
 use crate::algo::UpdateStats;
 use crate::env::HostState;
-use crate::replay::Contents;
 use crate::rng::SeedStreams;
 use crate::state_file::StateFile;
 
@@ -87,10 +86,8 @@ impl Training<'_> {
             Some(b) => Some((b.keeps_expert(), b.to_host()?)),
             None => None,
         };
-        let stats = self.stats.as_ref().map(|s| {
-            let present: Vec<&str> = STATS.iter().copied().filter(|&k| stat(s, k).is_some()).collect();
-            present
-        });
+        let stats =
+            self.stats.as_ref().map(|s| STATS.iter().copied().filter(|&k| stat(s, k).is_some()).collect::<Vec<_>>());
         let mut file = StateFile::new(json!({
             "target": self.spec.episodes,
             "counters": {
@@ -197,18 +194,7 @@ impl Training<'_> {
                 seek(buffer.streams(), &meta["streams"]["replay"], "the replay stream")?;
                 let r = &meta["replay"];
                 let (head, len) = (num(&r["head"], "replay.head")? as usize, num(&r["len"], "replay.len")? as usize);
-                let names: Vec<String> = ["obs", "actions", "reward", "next_obs", "terminated", "layout", "expert"]
-                    .into_iter()
-                    .filter(|f| file.has(&format!("replay.{f}")))
-                    .map(String::from)
-                    .collect();
-                let mut fields = Vec::new();
-                for name in names {
-                    let key = format!("replay.{name}");
-                    let values = file.take_f32(&key, file_len(&file, &key))?;
-                    fields.push((name, values));
-                }
-                buffer.load_host(Contents { head, len, fields })?;
+                buffer.load_host(head, len, |name, n| file.take_f32(&format!("replay.{name}"), n))?;
             }
             (None, true) => {}
             _ => anyhow::bail!("exact checkpoint: its replay buffer does not match this learner's"),
@@ -222,9 +208,9 @@ impl Training<'_> {
                         return Ok(None);
                     }
                     let key = format!("stats.{k}");
-                    let v = file.take_f32(&key, file_len(&file, &key))?;
-                    let n = v.len();
-                    Ok(Some(Tensor::from_data(TensorData::new(v, [n]), &device)))
+                    // One value per seed, as the rows read them.
+                    let v = file.take_f32(&key, ns)?;
+                    Ok(Some(Tensor::from_data(TensorData::new(v, [ns]), &device)))
                 };
                 Some(UpdateStats {
                     critic_loss: take("critic_loss")?.context("exact checkpoint: no stats.critic_loss")?,
@@ -238,11 +224,6 @@ impl Training<'_> {
         };
         Ok(())
     }
-}
-
-/// The length the array `key` of `file` has (its own; the buffer checks the shape).
-fn file_len(file: &StateFile, key: &str) -> usize {
-    file.len_of(key).unwrap_or(0)
 }
 
 /// The statistic `k` of `s`.
