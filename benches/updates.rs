@@ -12,7 +12,7 @@
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::Algorithm;
 use uav_marl::algo::critic_state::StateView;
-use uav_marl::algo::masac::Masac;
+use uav_marl::algo::masac::{GradientEngine, Masac};
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;
@@ -93,10 +93,12 @@ fn bench_seeds_update(c: &mut Criterion) {
         let buffer = filled_buffer(&cfg, 1, &device);
         let view = StateView::new(cfg.train.critic_state, &cfg.env_params().unwrap());
         for batch in [128, 256, 1024] {
-            let mut learner = Masac::new(cfg.masac.clone(), view, cfg.train.share_params, 0, &device);
+            let mut learner = Masac::new(cfg.masac.clone(), view, cfg.train.share_params, 0, &device)
+                .with_engine(GradientEngine::Autodiff)
+                .expect("autodiff serves every learner");
             group.throughput(Throughput::Elements(1));
             group.bench_function(BenchmarkId::new(format!("masac_autodiff/{}/1", kind.name()), batch), |b| {
-                b.iter(|| learner.update_tensor_ops(&buffer.sample(batch)).critic_loss.into_data())
+                b.iter(|| learner.update(&buffer.sample(batch)).critic_loss.into_data())
             });
         }
     }

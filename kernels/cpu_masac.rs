@@ -6,13 +6,14 @@
 //! remains on the tensors is the optimizer step, the temperature and the soft target updates.
 //!
 //! # Layout
-//! Seeds S, UAVs N, B rows per seed, A = 5 actions. Per-UAV values are group-major `[S N, B,
-//! ..]` (group `s N + i`), the twin critics `[S 2N, B, ..]` (group `s 2N + k N + i`); the
-//! batch's per-row values are seed-major rows `[S B, N]`.
+//! Seeds S, UAVs N, B rows per seed, A = 5 actions, stacked as [`super::groups`] describes:
+//! per-UAV values `[S N, B, ..]`, the twin critics `[S 2N, B, ..]`, the batch's per-row values
+//! seed-major rows `[S B, N]`.
 
 use super::cpu_mlp::{
     Activations, MlpParams, StackGrads, action_index, backward_jobs, block, forward_jobs, resize, run_parallel,
 };
+use super::groups::Stacking;
 use crate::env::NUM_ACTIONS;
 
 const A: usize = NUM_ACTIONS;
@@ -33,12 +34,8 @@ pub struct MasacNets<'a> {
 /// One update's batch on the host.
 #[derive(Debug, Clone, Copy)]
 pub struct HostBatch<'a> {
-    /// Seeds S.
-    pub seeds: usize,
-    /// UAVs N.
-    pub n: usize,
-    /// Rows per seed B.
-    pub rows: usize,
+    /// Seeds S, UAVs N and rows per seed B.
+    pub stacking: Stacking,
     /// `[S N, B, D]` observations.
     pub obs: &'a [f32],
     /// `[S N, B, D]` next observations.
@@ -111,8 +108,9 @@ fn critic_block(p: &MlpParams, n: usize, c: usize) -> usize {
 /// # Panics
 /// If the slices do not fit the shapes.
 pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mut Workspace) -> HostGrads {
-    let HostBatch { seeds, n, rows: b, .. } = *batch;
-    let g = seeds * n;
+    let st = batch.stacking;
+    let (n, b) = (st.n, st.rows);
+    let g = st.uav_groups();
     let (actor_nets, critic_nets) = (nets.actor.nets(), nets.critic.nets());
     let kept = [
         (&mut ws.actor, actor_nets),
@@ -130,7 +128,7 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     resize(&mut ws.next_logits, g * b * A);
     resize(&mut ws.q, 2 * g * b * A);
     resize(&mut ws.next_q, 2 * g * b * A);
-    critic_input(batch.state, batch.actions, seeds, n, b, &mut ws.x);
+    critic_input(batch.state, batch.actions, st, &mut ws.x);
 
     // Phase 1: the online critics and actors (kept for the backward pass) and the target actors.
     {
@@ -149,8 +147,8 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     }
     // Phase 2: the target actions, then the target critics.
     let (next_p, next_logp) = policy(&ws.next_logits);
-    let next_a = sample(&next_p, batch.uniform, seeds, n, b);
-    critic_input(batch.next_state, &next_a, seeds, n, b, &mut ws.next_x);
+    let next_a = sample(&next_p, batch.uniform, st);
+    critic_input(batch.next_state, &next_a, st, &mut ws.next_x);
     {
         let x = &ws.next_x;
         let target = &nets.target_critic;
@@ -159,13 +157,13 @@ pub fn masac_grads(nets: &MasacNets, batch: &HostBatch, k: Coefficients, ws: &mu
     }
     // Eq. 15's targets and the critics' loss gradient (eq. 14).
     let y = targets(&next_p, &next_logp, &ws.next_q, batch, k);
-    let (d_q, critic_losses) = critic_loss_grad(&ws.q, &y, batch.actions, seeds, n, b);
+    let (d_q, critic_losses) = critic_loss_grad(&ws.q, &y, batch.actions, st);
     // The actors' loss gradient (eq. 13) against the critics' values before their update.
     let (p, logp) = policy(&ws.logits);
-    let q_min = min_twin(&ws.q, seeds, n, b);
+    let q_min = min_twin(&ws.q, st);
     let (d_logits, actor_losses, entropy) = match batch.expert {
         None => actor_loss_grad(&p, &logp, &q_min, k.alpha, b),
-        Some(expert) => imitation_loss_grad(&p, &logp, expert, seeds, n, b),
+        Some(expert) => imitation_loss_grad(&p, &logp, expert, st),
     };
 
     // Phase 3: every network's backward pass.
@@ -205,11 +203,11 @@ fn policy(logits: &[f32]) -> (Vec<f32>, Vec<f32>) {
 /// Actions `[S B, N]` (as floats) drawn from the policies `p` `[S N, B, A]` with the uniform
 /// values `u` `[S N B]`: the number of cumulative probabilities below `u` (at most A - 1), as
 /// [`crate::algo::nets::sample`] draws.
-fn sample(p: &[f32], u: &[f32], seeds: usize, n: usize, b: usize) -> Vec<f32> {
-    let mut actions = vec![0.0; seeds * b * n];
+fn sample(p: &[f32], u: &[f32], st: Stacking) -> Vec<f32> {
+    let mut actions = vec![0.0; st.uav_groups() * st.rows];
     for (row, (p, &u)) in p.chunks_exact(A).zip(u).enumerate() {
-        let (group, r) = (row / b, row % b);
-        let (s, i) = (group / n, group % n);
+        let (group, r) = st.group_row_of(row);
+        let (s, i) = st.uav_of(group);
         let mut cum = 0.0;
         let below = p
             .iter()
@@ -218,7 +216,7 @@ fn sample(p: &[f32], u: &[f32], seeds: usize, n: usize, b: usize) -> Vec<f32> {
                 cum < u
             })
             .count();
-        actions[(s * b + r) * n + i] = below.min(A - 1) as f32;
+        actions[st.row_uav(s, r, i)] = below.min(A - 1) as f32;
     }
     actions
 }
@@ -226,16 +224,17 @@ fn sample(p: &[f32], u: &[f32], seeds: usize, n: usize, b: usize) -> Vec<f32> {
 /// The critics' inputs `[S N, B, C + (N - 1) A]`: each UAV's global state `state` `[S N, B,
 /// C]` and the one-hot actions of the other UAVs (`actions` `[S B, N]`) in UAV order, as
 /// [`crate::algo::nets::state_and_others`] builds them.
-fn critic_input(state: &[f32], actions: &[f32], seeds: usize, n: usize, b: usize, x: &mut Vec<f32>) {
-    let c = state.len() / (seeds * n * b);
-    let width = c + (n - 1) * A;
+fn critic_input(state: &[f32], actions: &[f32], st: Stacking, x: &mut Vec<f32>) {
+    let rows = st.uav_groups() * st.rows;
+    let c = state.len() / rows;
+    let width = c + (st.n - 1) * A;
     x.clear();
-    x.resize(seeds * n * b * width, 0.0);
+    x.resize(rows * width, 0.0);
     for (row, (x, state)) in x.chunks_exact_mut(width).zip(state.chunks_exact(c)).enumerate() {
-        let (group, r) = (row / b, row % b);
-        let (s, i) = (group / n, group % n);
+        let (group, r) = st.group_row_of(row);
+        let (s, i) = st.uav_of(group);
         x[..c].copy_from_slice(state);
-        let acts = &actions[(s * b + r) * n..][..n];
+        let acts = &actions[st.row_uav(s, r, 0)..][..st.n];
         for (slot, (_, &a)) in acts.iter().enumerate().filter(|&(j, _)| j != i).enumerate() {
             x[c + slot * A + action_index(a)] = 1.0;
         }
@@ -243,9 +242,9 @@ fn critic_input(state: &[f32], actions: &[f32], seeds: usize, n: usize, b: usize
 }
 
 /// The smaller twin `[S N, B, A]` of critic values `[S 2N, B, A]`.
-fn min_twin(q: &[f32], seeds: usize, n: usize, b: usize) -> Vec<f32> {
-    let per = n * b * A;
-    let mut out = Vec::with_capacity(seeds * per);
+fn min_twin(q: &[f32], st: Stacking) -> Vec<f32> {
+    let per = st.n * st.rows * A;
+    let mut out = Vec::with_capacity(st.seeds * per);
     for seed in q.chunks_exact(2 * per) {
         let (q1, q2) = seed.split_at(per);
         out.extend(q1.iter().zip(q2).map(|(&a, &b)| a.min(b)));
@@ -255,32 +254,32 @@ fn min_twin(q: &[f32], seeds: usize, n: usize, b: usize) -> Vec<f32> {
 
 /// Eq. 15's targets `[S N, B]`: `r + gamma (1 - term) sum_a p'(a) [min_k Q'_k(a) - alpha log p'(a)]`.
 fn targets(next_p: &[f32], next_logp: &[f32], next_q: &[f32], batch: &HostBatch, k: Coefficients) -> Vec<f32> {
-    let HostBatch { seeds, n, rows: b, .. } = *batch;
-    let next_min = min_twin(next_q, seeds, n, b);
+    let st = batch.stacking;
+    let next_min = min_twin(next_q, st);
     let rows = next_p.chunks_exact(A).zip(next_logp.chunks_exact(A)).zip(next_min.chunks_exact(A));
     rows.enumerate()
         .map(|(row, ((p, logp), q))| {
-            let (group, r) = (row / b, row % b);
-            let (s, i) = (group / n, group % n);
+            let (group, r) = st.group_row_of(row);
+            let (s, i) = st.uav_of(group);
             let alpha = k.alpha[group];
             let v: f32 = p.iter().zip(logp).zip(q).map(|((&p, &logp), &q)| p * (q - logp * alpha)).sum();
-            let not_term = 1.0 - batch.terminated[s * b + r];
-            batch.reward[(s * b + r) * n + i] + v * not_term * k.gamma
+            let not_term = 1.0 - batch.terminated[st.row(s, r)];
+            batch.reward[st.row_uav(s, r, i)] + v * not_term * k.gamma
         })
         .collect()
 }
 
 /// The gradient `[S 2N, B, A]` of the critics' summed loss `sum_g mean_b (Q_g(a_own) - y)^2`
 /// with respect to their outputs `q`, and each critic's loss `[S 2N]`.
-fn critic_loss_grad(q: &[f32], y: &[f32], actions: &[f32], seeds: usize, n: usize, b: usize) -> (Vec<f32>, Vec<f32>) {
+fn critic_loss_grad(q: &[f32], y: &[f32], actions: &[f32], st: Stacking) -> (Vec<f32>, Vec<f32>) {
     let mut d_q = vec![0.0; q.len()];
-    let mut losses = vec![0.0; 2 * seeds * n];
-    let inv_b = 1.0 / b as f32;
+    let mut losses = vec![0.0; 2 * st.uav_groups()];
+    let inv_b = 1.0 / st.rows as f32;
     for (row, (q, d_q)) in q.chunks_exact(A).zip(d_q.chunks_exact_mut(A)).enumerate() {
-        let (group, r) = (row / b, row % b);
-        let (s, i) = (group / (2 * n), group % n);
-        let own = action_index(actions[(s * b + r) * n + i]);
-        let diff = q[own] - y[(s * n + i) * b + r];
+        let (group, r) = st.group_row_of(row);
+        let (s, i) = st.critic_of(group);
+        let own = action_index(actions[st.row_uav(s, r, i)]);
+        let diff = q[own] - y[st.group_row(st.uav_group(s, i), r)];
         losses[group] += diff * diff;
         d_q[own] = 2.0 * diff * inv_b;
     }
@@ -291,22 +290,15 @@ fn critic_loss_grad(q: &[f32], y: &[f32], actions: &[f32], seeds: usize, n: usiz
 /// The gradient `[S N, B, A]` of the actors' summed cross-entropy `sum_g mean_b -log p(a_expert)`
 /// with respect to their logits (`p - onehot(a_expert)` per row), each actor's loss `[S N]` and
 /// each policy's entropy `[S N]`.
-fn imitation_loss_grad(
-    p: &[f32],
-    logp: &[f32],
-    expert: &[f32],
-    seeds: usize,
-    n: usize,
-    b: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+fn imitation_loss_grad(p: &[f32], logp: &[f32], expert: &[f32], st: Stacking) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut d_logits = vec![0.0; p.len()];
-    let (mut losses, mut entropy) = (vec![0.0; seeds * n], vec![0.0; seeds * n]);
-    let inv_b = 1.0 / b as f32;
+    let (mut losses, mut entropy) = (vec![0.0; st.uav_groups()], vec![0.0; st.uav_groups()]);
+    let inv_b = 1.0 / st.rows as f32;
     let rows = p.chunks_exact(A).zip(logp.chunks_exact(A)).zip(d_logits.chunks_exact_mut(A));
     for (row, ((p, logp), d)) in rows.enumerate() {
-        let (group, r) = (row / b, row % b);
-        let (s, i) = (group / n, group % n);
-        let label = action_index(expert[(s * b + r) * n + i]);
+        let (group, r) = st.group_row_of(row);
+        let (s, i) = st.uav_of(group);
+        let label = action_index(expert[st.row_uav(s, r, i)]);
         for (a, (d, &p)) in d.iter_mut().zip(p).enumerate() {
             *d = (p - f32::from(a == label)) * inv_b;
         }

@@ -50,7 +50,7 @@ impl Optimizer for FusedAdam {
         state: Option<Self::State<D>>,
     ) -> (Tensor<D>, Option<Self::State<D>>) {
         let device = tensor.device();
-        #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+        #[cfg(fused_kernels)]
         if crate::backend::is_gpu(&device)
             && tensor.dtype() == DType::F32
             && grad.dtype() == DType::F32
@@ -99,7 +99,7 @@ fn f32_moments<const D: usize>(s: &AdamState<D>) -> bool {
 
 /// One Adam step as one kernel on a wgpu device ([`MasacKernels::adam`]), the same formulas
 /// and float order as [`adam_pass`] (subnormals as the device computes them).
-#[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+#[cfg(fused_kernels)]
 fn adam_on_device<const D: usize>(
     lr: LearningRate,
     tensor: Tensor<D>,
@@ -218,7 +218,7 @@ impl FlushSubnormals {
 /// no copy of either (on ndarray both pass through host copies).
 pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f32) -> Tensor<D> {
     let device = target.device();
-    #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+    #[cfg(fused_kernels)]
     if crate::backend::is_gpu(&device) && target.dtype() == DType::F32 && online.dtype() == DType::F32 {
         use super::wgpu_masac::MasacKernels;
         let (t, o) = (target.without_autodiff().into_dispatch(), online.without_autodiff().into_dispatch());
@@ -238,7 +238,7 @@ pub fn soft_update<const D: usize>(target: Tensor<D>, online: Tensor<D>, tau: f3
 
 /// [`soft_update`] of a layer's weight and bias (`[weight, bias]` of the target and of the
 /// online layer) as one kernel on a wgpu device.
-#[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+#[cfg(fused_kernels)]
 pub fn soft_update_layer<const D: usize>(target: [Tensor<D>; 2], online: [Tensor<D>; 2], tau: f32) -> [Tensor<D>; 2] {
     use super::wgpu_masac::MasacKernels;
     let [tw, tb] = target.map(|t| t.without_autodiff().into_dispatch());

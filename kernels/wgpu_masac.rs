@@ -15,8 +15,9 @@
 //! Seeds S, UAVs N, B rows per seed, A = 5 actions. A stack of `nets` networks, each shared by
 //! `agents` consecutive groups, holds `R = agents B` rows per network, agent-major: row `r` of
 //! network `q` is batch row `r mod B` of group `q agents + r / B`. The actors' groups are `s N +
-//! i`, the twin critics' `s 2N + t N + i` (twin t), as in the host update. Per-row values of the
-//! batch are seed-major `[S B, N]`.
+//! i`, the twin critics' `s 2N + t N + i` (twin t), per-row values of the batch seed-major `[S B,
+//! N]`: the stacking of [`super::groups`] (the kernels' compile-time [`Stacking`]), as in the
+//! host update; the kernels spell its formulas out in device code.
 
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Dispatch, backend_extension};
@@ -26,6 +27,7 @@ use burn_cubecl::kernel::into_contiguous;
 use burn_cubecl::ops::numeric::empty_device_dtype;
 use burn_cubecl::{CubeBackend, tensor::CubeTensor};
 
+use super::groups::Stacking;
 use crate::algo::nets::StackedMlp;
 use crate::env::NUM_ACTIONS;
 
@@ -70,17 +72,6 @@ pub struct LayerSpec {
     pub d_out: usize,
     /// Whether a ReLU follows (forward) or masks (backward).
     pub relu: bool,
-}
-
-/// The shape of the policies' and critics' outputs of one update.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct HeadSpec {
-    /// Seeds S.
-    pub seeds: usize,
-    /// UAVs N.
-    pub n: usize,
-    /// Rows per seed B.
-    pub rows: usize,
 }
 
 /// The scalars of one Adam step (see `kernels/cpu_optim.rs`).
@@ -136,7 +127,7 @@ pub trait MasacKernels: Backend {
 
     /// Target actions `[S B, N]` (indices as floats) drawn from the softmax of the target
     /// actors' logits with uniform values `u` `[S N B]`, by the cumulative distribution.
-    fn draw_actions(logits: FloatTensor<Self>, u: FloatTensor<Self>, spec: HeadSpec) -> FloatTensor<Self>;
+    fn draw_actions(logits: FloatTensor<Self>, u: FloatTensor<Self>, spec: Stacking) -> FloatTensor<Self>;
 
     /// Eq. 15's targets `[S N B]`: `r + gamma (1 - terminated) sum_a p (min_t Q_t - alpha log p)`
     /// from the target actors' logits and the target critics' values.
@@ -148,7 +139,7 @@ pub trait MasacKernels: Backend {
         reward: FloatTensor<Self>,
         terminated: FloatTensor<Self>,
         gamma: f32,
-        spec: HeadSpec,
+        spec: Stacking,
     ) -> FloatTensor<Self>;
 
     /// Eq. 14's gradient with respect to the critics' values (`2 (Q - y) / B` at the action
@@ -157,7 +148,7 @@ pub trait MasacKernels: Backend {
         q: FloatTensor<Self>,
         y: FloatTensor<Self>,
         actions: FloatTensor<Self>,
-        spec: HeadSpec,
+        spec: Stacking,
     ) -> (FloatTensor<Self>, FloatTensor<Self>);
 
     /// The actors' loss gradient with respect to their logits, `[2, S N]` per-actor values
@@ -171,7 +162,7 @@ pub trait MasacKernels: Backend {
         expert: FloatTensor<Self>,
         target_entropy: f32,
         imitate: bool,
-        spec: HeadSpec,
+        spec: Stacking,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
     /// Per-seed statistics `[S]` each: summed critic losses, summed actor losses, mean alpha
@@ -180,7 +171,7 @@ pub trait MasacKernels: Backend {
         critic_losses: FloatTensor<Self>,
         actor_values: FloatTensor<Self>,
         log_alpha: FloatTensor<Self>,
-        spec: HeadSpec,
+        spec: Stacking,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
 
     /// One Adam step: the new parameters, first and second moments (`m`, `v` are read only
@@ -299,7 +290,7 @@ impl MasacKernels for CubeBackend {
         dx
     }
 
-    fn draw_actions(logits: CubeTensor, u: CubeTensor, s: HeadSpec) -> CubeTensor {
+    fn draw_actions(logits: CubeTensor, u: CubeTensor, s: Stacking) -> CubeTensor {
         let [logits, u] = [logits, u].map(into_contiguous);
         let out = empty(&logits, vec![s.seeds * s.rows, s.n]);
         let units = s.seeds * s.n * s.rows;
@@ -324,7 +315,7 @@ impl MasacKernels for CubeBackend {
         reward: CubeTensor,
         terminated: CubeTensor,
         gamma: f32,
-        s: HeadSpec,
+        s: Stacking,
     ) -> CubeTensor {
         let [logits, next_q, log_alpha, reward, terminated] =
             [logits, next_q, log_alpha, reward, terminated].map(into_contiguous);
@@ -348,7 +339,7 @@ impl MasacKernels for CubeBackend {
         out
     }
 
-    fn critic_grads(q: CubeTensor, y: CubeTensor, actions: CubeTensor, s: HeadSpec) -> (CubeTensor, CubeTensor) {
+    fn critic_grads(q: CubeTensor, y: CubeTensor, actions: CubeTensor, s: Stacking) -> (CubeTensor, CubeTensor) {
         let [q, y, actions] = [q, y, actions].map(into_contiguous);
         let dq = empty(&q, q.meta.shape().to_vec());
         let losses = empty(&q, vec![s.seeds * 2 * s.n]);
@@ -376,7 +367,7 @@ impl MasacKernels for CubeBackend {
         expert: CubeTensor,
         target_entropy: f32,
         imitate: bool,
-        s: HeadSpec,
+        s: Stacking,
     ) -> (CubeTensor, CubeTensor, CubeTensor) {
         let [logits, q, log_alpha, expert] = [logits, q, log_alpha, expert].map(into_contiguous);
         let dlogits = empty(&logits, logits.meta.shape().to_vec());
@@ -407,7 +398,7 @@ impl MasacKernels for CubeBackend {
         critic_losses: CubeTensor,
         actor_values: CubeTensor,
         log_alpha: CubeTensor,
-        s: HeadSpec,
+        s: Stacking,
     ) -> (CubeTensor, CubeTensor, CubeTensor, CubeTensor) {
         let [critic_losses, actor_values, log_alpha] = [critic_losses, actor_values, log_alpha].map(into_contiguous);
         let out = [(); 4].map(|_| empty(&critic_losses, vec![s.seeds]));
@@ -1254,7 +1245,7 @@ pub fn masac_device_grads(
     target_entropy: f32,
 ) -> DeviceGrads {
     let [sb, n, d] = batch.obs.dims();
-    let head = HeadSpec { seeds: batch.seeds, n, rows: sb / batch.seeds };
+    let head = Stacking { seeds: batch.seeds, n, rows: sb / batch.seeds };
     let actor_specs = layer_specs(nets.actor, LayerInput::ActorObs, head.rows, n, d);
     let critic_specs = layer_specs(nets.critic, LayerInput::CriticObs, head.rows, n, d);
     // Eq. 15's targets.

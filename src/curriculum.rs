@@ -13,7 +13,8 @@ use burn::tensor::Device;
 
 use crate::config::Config;
 use crate::eval::EvalRun;
-use crate::run::{RunOptions, checkpoint_episodes, has_checkpoint, run};
+use crate::run::{RunOptions, run};
+use crate::run_folder::{checkpoint_episodes, has_checkpoint};
 
 /// The folder of stage `i` (counted from 1) with `n` UAVs in the run folder `out`.
 pub fn stage_dir(out: &Path, i: usize, n: usize) -> PathBuf {

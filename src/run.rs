@@ -18,7 +18,7 @@ use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::oracle::Policy;
-use crate::run_folder::RunLock;
+use crate::run_folder::{RunLock, checkpoint_episodes};
 use crate::signals::Interrupted;
 use crate::state_file::StateFile;
 use crate::train::{Greedy, Phases, Sink, Spec, train};
@@ -106,21 +106,6 @@ pub fn status(dir: &Path, episodes: usize) -> Status {
         Some(e) => Status::Partial(e),
         None => Status::New,
     }
-}
-
-/// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
-/// `checkpoint.old`, see [`crate::checkpoint::recover_checkpoint`]).
-pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
-        .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
-        .ok()?;
-    serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes"].as_u64()
-}
-
-/// Whether `dir` holds a checkpoint (also one a kill left as `checkpoint.old`), of one seed or
-/// of a batch.
-pub fn has_checkpoint(dir: &Path) -> bool {
-    ["checkpoint/meta.json", "checkpoint.old/meta.json"].iter().any(|f| dir.join(f).is_file())
 }
 
 /// Trains (or resumes) the run of `o` on `device`, writing its folder (`config.toml`,

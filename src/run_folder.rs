@@ -195,7 +195,7 @@ pub fn held_run(dir: &Path) -> Option<String> {
     if entries.is_empty() {
         return None;
     }
-    let episodes = crate::run::checkpoint_episodes(dir);
+    let episodes = checkpoint_episodes(dir);
     Some(match (episodes, dir.join("eval.json").is_file()) {
         (Some(e), true) => format!("a finished run ({e} episodes, evaluated)"),
         (Some(e), false) => format!("a run with a checkpoint at {e} episodes"),
@@ -261,4 +261,19 @@ mod tests {
         assert!(dir.join("notes.txt").is_file());
         std::fs::remove_dir_all(&dir).unwrap();
     }
+}
+
+/// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
+/// `checkpoint.old`, see [`crate::checkpoint::recover_checkpoint`]).
+pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
+        .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
+        .ok()?;
+    serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes"].as_u64()
+}
+
+/// Whether `dir` holds a checkpoint (also one a kill left as `checkpoint.old`), of one seed or
+/// of a batch.
+pub fn has_checkpoint(dir: &Path) -> bool {
+    ["checkpoint/meta.json", "checkpoint.old/meta.json"].iter().any(|f| dir.join(f).is_file())
 }

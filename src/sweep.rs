@@ -310,7 +310,7 @@ pub fn run_sweep(
             }
             // The batch resumes from its own checkpoint; a unit killed before its first one
             // starts again.
-            let resume = crate::run::has_checkpoint(batch);
+            let resume = crate::run_folder::has_checkpoint(batch);
             let opts: Vec<RunOptions> =
                 unit.iter().zip(&statuses).map(|(r, &st)| RunOptions { resume, ..options(r, st) }).collect();
             let seeds: Vec<u64> = unit.iter().map(|r| r.seed).collect();

@@ -12,7 +12,7 @@ use common::*;
 use uav_marl::algo::Learner;
 use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::algo::kernels::cpu_mlp::{Activations, StackGrads, backward, forward};
-use uav_marl::algo::masac::MasacConfig;
+use uav_marl::algo::masac::{GradientEngine, MasacConfig, Objective};
 use uav_marl::algo::nets::StackedMlp;
 use uav_marl::algo::vdn::{Vdn, VdnConfig};
 use uav_marl::config::Config;
@@ -64,7 +64,8 @@ fn host_mlp_passes_match_autodiff() {
 /// Replay batches of a paper-shaped scenario (3 UAVs, random actions), `seeds` seeds of
 /// `rows` rows each, with layout rows.
 /// Six updates on the host and as tensor ops from the same weights and batches: the same
-/// losses, temperatures and entropies at every update, and the same policies after, with and
+/// gradients (every layer of actors and critics, and the temperatures') and the same losses,
+/// temperatures and entropies at every update, and the same policies after, with and
 /// without parameter sharing, on both critic states, one seed and two batched, with gradient
 /// clipping and reward standardisation on.
 #[test]
@@ -88,15 +89,17 @@ fn host_masac_update_matches_the_tensor_ops() {
             let batches = batches(&dev, seeds, 48, 6);
             let probe = batches[0].obs.clone();
             let (mut on_host, mut tensor_ops) =
-                (learner(&cfg, view, share, seeds, &probe), learner(&cfg, view, share, seeds, &probe));
+                (learner(&cfg, view, share, seeds, &probe), on_autodiff(learner(&cfg, view, share, seeds, &probe)));
+            assert_eq!(on_host.engine(), GradientEngine::Host, "{what}: the host engine serves the CPU backends");
             assert_eq!(
                 values(on_host.probs(probe.clone())),
                 values(tensor_ops.probs(probe.clone())),
                 "{what}: same start"
             );
             for (t, batch) in batches.iter().enumerate() {
-                let (a, b) = (stats(&on_host.update_on_host(batch)), stats(&tensor_ops.update_tensor_ops(batch)));
-                assert_near(&a, &b, 1e-5, &format!("{what}: update {t} statistics"));
+                let step = format!("{what}: update {t}");
+                let [a, b] = paired_update(&mut on_host, &mut tensor_ops, batch, Objective::Soft, 1e-5, &step);
+                assert_near(&a, &b, 1e-5, &format!("{step} statistics"));
             }
             let (a, b) = (values(on_host.probs(probe.clone())), values(tensor_ops.probs(probe)));
             assert_near(&a, &b, 1e-5, &format!("{what}: policies after the updates"));
@@ -108,7 +111,7 @@ fn host_masac_update_matches_the_tensor_ops() {
 }
 
 /// Six imitation updates ([`Masac::imitate`]) on the host and as tensor ops from the same
-/// weights and batches: the same critic losses, cross-entropies, held temperatures and
+/// weights and batches: the same gradients, critic losses, cross-entropies, held temperatures and
 /// entropies, and the same policies after, one seed and two batched with sharing.
 #[test]
 fn host_imitation_matches_the_tensor_ops() {
@@ -126,10 +129,11 @@ fn host_imitation_matches_the_tensor_ops() {
                 .collect();
             let probe = batches[0].obs.clone();
             let (mut on_host, mut tensor_ops) =
-                (learner(&cfg, view, share, seeds, &probe), learner(&cfg, view, share, seeds, &probe));
+                (learner(&cfg, view, share, seeds, &probe), on_autodiff(learner(&cfg, view, share, seeds, &probe)));
             for (t, batch) in batches.iter().enumerate() {
-                let (a, b) = (stats(&on_host.imitate(batch)), stats(&tensor_ops.imitate_tensor_ops(batch)));
-                assert_near(&a, &b, 1e-5, &format!("{what}: update {t} statistics"));
+                let step = format!("{what}: update {t}");
+                let [a, b] = paired_update(&mut on_host, &mut tensor_ops, batch, Objective::Imitate, 1e-5, &step);
+                assert_near(&a, &b, 1e-5, &format!("{step} statistics"));
             }
             let (a, b) = (values(on_host.probs(probe.clone())), values(tensor_ops.probs(probe)));
             assert_near(&a, &b, 1e-5, &format!("{what}: policies after the updates"));

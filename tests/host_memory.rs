@@ -8,7 +8,7 @@ mod common;
 
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use uav_marl::algo::critic_state::StateView;
-use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::masac::{GradientEngine, Masac, MasacConfig};
 use uav_marl::algo::vdn::{Vdn, VdnConfig};
 use uav_marl::algo::{Learner, UpdateStats};
 use uav_marl::backend::BackendKind;
@@ -63,9 +63,10 @@ fn host_updates_keep_memory_flat() {
         let buffer = buffer(&device);
         let view = StateView::new(Default::default(), &p);
         let mut masac = Masac::new(MasacConfig::default(), view, false, 0, &device);
+        assert_eq!(masac.engine(), GradientEngine::Host, "{name}: the host engine serves MA-SAC here");
         let mut vdn = Vdn::new(VdnConfig::default(), p.n_uavs, p.obs_dim(), false, 0, &device);
         // Without the sweep: about 48 MB over these 1,500 MA-SAC updates.
-        let grown = growth_mb(&buffer, |b| masac.update_on_host(b));
+        let grown = growth_mb(&buffer, |b| masac.update(b));
         assert!(grown < 8.0, "{name}: MA-SAC's host update grew memory by {grown:.1} MB over 1,500 updates");
         let grown = growth_mb(&buffer, |b| vdn.update(b));
         assert!(grown < 8.0, "{name}: VDN's host update grew memory by {grown:.1} MB over 1,500 updates");

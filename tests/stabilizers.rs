@@ -8,7 +8,8 @@ use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use common::*;
 use uav_marl::algo::nets::StackedMlp;
-use uav_marl::algo::stabilize::{RewardStats, clip_grad_norm};
+use uav_marl::algo::nets::clip_grad_norm;
+use uav_marl::algo::stabilize::RewardStats;
 
 /// Per-group gradients of `net` in `grads`, flattened per group: `[G][values]`.
 fn group_grads(grads: &GradientsParams, net: &StackedMlp) -> Vec<Vec<f32>> {

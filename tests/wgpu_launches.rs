@@ -18,11 +18,11 @@ fn counting() -> std::sync::MutexGuard<'static, ()> {
 }
 
 use burn::tensor::{Device, DeviceKind, Tensor, TensorData};
-#[cfg(not(feature = "fusion"))]
+#[cfg(fused_kernels)]
 use common::updates::{learner, replay};
-#[cfg(not(feature = "fusion"))]
+#[cfg(fused_kernels)]
 use uav_marl::algo::critic_state::{CriticState, StateView};
-#[cfg(not(feature = "fusion"))]
+#[cfg(fused_kernels)]
 use uav_marl::algo::masac::MasacConfig;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
@@ -56,7 +56,7 @@ fn launches_are_counted_on_wgpu_and_not_on_flex() {
 /// The launches of one fused update, replay sampling included, counted from wgpu's log: at
 /// most 60, one seed and eight batched, per-UAV and shared networks.
 #[test]
-#[cfg(not(feature = "fusion"))]
+#[cfg(fused_kernels)]
 fn a_fused_update_takes_at_most_60_launches() {
     let _turn = wgpu_turn();
     let _counting = counting();

@@ -1,7 +1,7 @@
 //! The fused MA-SAC update on wgpu (`kernels/wgpu_masac.rs`, lavapipe in CI) against burn's
 //! autodiff update on the same device and against the host update on flex (its launches are
 //! counted in `tests/wgpu_launches.rs`).
-#![cfg(all(feature = "wgpu", not(feature = "fusion")))]
+#![cfg(fused_kernels)]
 
 mod common;
 
@@ -10,7 +10,7 @@ use common::wgpu_turn;
 use burn::tensor::{Device, DeviceKind};
 use common::updates::*;
 use uav_marl::algo::critic_state::{CriticState, StateView};
-use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::masac::{GradientEngine, Masac, MasacConfig, Objective};
 use uav_marl::algo::stabilize::RewardScaling;
 use uav_marl::config::Config;
 use uav_marl::replay::Batch;
@@ -38,7 +38,8 @@ fn with_expert(batch: Batch) -> Batch {
 }
 
 /// Five updates (or imitation updates) fused on wgpu and as autodiff tensor ops on wgpu from
-/// the same weights and batches: the same losses, temperatures and entropies at every update
+/// the same weights and batches: the same gradients (every layer, and the temperatures') and
+/// the same losses, temperatures and entropies at every update
 /// and the same policies after, per-UAV and shared networks, one seed and two batched, with the
 /// stabilizers on.
 #[test]
@@ -59,16 +60,15 @@ fn fused_update_matches_autodiff_on_wgpu() {
             let batches: Vec<Batch> = batches.iter().map(|b| batch_on(b, &dev)).collect();
             let probe = batches[0].obs.clone();
             let (mut fused, mut autodiff) =
-                (learner(&cfg, view, share, seeds, &probe), learner(&cfg, view, share, seeds, &probe));
+                (learner(&cfg, view, share, seeds, &probe), on_autodiff(learner(&cfg, view, share, seeds, &probe)));
+            assert_eq!(fused.engine(), GradientEngine::Kernels, "{what}: the kernels serve wgpu");
             let start = values(fused.probs(probe.clone()));
             assert_eq!(start, values(autodiff.probs(probe.clone())), "{what}: same start");
+            let objective = if imitate { Objective::Imitate } else { Objective::Soft };
             for (t, batch) in batches.iter().enumerate() {
-                let (a, b) = if imitate {
-                    (stats(&fused.device_update(batch, true)), stats(&autodiff.imitate_tensor_ops(batch)))
-                } else {
-                    (stats(&fused.device_update(batch, false)), stats(&autodiff.update_tensor_ops(batch)))
-                };
-                assert_near(&a, &b, 1e-4, &format!("{what}: update {t} statistics"));
+                let step = format!("{what}: update {t}");
+                let [a, b] = paired_update(&mut fused, &mut autodiff, batch, objective, 1e-4, &step);
+                assert_near(&a, &b, 1e-4, &format!("{step} statistics"));
             }
             let (a, b) = (values(fused.probs(probe.clone())), values(autodiff.probs(probe)));
             assert_near(&a, &b, 1e-4, &format!("{what}: policies after the updates"));
@@ -76,7 +76,7 @@ fn fused_update_matches_autodiff_on_wgpu() {
             assert!(moved > 1e-3, "{what}: the updates moved the policies ({moved})");
             // The targets too: one more update from the same state gives the same values.
             let next = &batches[0];
-            let (a, b) = (stats(&fused.update(next)), stats(&autodiff.update_tensor_ops(next)));
+            let (a, b) = (stats(&fused.update(next)), stats(&autodiff.update(next)));
             assert_near(&a, &b, 1e-4, &format!("{what}: an update after the soft updates"));
         }
     }
@@ -111,7 +111,7 @@ fn fused_update_matches_the_host_update() {
             &format!("{what}: same start"),
         );
         for (t, batch) in on_flex.iter().enumerate() {
-            let (a, b) = (stats(&fused.update(&batch_on(batch, &dev))), stats(&host.update_on_host(batch)));
+            let (a, b) = (stats(&fused.update(&batch_on(batch, &dev))), stats(&host.update(batch)));
             assert_near(&a, &b, 1e-4, &format!("{what}: update {t} statistics"));
         }
         let a = values(fused.probs(batch_on(&on_flex[0], &dev).obs));

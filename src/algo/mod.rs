@@ -15,8 +15,9 @@ pub mod kernels {
     pub mod cpu_optim;
     pub mod cpu_ppo;
     pub mod cpu_vdn;
+    pub mod groups;
     pub mod host;
-    #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+    #[cfg(fused_kernels)]
     pub mod wgpu_masac;
 }
 pub mod critic_state;

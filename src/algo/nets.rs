@@ -45,7 +45,7 @@ impl StackedLinear {
 
     /// `tau * online + (1 - tau) * self` (paper eqs. 16-17), as a new module with self's ids.
     pub fn soft_update(self, online: &Self, tau: f32) -> Self {
-        #[cfg(all(feature = "wgpu", not(feature = "fusion")))]
+        #[cfg(fused_kernels)]
         if crate::backend::is_gpu(&self.weight.device()) {
             let target = [self.weight.val(), self.bias.val()];
             let [w, b] = crate::algo::kernels::cpu_optim::soft_update_layer(
@@ -389,7 +389,7 @@ pub fn descend_along<M: Module + Clone>(opt: &mut ModuleOptimizer, lr: f64, modu
 
 /// One optimizer step of the stacked networks `net` down the gradient of `loss` (in place),
 /// each network's gradient norm clipped to `clip` first when given (see
-/// [`super::stabilize::clip_grad_norm`]).
+/// [`clip_grad_norm`]).
 pub fn descend_clipped(opt: &mut ModuleOptimizer, lr: f64, net: &mut StackedMlp, loss: Tensor<1>, clip: Option<f32>) {
     let grads = GradientsParams::from_grads(loss.backward(), net);
     descend_clipped_along(opt, lr, net, grads, clip);
@@ -404,12 +404,32 @@ pub fn descend_clipped_along(
     clip: Option<f32>,
 ) {
     if let Some(max_norm) = clip {
-        super::stabilize::clip_grad_norm(&mut grads, net, max_norm);
+        clip_grad_norm(&mut grads, net, max_norm);
     }
     // An empty stand-in while the optimizer holds the networks: a clone would share their
     // buffers, and the fused step could not update them in place.
     let placeholder = StackedMlp { layers: Vec::new(), agents: net.agents };
     apply(opt, lr, net, placeholder, grads);
+}
+
+/// Scales the gradients of each network of `net` (each group, or each shared network) in
+/// `grads` so that their joint L2 norm (over all of that network's weights and biases) is at
+/// most `max_norm`; networks below the limit keep their gradients. Returns the norms, one per
+/// network (`[G]`, or `[G / agents]` when shared), before clipping.
+pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f32) -> Tensor<1> {
+    let ids: Vec<_> = net.layers.iter().flat_map(|l| [l.weight.id, l.bias.id]).collect();
+    let taken: Vec<_> = ids.iter().filter_map(|&id| grads.remove::<3>(id).map(|g| (id, g))).collect();
+    let groups = net.layers[0].weight.val().dims()[0];
+    let Some(squares) = taken.iter().map(|(_, g)| g.clone().powi_scalar(2).sum_dim(2).sum_dim(1)).reduce(|a, b| a + b)
+    else {
+        return Tensor::zeros([groups], &net.layers[0].weight.val().device());
+    };
+    let norm = squares.sqrt(); // [G, 1, 1]
+    let scale = (norm.clone() + 1e-6).recip().mul_scalar(max_norm).clamp_max(1.0);
+    for (id, g) in taken {
+        grads.register(id, g * scale.clone());
+    }
+    norm.reshape([groups])
 }
 
 /// Applies `grads` to `module` with `opt` (in place), `placeholder` standing in meanwhile.

@@ -2,8 +2,8 @@
 //! per-network gradient-norm clipping over stacked groups, and running reward standardisation
 //! per seed.
 //!
-//! - [`clip_grad_norm`]: one norm over all tensors of one network (one group of a
-//!   [`StackedMlp`]: one UAV of one seed, or one twin critic), as
+//! - [`crate::algo::nets::clip_grad_norm`] (beside the stacks it clips): one norm over all
+//!   tensors of one network (one group of a stack: one UAV of one seed, or one twin critic), as
 //!   `torch.nn.utils.clip_grad_norm_` computes it for one network; burn's
 //!   `GradientClippingConfig::Norm` clips each parameter tensor on its own, which on a stack
 //!   would mix the UAVs and seeds.
@@ -18,31 +18,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use burn::optim::GradientsParams;
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
-
-use super::nets::StackedMlp;
-
-/// Scales the gradients of each network of `net` (each group, or each shared network) in
-/// `grads` so that their joint L2 norm (over all of that network's weights and biases) is at
-/// most `max_norm`; networks below the limit keep their gradients. Returns the norms, one per
-/// network (`[G]`, or `[G / agents]` when shared), before clipping.
-pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f32) -> Tensor<1> {
-    let ids: Vec<_> = net.layers.iter().flat_map(|l| [l.weight.id, l.bias.id]).collect();
-    let taken: Vec<_> = ids.iter().filter_map(|&id| grads.remove::<3>(id).map(|g| (id, g))).collect();
-    let groups = net.layers[0].weight.val().dims()[0];
-    let Some(squares) = taken.iter().map(|(_, g)| g.clone().powi_scalar(2).sum_dim(2).sum_dim(1)).reduce(|a, b| a + b)
-    else {
-        return Tensor::zeros([groups], &net.layers[0].weight.val().device());
-    };
-    let norm = squares.sqrt(); // [G, 1, 1]
-    let scale = (norm.clone() + 1e-6).recip().mul_scalar(max_norm).clamp_max(1.0);
-    for (id, g) in taken {
-        grads.register(id, g * scale.clone());
-    }
-    norm.reshape([groups])
-}
 
 /// How a learner rescales its rewards before it learns from them (`<algo>.standardise_rewards`).
 ///

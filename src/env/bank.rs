@@ -4,8 +4,8 @@
 use burn::tensor::{Device, Tensor, TensorData};
 
 use super::LAYOUT_BANK_DEPTH;
-use super::layout::Layout;
 use super::params::EnvParams;
+use super::params::Layout;
 
 /// Device-side ring of upcoming layouts for the tensor and cube engines: env `e` finds the layout of its
 /// reset `k` at slot `k mod LAYOUT_BANK_DEPTH`.

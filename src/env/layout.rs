@@ -4,21 +4,8 @@
 //! random stream, so every backend and every code path (fused kernel or tensor ops) sees the
 //! same layouts for the same seed, and evaluation seeds never overlap training seeds.
 
-use super::params::{EnvParams, LayoutMode};
+use super::params::{EnvParams, Layout, LayoutMode};
 use crate::rng::SplitMix64;
-
-/// One episode's scene, in metres.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layout {
-    /// UAV start positions `[N][x, y]`.
-    pub uavs: Vec<[f32; 2]>,
-    /// Task points `[M][x, y]`.
-    pub tasks: Vec<[f32; 2]>,
-    /// Obstacles `[K][x, y, radius]`.
-    pub obstacles: Vec<[f32; 3]>,
-    /// Base station `[x, y]` (on the ground; UAVs fly at the altitude above it).
-    pub base: [f32; 2],
-}
 
 /// How many whole-layout restarts the sampler tries before giving up.
 const RESTARTS: usize = 64;

@@ -44,8 +44,9 @@ pub use crate::backend::Engine;
 use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
 use bank::{LayoutBank, LayoutKeys, layout_row};
-pub use layout::Layout;
-pub use params::{EnvParams, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_ROUNDING, OBS_WORKING, RewardKind};
+pub use params::{
+    EnvParams, Layout, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_ROUNDING, OBS_WORKING, RewardKind,
+};
 pub use state::HostState;
 use tensor_step::{StepConsts, TensorState};
 

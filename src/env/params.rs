@@ -1,8 +1,7 @@
-//! The environment's constants, flattened from the config into what the step needs.
+//! The environment's constants, flattened from the config into what the step needs, and the
+//! scene type they may fix ([`Layout`], sampled in `layout.rs`).
 
 use serde::{Deserialize, Serialize};
-
-use super::layout::Layout;
 
 /// Unit thrust direction of each action `<front, back, left, right, hover>` (paper 4.1.2).
 pub const ACTION_DIRS: [[f32; 2]; NUM_ACTIONS] = [[0.0, 1.0], [0.0, -1.0], [-1.0, 0.0], [1.0, 0.0], [0.0, 0.0]];
@@ -177,4 +176,17 @@ impl EnvParams {
     pub fn safety_intrusion(&self, dist: f32) -> f32 {
         ((self.uav_safety - dist) / (self.uav_safety - self.uav_crash)).clamp(0.0, 1.0)
     }
+}
+
+/// One episode's scene, in metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// UAV start positions `[N][x, y]`.
+    pub uavs: Vec<[f32; 2]>,
+    /// Task points `[M][x, y]`.
+    pub tasks: Vec<[f32; 2]>,
+    /// Obstacles `[K][x, y, radius]`.
+    pub obstacles: Vec<[f32; 3]>,
+    /// Base station `[x, y]` (on the ground; UAVs fly at the altitude above it).
+    pub base: [f32; 2],
 }

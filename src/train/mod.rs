@@ -9,98 +9,31 @@ use std::time::Instant;
 
 use anyhow::Result;
 use burn::tensor::{Device, Tensor};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 
-use crate::algo::critic_state::CriticState;
-use crate::algo::masac::NetKind;
 use crate::algo::{Learner, UpdateStats};
 use crate::checkpoint::{Counts, Resume};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine, NUM_ACTIONS};
 pub use crate::log::metrics::LogRow;
 use crate::oracle::{OraclePolicy, Policy};
-use crate::replay::{self, Batch, ReplayBuffer};
+use crate::replay::{Batch, ReplayBuffer};
 use crate::rng::{Purpose, SeedStreams};
 use crate::signals::Interrupted;
 
+mod needs;
+mod progress;
 mod sink;
 mod state;
 mod stats;
 
+pub use needs::{MAX_BATCH_SEEDS, Needs, check_fits};
+use progress::{PhaseClock, progress_bar, say};
 pub use sink::{Phase, Phases, Sink, SoloSink};
 use stats::{EpisodeStats, Losses, SeedLog};
 
 /// Lockstep steps between two read-backs of the episode counters.
 const SYNC_STEPS: usize = 8;
-
-/// Most seeds that one batched training takes: each holds `train.envs` environments and a
-/// replay buffer of its own.
-pub const MAX_BATCH_SEEDS: usize = 1024;
-
-/// What a training of a config needs besides its learner, read from the config in one place
-/// (the memory estimate and the loop both take it from here).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Needs {
-    /// The learner trains on its own rollouts: no replay buffer.
-    pub on_policy: bool,
-    /// Layout values kept per transition, where the critics read the entity state.
-    pub layouts: Option<usize>,
-    /// Transitions the buffer holds before updates start (Algorithm 1, line 11); 0 on-policy.
-    pub warmup: usize,
-    /// Episodes of the furthest seed during which the actors imitate the oracle.
-    pub imitation: u64,
-}
-
-impl Needs {
-    /// What a training of `cfg` needs.
-    pub fn of(cfg: &Config) -> Result<Self> {
-        let p = cfg.env_params()?;
-        let on_policy = cfg.algorithm.on_policy();
-        // MA-SAC's attention critics build their state from the layout rows whatever
-        // `train.critic_state` says.
-        let attention = cfg.algorithm == crate::algo::Algorithm::Masac && cfg.masac.critic == NetKind::Attention;
-        let entities =
-            cfg.algorithm.reads_critic_state() && (cfg.train.critic_state == CriticState::Entities || attention);
-        Ok(Self {
-            on_policy,
-            layouts: entities.then(|| p.layout_len()),
-            warmup: if on_policy { 0 } else { cfg.train.warmup_transitions },
-            imitation: cfg.train.imitation_episodes as u64,
-        })
-    }
-}
-
-/// Refuses, before anything is built, a training of `seeds` seeds of `cfg` on `engine` whose
-/// environments and replay buffers would not fit in memory, or of more than
-/// [`MAX_BATCH_SEEDS`] seeds.
-pub fn check_fits(cfg: &Config, seeds: usize, engine: Engine) -> Result<()> {
-    anyhow::ensure!(
-        seeds <= MAX_BATCH_SEEDS,
-        "{seeds} seeds in one batch: at most {MAX_BATCH_SEEDS} train as one batch (each seed holds train.envs environments and a replay buffer); run more as a sweep"
-    );
-    let p = cfg.env_params()?;
-    let needs = Needs::of(cfg)?;
-    let pace = cfg.replay_pace();
-    let replay_bytes = if needs.on_policy {
-        0
-    } else {
-        // While imitating, each transition also keeps the oracle's N actions.
-        let capacity = pace.buffer_capacity;
-        let labels = if needs.imitation > 0 { 4 * p.n_uavs * capacity * seeds } else { 0 };
-        replay::bytes_needed(capacity, seeds, p.n_uavs, p.obs_dim(), needs.layouts) + labels as u64
-    };
-    crate::memory::ensure_fits(
-        &[
-            (
-                "the environments",
-                BatchedEnv::bytes_needed(&p, cfg.envs().saturating_mul(seeds), engine),
-                cfg.envs_key(),
-            ),
-            ("the replay buffer", replay_bytes, pace.capacity_key),
-        ],
-        crate::memory::available_bytes(),
-    )
-}
 
 /// A training: the config, the seeds of its batch (see [`crate::rng`]), where it runs, how far
 /// (episodes per seed) and whether it draws a progress bar.
@@ -118,25 +51,6 @@ pub struct Spec<'a> {
     pub episodes: usize,
     /// A progress bar and progress lines on stderr.
     pub progress: bool,
-}
-
-/// The training's progress bar over `len` episodes (hidden unless `shown`), at `position`.
-fn progress_bar(shown: bool, len: u64, position: u64) -> ProgressBar {
-    let bar = if shown { ProgressBar::new(len) } else { ProgressBar::hidden() };
-    bar.set_position(position);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} train [{elapsed_precise}] {wide_bar} {pos}/{len} episodes ({eta} left) {msg}",
-        )
-        .expect("valid template"),
-    );
-    bar
-}
-
-/// Prints `line` above the progress bar, or on stderr where the bar is not drawn (stderr is
-/// not a terminal).
-fn say(bar: &ProgressBar, line: String) {
-    if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
 }
 
 /// The first multiple of `every` after `first`.
@@ -170,34 +84,6 @@ fn replay_buffer(
     match layouts {
         Some(len) => buffer.keeping_layouts(len),
         None => buffer,
-    }
-}
-
-/// The clock of the phase split (`--profile`): the time and kernel launches since the last
-/// lap. Where launches are counted it waits for the device first, so that each phase's device
-/// work finishes inside the phase.
-struct PhaseClock<'a> {
-    device: &'a Device,
-    counting: bool,
-    mark: Instant,
-    launched: u64,
-}
-
-impl<'a> PhaseClock<'a> {
-    /// Starts the clock now.
-    fn new(device: &'a Device) -> Self {
-        Self { device, counting: crate::launches::active(), mark: Instant::now(), launched: crate::launches::count() }
-    }
-
-    /// Seconds and launches since the last lap.
-    fn lap(&mut self) -> (f64, u64) {
-        if self.counting {
-            let _ = self.device.sync();
-        }
-        let (now, total) = (Instant::now(), crate::launches::count());
-        let lapped = ((now - self.mark).as_secs_f64(), total - self.launched);
-        (self.mark, self.launched) = (now, total);
-        lapped
     }
 }
 

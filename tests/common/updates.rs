@@ -4,7 +4,7 @@
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use uav_marl::algo::UpdateStats;
 use uav_marl::algo::critic_state::StateView;
-use uav_marl::algo::masac::{Masac, MasacConfig};
+use uav_marl::algo::masac::{GradientEngine, Masac, MasacConfig, Objective};
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine};
 use uav_marl::replay::{Batch, ReplayBuffer};
@@ -15,6 +15,32 @@ use uav_marl::rng::{Purpose, SeedStreams};
 /// parallel threads, so two learners of one test built from one seed would otherwise draw
 /// between another test's draws.
 pub static SEEDING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// One update of `a` and of `b` on `batch` with the actors' `objective`: their gradients
+/// compared layer by layer first (within `tol`, see [`assert_near`]), then each applied; the
+/// two updates' statistics.
+pub fn paired_update(
+    a: &mut Masac,
+    b: &mut Masac,
+    batch: &Batch,
+    objective: Objective,
+    tol: f32,
+    what: &str,
+) -> [Vec<f32>; 2] {
+    let (ga, gb) = (a.gradients(batch, objective), b.gradients(batch, objective));
+    let (va, vb) = (a.gradient_values(&ga), b.gradient_values(&gb));
+    assert_eq!(va.len(), vb.len(), "{what}: the same networks");
+    for ((name, x), (_, y)) in va.iter().zip(&vb) {
+        assert!(!x.is_empty(), "{what}: {name} has a gradient");
+        assert_near(x, y, tol, &format!("{what}: {name} gradient"));
+    }
+    [stats(&a.apply(ga, objective)), stats(&b.apply(gb, objective))]
+}
+
+/// `learner` computing its gradients with burn's autodiff (the engines' reference).
+pub fn on_autodiff(learner: Masac) -> Masac {
+    learner.with_engine(GradientEngine::Autodiff).expect("autodiff serves every learner")
+}
 
 /// The values of a tensor of rank 3, read back.
 pub fn values(t: Tensor<3>) -> Vec<f32> {

@@ -1,0 +1,108 @@
+//! MA-SAC's actors and twin critics as one module type: the stacked MLPs of the paper, or one
+//! entity-attention network that serves every UAV.
+
+use std::path::Path;
+
+use anyhow::Result;
+use burn::module::{Module, ModuleDisplay};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::Tensor;
+
+use super::super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
+use super::super::nets::{StackedMlp, descend_along, descend_clipped_along, load_module, soft_update_toward};
+
+/// MA-SAC's actors or twin critics as one module: the stacked MLPs, or the attention network
+/// `A` that serves every group (UAV) alike.
+#[derive(Module, Debug)]
+pub enum Nets<A: Module + SoftUpdate> {
+    /// Stacked MLPs, one per group (twin k of group i at `k N + i` per seed for the critics) or
+    /// shared ([`StackedMlp`]).
+    Mlp(StackedMlp),
+    /// One attention network (or twin pair) for every group.
+    Attention(A),
+}
+
+/// MA-SAC's actors: stacked MLPs or one [`EntityAttention`] actor.
+pub type Actors = Nets<EntityAttention>;
+
+/// MA-SAC's twin critics: stacked MLPs or the [`AttentionCritics`].
+pub type Critics = Nets<AttentionCritics>;
+
+impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
+    /// The stacked MLPs (what the host and kernel engines and seed stacking serve).
+    ///
+    /// # Panics
+    /// For the attention networks (the engines serving them are picked at construction).
+    pub(super) fn mlp(&self) -> &StackedMlp {
+        match self {
+            Self::Mlp(m) => m,
+            Self::Attention(_) => unreachable!("the attention networks train with tensor ops, one seed at a time"),
+        }
+    }
+
+    /// Whether these are stacked MLPs.
+    pub(super) fn is_mlp(&self) -> bool {
+        matches!(self, Self::Mlp(_))
+    }
+
+    /// Groups `start .. start + len` of stacked MLPs; the attention network, which serves every
+    /// group, as it is.
+    pub(super) fn narrow(&self, groups: std::ops::Range<usize>) -> Self {
+        match self {
+            Self::Mlp(m) => Self::Mlp(m.narrow(groups.start, groups.len())),
+            Self::Attention(a) => Self::Attention(a.clone()),
+        }
+    }
+
+    /// The parameters' gradients of `loss` (a scalar of the autodiff graph through these
+    /// networks).
+    pub(super) fn gradients_of_loss(&self, loss: Tensor<1>) -> GradientsParams {
+        GradientsParams::from_grads(loss.backward(), self)
+    }
+
+    /// One optimizer step along `grads` (in place); the MLPs' per-network norms clipped to
+    /// `clip` when given (the attention networks are not clipped).
+    pub(super) fn step(&mut self, opt: &mut ModuleOptimizer, lr: f64, grads: GradientsParams, clip: Option<f32>) {
+        match self {
+            Self::Mlp(m) => descend_clipped_along(opt, lr, m, grads, clip),
+            Self::Attention(a) => descend_along(opt, lr, a, grads),
+        }
+    }
+
+    /// These networks with the parameters of the checkpoint file `dir/name.bpk`. Stacked MLPs
+    /// also load from a file written before they were wrapped in [`Nets`] (uav-marl before
+    /// 2026-12-18, whose keys lack the `Mlp.` prefix: the one reader of that layout, tested by
+    /// `tests/masac.rs`), so that older runs resume and evaluate.
+    ///
+    /// # Errors
+    /// If the file is missing, unreadable or holds other networks (the error names it).
+    pub fn load(self, dir: &Path, name: &str) -> Result<Self> {
+        match self {
+            Self::Mlp(m) => load_module(dir, name, Self::Mlp(m.clone()))
+                .or_else(|e| load_module(dir, name, m).map(Self::Mlp).map_err(|_| e)),
+            attention => load_module(dir, name, attention),
+        }
+    }
+
+    /// Moves this target toward `online` by `tau` (paper eqs. 16-17), in place.
+    pub(super) fn soft_update_toward(&mut self, online: &Self, tau: f32) {
+        match (self, online) {
+            (Self::Mlp(t), Self::Mlp(o)) => soft_update_toward(t, o, tau),
+            (Self::Attention(t), Self::Attention(o)) => {
+                let current = std::mem::replace(t, o.valid());
+                *t = current.soft_update(&o.valid(), tau);
+            }
+            _ => unreachable!("a target has its online network's kind"),
+        }
+    }
+}
+
+impl Actors {
+    /// Logits `[G, B, 5]` for the groups' observations `[G, B, D]` of the scenario `layout`.
+    pub(super) fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
+        match self {
+            Self::Mlp(m) => m.forward(x),
+            Self::Attention(a) => a.forward(x, layout),
+        }
+    }
+}
