@@ -17,6 +17,7 @@ use crate::log::mcap::{self as mcap_log, RunInfo};
 use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
+use crate::log::tensorboard::EventFile;
 use crate::oracle::Policy;
 use crate::run_folder::{RunLock, checkpoint_episodes};
 use crate::signals::Interrupted;
@@ -119,6 +120,8 @@ pub fn run(o: &RunOptions, device: &Device) -> Result<EvalRun> {
 struct SeedRun<'a> {
     o: &'a RunOptions,
     csv: Option<std::fs::File>,
+    /// TensorBoard's event file beside the log (`train.tensorboard`).
+    events: Option<EventFile>,
     render_at: Vec<u64>,
     next_mcap: Option<u64>,
     /// Its policy when it reached the target in this process (batches of several seeds).
@@ -166,6 +169,9 @@ impl Sink for FolderSink<'_> {
         csv.write_all(format!("{}\n", row.csv_line()).as_bytes())
             .and_then(|()| csv.flush())
             .with_context(|| format!("cannot write a log row to {}", log.display()))?;
+        if let Some(events) = r.events.as_mut() {
+            events.append(row)?;
+        }
         // Redrawn from the whole log, so that a resumed run's curve starts at episode 0.
         let rows = read_csv(&out.join("metrics.csv"))?;
         let curve = out.join("reward_curve.png");
@@ -212,7 +218,7 @@ impl Sink for FolderSink<'_> {
     }
 
     fn finished(&mut self, s: usize, learner: &dyn Learner, counts: Counts) -> Result<()> {
-        self.runs[s].csv = None;
+        (self.runs[s].csv, self.runs[s].events) = (None, None);
         if self.seeds.len() == 1 {
             return write_checkpoint(learner, &self.batch_dir, &self.seeds, &[counts], None, None);
         }
@@ -267,8 +273,21 @@ fn check_options(o: &RunOptions) -> Result<()> {
 
 /// Prepares the folder of a run that trains from `start` episodes: a fresh one gets its config
 /// and an empty log; a resumed one keeps the log rows up to `start` (rows logged after the
-/// checkpoint are trained again, so none counts twice). Returns the log, open for appending.
-fn open_log(o: &RunOptions, start: u64) -> Result<std::fs::File> {
+/// checkpoint are trained again, so none counts twice). Returns the log, open for appending,
+/// and the TensorBoard event file written afresh from the rows kept (`train.tensorboard`).
+fn open_log(o: &RunOptions, start: u64) -> Result<(std::fs::File, Option<EventFile>)> {
+    let csv = open_csv(o, start)?;
+    let events = if o.cfg.train.tensorboard {
+        let rows = read_csv(&o.out.join("metrics.csv"))?;
+        Some(EventFile::create(&o.out, &rows)?)
+    } else {
+        None
+    };
+    Ok((csv, events))
+}
+
+/// The log part of [`open_log`].
+fn open_csv(o: &RunOptions, start: u64) -> Result<std::fs::File> {
     let out = o.out.as_path();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv_path = out.join("metrics.csv");
@@ -363,9 +382,11 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
         let training = start < target;
         let mut render_at: Vec<u64> = o.render_at.iter().copied().filter(|&k| k >= start && k <= target).collect();
         render_at.sort_unstable();
+        let (csv, events) = if training { open_log(o, start).map(|(c, e)| (Some(c), e))? } else { (None, None) };
         runs.push(SeedRun {
             o,
-            csv: if training { Some(open_log(o, start)?) } else { None },
+            csv,
+            events,
             render_at,
             next_mcap: o.mcap_every.map(|k| (start / k + 1) * k),
             last: None,

@@ -90,6 +90,8 @@ fn train_writes_its_folder_and_eval_reads_the_checkpoint() {
         lines.next().unwrap().starts_with("episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate")
     );
     assert!(lines.count() >= 3, "a row per 100 episodes: {csv}");
+    let events = uav_marl::log::tensorboard::event_files(&out).unwrap();
+    assert_eq!(events.len(), 1, "one TensorBoard event file: {events:?}");
     for f in [
         "config.toml",
         "eval.json",

@@ -184,6 +184,9 @@ pub struct Train {
     /// without warning resumes exactly from the last one; false (the default) keeps them light
     /// (the learner only). A stop by signal always writes an exact one. See `docs/cli.md`.
     pub exact_checkpoints: bool,
+    /// Whether the run folder also holds TensorBoard's event file of the training log (every
+    /// `metrics.csv` column as a scalar, steps = episodes; `tensorboard --logdir runs`).
+    pub tensorboard: bool,
 }
 
 impl Default for Train {
@@ -203,6 +206,7 @@ impl Default for Train {
             stop_at_completion: 0.0,
             step_limit: StepLimit::Bootstrap,
             exact_checkpoints: false,
+            tensorboard: true,
         }
     }
 }

@@ -1,11 +1,12 @@
-//! What runs write besides checkpoints: the training log (CSV), charts (PNG/SVG), recorded
-//! rollouts, their MCAP files and their renderings.
+//! What runs write besides checkpoints: the training log (CSV, and TensorBoard's event files),
+//! charts (PNG/SVG), recorded rollouts, their MCAP files and their renderings.
 
 pub mod mcap;
 pub mod metrics;
 pub mod plot;
 pub mod render;
 pub mod rollout;
+pub mod tensorboard;
 
 use std::path::Path;
 
