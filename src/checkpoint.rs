@@ -182,6 +182,37 @@ pub fn new_learner(cfg: &Config, seeds: &[u64], device: &Device) -> Result<Box<d
     moved
 }
 
+/// The run folder and the checkpoint folder that `path` names (a `train --out` folder, or a
+/// checkpoint folder itself: a run's `checkpoint` or `checkpoint.old`), and whether it named the
+/// checkpoint folder itself.
+pub fn policy_folders(path: &Path) -> (PathBuf, PathBuf, bool) {
+    if path.join("meta.json").is_file() && !path.join("checkpoint").exists() {
+        let full = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+        let run = full.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        return (run, path.to_path_buf(), true);
+    }
+    (path.to_path_buf(), path.join("checkpoint"), false)
+}
+
+/// The policy of the one-seed run (or checkpoint folder) `path` under `cfg`: what acting needs
+/// of its last checkpoint (`eval --checkpoint`, `render`, Python's `Policy.load`).
+///
+/// # Errors
+/// If `path` holds a batch of several seeds, or its checkpoint is missing, damaged or does
+/// not fit `cfg` (the error names the file).
+pub fn load_policy(cfg: &Config, path: &Path, device: &Device) -> Result<Box<dyn Learner>> {
+    let (dir, checkpoint, itself) = policy_folders(path);
+    // The seed only steers exploration, which evaluation does not use; without readable
+    // metadata the learner files themselves tell what is missing.
+    let seeds = if itself { seeds_in(&checkpoint) } else { checkpoint_seeds(&dir) }.unwrap_or_else(|_| vec![0]);
+    anyhow::ensure!(
+        seeds.len() == 1,
+        "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
+        dir.display()
+    );
+    load_learner(cfg, &seeds, device, &checkpoint, true)
+}
+
 /// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to
 /// resume training), or only what acting needs when `policy_only` (evaluation).
 pub fn load_learner(

@@ -8,7 +8,8 @@
 //! `python/uav_marl/`.
 //!
 //! By concern: `inputs.rs` (configs, splits, action and mask arrays), `lending.rs` (the
-//! observation buffers lent to numpy), `vec_env.rs` (`VecEnv`), `references.rs` (the Rust
+//! observation buffers lent to numpy), `vec_env.rs` (`VecEnv`), `policy.rs` (`Policy`, a trained
+//! run's policy), `references.rs` (the Rust
 //! references the Python tests compare against); here the error conversion and the module.
 
 use std::path::PathBuf;
@@ -32,11 +33,13 @@ use uav_marl::oracle::{OraclePolicy, oracle_actions};
 
 mod inputs;
 mod lending;
+mod policy;
 mod references;
 mod vec_env;
 
 use inputs::*;
 use lending::*;
+use policy::*;
 use references::*;
 use vec_env::*;
 
@@ -50,6 +53,7 @@ fn value_error(err: anyhow::Error) -> PyErr {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
+    m.add_class::<Policy>()?;
     m.add_function(wrap_pyfunction!(eval_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(reference_eval_oracle, m)?)?;

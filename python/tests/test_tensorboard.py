@@ -3,28 +3,9 @@ for row, also after the run was resumed (the event file is rewritten from the lo
 
 import csv
 import math
-import os
-import pathlib
-import shutil
 import struct
-import subprocess
 
-import pytest
-from conftest import need
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-
-
-def _train(*args):
-    """Runs `uav-marl train ARGS` through cargo."""
-    cargo = shutil.which("cargo")
-    if cargo is None:
-        if os.environ.get("UAV_MARL_REQUIRE_ALL") == "1":
-            pytest.fail("cargo is needed to run the trainer")
-        pytest.skip("cargo is not installed")
-    command = [cargo, "run", "--release", "--quiet", "--bin", "uav-marl", "--", "train", "--eval-episodes", "10"]
-    subprocess.run([*command, *args], cwd=ROOT, check=True)
-
+from conftest import SMOKE, need, uav_marl_cli
 
 def _f32(x: float) -> float:
     return struct.unpack("f", struct.pack("f", x))[0]
@@ -33,9 +14,8 @@ def _f32(x: float) -> float:
 def test_the_event_file_holds_every_scalar_of_the_log(tmp_path):
     event_accumulator = need("tensorboard.backend.event_processing.event_accumulator")
     out = tmp_path / "run"
-    smoke = ["--config", str(ROOT / "configs" / "smoke.toml"), "--set", "train.log_every_episodes=100"]
-    _train(*smoke, "--episodes", "300", "--out", str(out))
-    _train("--resume", str(out), "--episodes", "500")
+    uav_marl_cli("train", *SMOKE, "--eval-episodes", "10", "--episodes", "300", "--out", str(out))
+    uav_marl_cli("train", "--eval-episodes", "10", "--resume", str(out), "--episodes", "500")
     with open(out / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) >= 5, rows

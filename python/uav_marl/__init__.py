@@ -15,15 +15,30 @@ batched environment over the crate's fused CPU kernel, with numpy arrays in and 
         obs, rewards, terminated, truncated, info = env.step(actions)
     print(uav_marl.evaluate(uav_marl.oracle_policy, seed=0))   # = uav-marl eval --policy oracle
 
+A trained run from Python: ``uav_marl.Policy.load("runs/masac")`` acts with the run's networks
+(``policy(obs)`` gives ``[E, N]`` greedy actions; ``uav_marl.evaluate(policy, seed=0)`` equals
+``uav-marl eval --checkpoint runs/masac --seed 0``), and ``uav_marl.load_metrics("runs/masac")``
+reads its training log.
+
 Adapters: :mod:`uav_marl.pettingzoo` (``ParallelEnv``), :mod:`uav_marl.gymnasium` (EPyMARL's
 ``gymma`` form and a vector entry point), :mod:`uav_marl.torchrl` (``EnvBase``) and
 :mod:`uav_marl.benchmarl` (a ``TaskClass``); each imports its library only when used.
 """
 
-from ._core import PAPER_CONFIG_TOML, VecEnv, eval_metrics
+from ._core import PAPER_CONFIG_TOML, Policy, VecEnv, eval_metrics
 from .evaluate import evaluate, oracle_policy, random_policy
+from .runs import load_metrics
 
-__all__ = ["VecEnv", "evaluate", "oracle_policy", "random_policy", "eval_metrics", "PAPER_CONFIG_TOML"]
+__all__ = [
+    "VecEnv",
+    "Policy",
+    "evaluate",
+    "load_metrics",
+    "oracle_policy",
+    "random_policy",
+    "eval_metrics",
+    "PAPER_CONFIG_TOML",
+]
 
 ACTIONS = ("front", "back", "left", "right", "hover")
 """The 5 discrete actions, by index: thrust along +y, -y, -x, +x, or brake."""

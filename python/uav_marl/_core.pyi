@@ -8,6 +8,21 @@ import numpy.typing as npt
 
 PAPER_CONFIG_TOML: str
 
+class Policy:
+    """A trained run's policy through the crate's networks (its last checkpoint)."""
+
+    @staticmethod
+    def load(run_dir: str | PathLike[str], *, sample: bool = False) -> Policy: ...
+    def __call__(self, obs: npt.NDArray[np.float32], env: Any = None) -> npt.NDArray[np.int64]: ...
+    @property
+    def config(self) -> str: ...
+    @property
+    def algorithm(self) -> str: ...
+    @property
+    def num_uavs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+
 class VecEnv:
     """E multi-UAV task-assignment environments stepping in lockstep on the fused CPU kernel."""
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from typing import Callable
 
 import numpy as np
@@ -45,7 +47,23 @@ def evaluate(
 
     ``num_envs`` defaults to the CLI's ``min(episodes, 256)``. With ``return_episodes`` it also
     returns the per-episode rows ``[episodes, 5]`` (completed, crashes, energy_j, steps, return).
+    A trained run's :class:`uav_marl.Policy` is scored on its run's config unless ``config`` is
+    given, as ``uav-marl eval --checkpoint RUN`` scores it.
     """
+    if config is None and isinstance(getattr(policy, "config", None), str):
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "config.toml")
+            with open(path, "w") as f:
+                f.write(policy.config)
+            return evaluate(
+                policy,
+                seed=seed,
+                episodes=episodes,
+                num_envs=num_envs,
+                config=path,
+                set=set,
+                return_episodes=return_episodes,
+            )
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1 (got {episodes})")
     n = min(num_envs if num_envs is not None else min(episodes, 256), episodes)

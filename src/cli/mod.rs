@@ -8,7 +8,7 @@ mod render;
 mod sweep;
 mod train;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
@@ -22,7 +22,7 @@ use train::TrainArgs;
 
 use uav_marl::algo::Learner;
 use uav_marl::backend::BackendKind;
-use uav_marl::checkpoint::{checkpoint_seeds, load_learner, seeds_in};
+use uav_marl::checkpoint::{load_policy, policy_folders};
 use uav_marl::config::{Config, Setting};
 use uav_marl::env::Engine;
 use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
@@ -102,13 +102,7 @@ impl PolicyArgs {
     /// The run folder and the checkpoint folder that --checkpoint names, and whether it named
     /// the checkpoint folder itself.
     fn folders(&self) -> Option<(PathBuf, PathBuf, bool)> {
-        let dir = self.checkpoint.as_ref()?;
-        if dir.join("meta.json").is_file() && !dir.join("checkpoint").exists() {
-            let full = std::path::absolute(dir).unwrap_or_else(|_| dir.clone());
-            let run = full.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf);
-            return Some((run, dir.clone(), true));
-        }
-        Some((dir.clone(), dir.join("checkpoint"), false))
+        self.checkpoint.as_deref().map(policy_folders)
     }
 
     /// The config: --config, else the checkpoint's, else the embedded paper config.
@@ -129,16 +123,7 @@ impl PolicyArgs {
 
     /// The checkpoint's learner, if any.
     fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
-        let Some((dir, checkpoint, itself)) = self.folders() else { return Ok(None) };
-        // The seed only steers exploration, which evaluation does not use; without readable
-        // metadata the learner files themselves tell what is missing.
-        let seeds = if itself { seeds_in(&checkpoint) } else { checkpoint_seeds(&dir) }.unwrap_or_else(|_| vec![0]);
-        anyhow::ensure!(
-            seeds.len() == 1,
-            "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
-            dir.display()
-        );
-        Ok(Some(load_learner(cfg, &seeds, device, &checkpoint, true)?))
+        self.checkpoint.as_deref().map(|path| load_policy(cfg, path, device)).transpose()
     }
 
     /// The policy's name in reports.
