@@ -210,8 +210,10 @@ impl StackedMlp {
         out
     }
 
-    /// Groups `start .. start + len` (whole runs of shared groups) as a stack of their own.
-    pub fn narrow(&self, start: usize, len: usize) -> Self {
+    /// The networks of `groups` (whole runs of shared groups; a seed's ranges come from
+    /// [`crate::algo::kernels::groups::Stacking`]) as a stack of their own.
+    pub fn narrow(&self, groups: std::ops::Range<usize>) -> Self {
+        let (start, len) = (groups.start, groups.len());
         let a = self.agents;
         assert!(start.is_multiple_of(a) && len.is_multiple_of(a), "groups {start}+{len} split a shared network");
         let cut = |p: &Param<Tensor<3>>| Param::from_tensor(p.val().narrow(0, start / a, len / a).detach());
@@ -239,7 +241,8 @@ impl HostMlp {
 }
 
 /// `[S B, N, K]` (seed-major rows, per-UAV values) as `[S N, B, K]` (one group per seed and UAV,
-/// seed-major), the input layout of stacked networks.
+/// seed-major), the input layout of stacked networks (the stacking of
+/// [`crate::algo::kernels::groups`]).
 pub fn to_groups(x: Tensor<3>, seeds: usize) -> Tensor<3> {
     let [sb, n, k] = x.dims();
     let b = sb / seeds;

@@ -45,11 +45,10 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
         matches!(self, Self::Mlp(_))
     }
 
-    /// Groups `start .. start + len` of stacked MLPs; the attention network, which serves every
-    /// group, as it is.
+    /// The `groups` of stacked MLPs; the attention network, which serves every group, as it is.
     pub(super) fn narrow(&self, groups: std::ops::Range<usize>) -> Self {
         match self {
-            Self::Mlp(m) => Self::Mlp(m.narrow(groups.start, groups.len())),
+            Self::Mlp(m) => Self::Mlp(m.narrow(groups)),
             Self::Attention(a) => Self::Attention(a.clone()),
         }
     }
