@@ -171,7 +171,7 @@ impl Masac {
     /// critics seeing `view`'s global state, one per UAV or shared by all UAVs when `share`, on
     /// `device` (autodiff is enabled on it for the online networks), sampling from `seed`'s
     /// stream; the gradient engine is the fastest that serves the networks on `device`
-    /// ([`GradientEngine::best`]).
+    /// (see [`GradientEngine`]: the host passes on a CPU backend, the kernels on wgpu, else autodiff).
     pub fn new(cfg: MasacConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
         let ad = device.clone().autodiff();
         let (n, obs_dim) = (view.n, view.d);
