@@ -276,18 +276,13 @@ fn check_options(o: &RunOptions) -> Result<()> {
 /// checkpoint are trained again, so none counts twice). Returns the log, open for appending,
 /// and the TensorBoard event file written afresh from the rows kept (`train.tensorboard`).
 fn open_log(o: &RunOptions, start: u64) -> Result<(std::fs::File, Option<EventFile>)> {
-    let csv = open_csv(o, start)?;
-    let events = if o.cfg.train.tensorboard {
-        let rows = read_csv(&o.out.join("metrics.csv"))?;
-        Some(EventFile::create(&o.out, &rows)?)
-    } else {
-        None
-    };
+    let (csv, kept) = open_csv(o, start)?;
+    let events = o.cfg.train.tensorboard.then(|| EventFile::create(&o.out, &kept)).transpose()?;
     Ok((csv, events))
 }
 
-/// The log part of [`open_log`].
-fn open_csv(o: &RunOptions, start: u64) -> Result<std::fs::File> {
+/// The log part of [`open_log`]: the log open for appending, and the rows it keeps.
+fn open_csv(o: &RunOptions, start: u64) -> Result<(std::fs::File, Vec<LogRow>)> {
     let out = o.out.as_path();
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let csv_path = out.join("metrics.csv");
@@ -300,10 +295,11 @@ fn open_csv(o: &RunOptions, start: u64) -> Result<std::fs::File> {
         kept.iter().for_each(|r| text += &format!("{}\n", r.csv_line()));
         let tmp = out.join("metrics.csv.tmp");
         std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, &csv_path)).context("rewriting metrics.csv")?;
-        std::fs::OpenOptions::new()
+        let f = std::fs::OpenOptions::new()
             .append(true)
             .open(&csv_path)
-            .with_context(|| format!("cannot append to {}", csv_path.display()))
+            .with_context(|| format!("cannot append to {}", csv_path.display()))?;
+        Ok((f, kept))
     } else {
         let config = out.join("config.toml");
         std::fs::write(&config, o.cfg.to_toml()).with_context(|| format!("cannot write {}", config.display()))?;
@@ -317,7 +313,7 @@ fn open_csv(o: &RunOptions, start: u64) -> Result<std::fs::File> {
         let mut f =
             std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
         writeln!(f, "{}", LogRow::CSV_HEADER).with_context(|| format!("cannot write {}", csv_path.display()))?;
-        Ok(f)
+        Ok((f, Vec::new()))
     }
 }
 

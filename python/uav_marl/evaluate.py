@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
+import tomllib
 from typing import Callable
 
 import numpy as np
@@ -51,19 +50,7 @@ def evaluate(
     given, as ``uav-marl eval --checkpoint RUN`` scores it.
     """
     if config is None and isinstance(getattr(policy, "config", None), str):
-        with tempfile.TemporaryDirectory() as tmp:
-            path = os.path.join(tmp, "config.toml")
-            with open(path, "w") as f:
-                f.write(policy.config)
-            return evaluate(
-                policy,
-                seed=seed,
-                episodes=episodes,
-                num_envs=num_envs,
-                config=path,
-                set=set,
-                return_episodes=return_episodes,
-            )
+        config = tomllib.loads(policy.config)  # the run's whole config, as a dict of tables
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1 (got {episodes})")
     n = min(num_envs if num_envs is not None else min(episodes, 256), episodes)
