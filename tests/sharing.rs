@@ -52,11 +52,11 @@ fn a_shared_network_is_one_mlp_with_the_agent_id_in_its_input() {
         assert!(diff < 1e-5, "group {g}: {diff}");
     }
     // Seed slices cut whole networks; a cut through one is refused.
-    let part = shared.narrow(3, 3);
+    let part = shared.narrow(3..6);
     assert_eq!(part.layers[0].weight.val().dims()[0], 1);
-    let again = StackedMlp::cat(&[shared.narrow(0, 3), part]);
+    let again = StackedMlp::cat(&[shared.narrow(0..3), part]);
     assert_eq!(again.forward(x.clone()).try_into_vec_as::<f32>().unwrap(), y);
-    assert!(std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| shared.narrow(1, 3))).is_err());
+    assert!(std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| shared.narrow(1..4))).is_err());
 }
 
 /// The per-UAV actors hold N networks, the shared one a single network with N more inputs.
