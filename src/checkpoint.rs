@@ -340,6 +340,12 @@ pub fn seeds_in(checkpoint: &Path) -> Result<Vec<u64>> {
     })
 }
 
+/// The episodes that the checkpoint folder `checkpoint` itself was written at, if its
+/// metadata is readable.
+pub fn episodes_in(checkpoint: &Path) -> Option<u64> {
+    read_meta_of(checkpoint, "no checkpoint").ok()?.0["episodes"].as_u64()
+}
+
 /// Reads `dir/checkpoint` (written by [`write_checkpoint`]) for a training of `cfg` on `seeds`.
 pub fn read_checkpoint(cfg: &Config, dir: &Path, seeds: &[u64], device: &Device) -> Result<Resume> {
     let (meta, meta_path) = read_meta(dir, "no checkpoint to resume from")?;

@@ -6,8 +6,9 @@
 //! The modules import one way, from the ground up: random streams and devices ([`rng`],
 //! [`memory`], [`backend`], [`launches`]); the environment with its own parameter type
 //! ([`mod@env`], [`oracle`], [`eval`], [`log`]); [`replay`] and the algorithms ([`algo`]); the
-//! run's configuration ([`config`]); learners and checkpoints ([`checkpoint`]) and the training
-//! loop ([`train`]); run folders ([`run`]), a [`curriculum`] over team size, [`compare`] and [`sweep`].
+//! run's configuration ([`config`]); learners and checkpoints ([`checkpoint`]), the ONNX [`export`] and the training
+//! loop ([`train`]); run folders ([`run`]), a [`curriculum`] over team size, [`compare`] and [`sweep`];
+//! [`launch`], the `train` command for the CLI and Python.
 //!
 //! # Example
 //!
@@ -53,6 +54,8 @@ pub mod config;
 pub mod curriculum;
 pub mod env;
 pub mod eval;
+pub mod export;
+pub mod launch;
 pub mod launches;
 pub mod log;
 pub mod memory;

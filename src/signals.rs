@@ -2,12 +2,12 @@
 //! SIGINT (Ctrl-C) and SIGUSR1 (Slurm's `--signal` warning) ask a training to stop at its next
 //! step boundary with an exact checkpoint ([`crate::train`]); a second signal ends the process
 //! at once (exit `128 + signal`), leaving the last checkpoint as it was. The exit codes are in
-//! `docs/cli.md`, "Exit codes".
+//! `docs/cli.md`, "Exit codes". A host program with handlers of its own (the Python package)
+//! watches SIGINT for one training at a time instead ([`Watch`]).
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, LazyLock, OnceLock};
 
 use anyhow::Result;
 
@@ -19,31 +19,59 @@ pub const STOPPED_EXIT: i32 = 75;
 pub const STOP_SIGNALS: [i32; 3] =
     [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT, signal_hook::consts::SIGUSR1];
 
-/// The last stop signal received (0: none), once [`install`] has run.
-static REQUESTED: OnceLock<Arc<AtomicUsize>> = OnceLock::new();
+/// The last stop signal received (0: none).
+static REQUESTED: LazyLock<Arc<AtomicUsize>> = LazyLock::new(|| Arc::new(AtomicUsize::new(0)));
 
-/// Installs the handlers of [`STOP_SIGNALS`] (once per process; later calls do nothing).
+/// Whether [`install`] has run.
+static INSTALLED: OnceLock<()> = OnceLock::new();
+
+/// Installs the handlers of [`STOP_SIGNALS`] for the whole process (the command line; once,
+/// later calls do nothing).
 pub fn install() -> Result<()> {
-    if REQUESTED.get().is_some() {
+    if INSTALLED.get().is_some() {
         return Ok(());
     }
-    let which = Arc::new(AtomicUsize::new(0));
     let seen = Arc::new(AtomicBool::new(false));
     for sig in STOP_SIGNALS {
         // Registered first, so that it sees the flag as the previous signal left it: the second
         // signal exits at once.
         signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&seen))?;
         signal_hook::flag::register(sig, Arc::clone(&seen))?;
-        signal_hook::flag::register_usize(sig, Arc::clone(&which), sig as usize)?;
+        signal_hook::flag::register_usize(sig, Arc::clone(&REQUESTED), sig as usize)?;
     }
-    let _ = REQUESTED.set(which);
+    let _ = INSTALLED.set(());
     Ok(())
 }
 
-/// The stop signal received so far, if any (never without [`install`]).
+/// The stop signal received so far, if any (never without [`install`] or a [`Watch`]).
 pub fn requested() -> Option<i32> {
-    let sig = REQUESTED.get()?.load(Ordering::Relaxed);
+    let sig = REQUESTED.load(Ordering::Relaxed);
     (sig != 0).then_some(sig as i32)
+}
+
+/// SIGINT asks the trainings of this process to stop at their next step boundary for as long as
+/// this value lives (from a cleared request), for a host program that keeps its own handlers:
+/// the host's SIGINT handler still runs after ours (signal-hook chains to it) and is all that
+/// is left once the value is dropped. A second SIGINT does not end the process.
+#[derive(Debug)]
+pub struct Watch {
+    id: signal_hook::SigId,
+}
+
+impl Watch {
+    /// Starts watching SIGINT.
+    pub fn sigint() -> Result<Self> {
+        REQUESTED.store(0, Ordering::Relaxed);
+        let sig = signal_hook::consts::SIGINT;
+        let id = signal_hook::flag::register_usize(sig, Arc::clone(&REQUESTED), sig as usize)?;
+        Ok(Self { id })
+    }
+}
+
+impl Drop for Watch {
+    fn drop(&mut self) {
+        signal_hook::low_level::unregister(self.id);
+    }
 }
 
 /// The name of signal `sig`.

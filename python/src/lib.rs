@@ -9,7 +9,7 @@
 //!
 //! By concern: `inputs.rs` (configs, splits, action and mask arrays), `lending.rs` (the
 //! observation buffers lent to numpy), `vec_env.rs` (`VecEnv`), `policy.rs` (`Policy`, a trained
-//! run's policy), `references.rs` (the Rust
+//! run's policy), `training.rs` (`train`, the Rust trainer), `references.rs` (the Rust
 //! references the Python tests compare against); here the error conversion and the module.
 
 use std::path::PathBuf;
@@ -35,12 +35,14 @@ mod inputs;
 mod lending;
 mod policy;
 mod references;
+mod training;
 mod vec_env;
 
 use inputs::*;
 use lending::*;
 use policy::*;
 use references::*;
+use training::*;
 use vec_env::*;
 
 /// An error of the library as Python's `ValueError`, with the whole chain of causes (the CLI's
@@ -54,6 +56,7 @@ fn value_error(err: anyhow::Error) -> PyErr {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<VecEnv>()?;
     m.add_class::<Policy>()?;
+    m.add_function(wrap_pyfunction!(train, m)?)?;
     m.add_function(wrap_pyfunction!(eval_metrics, m)?)?;
     m.add_function(wrap_pyfunction!(reference_rollout, m)?)?;
     m.add_function(wrap_pyfunction!(reference_eval_oracle, m)?)?;

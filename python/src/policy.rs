@@ -46,20 +46,25 @@ impl Policy {
         env: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let _ = env;
-        let shape = obs.shape().to_vec();
-        if shape[1] != self.n || shape[2] != self.d {
-            return Err(PyValueError::new_err(format!(
-                "observations must be [E, {}, {}] (this run's UAVs and observation width), got {shape:?}",
-                self.n, self.d
-            )));
-        }
-        let values: Vec<f32> = obs.as_array().iter().copied().collect();
-        let e = shape[0];
+        let (x, e) = self.observations(&obs)?;
         // The learner is not shared across threads, so the GIL stays held (one forward pass).
-        let x = Tensor::<3>::from_data(TensorData::new(values, [e, self.n, self.d]), &self.device);
         let a: Tensor<2, Int> = self.learner.act(x, self.sample);
         let actions = a.into_data().convert::<i64>().try_into_vec::<i64>().expect("integer actions");
         Ok(Array2::from_shape_vec((e, self.n), actions).expect("sized above").into_pyarray(py))
+    }
+
+    /// The policy network's scores `[E, N, 5]` (float32) of observations `[E, N, D]`: the
+    /// actors' logits (VDN's and QMIX's Q values), whose argmax is the greedy action; what an
+    /// exported ONNX policy (`uav-marl export`) gives as `logits`.
+    fn logits<'py>(
+        &self,
+        py: Python<'py>,
+        obs: numpy::PyReadonlyArray3<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        let (x, e) = self.observations(&obs)?;
+        let scores = self.learner.policy_net().scores(x);
+        let values = scores.try_into_vec_as::<f32>().map_err(|err| PyValueError::new_err(format!("{err:?}")))?;
+        Ok(Array3::from_shape_vec((e, self.n, NUM_ACTIONS), values).expect("sized above").into_pyarray(py))
     }
 
     /// The run's config as TOML (`uav_marl.evaluate` scores the policy on it by default).
@@ -89,5 +94,20 @@ impl Policy {
     fn __repr__(&self) -> String {
         let how = if self.sample { "sampled" } else { "greedy" };
         format!("Policy({}, {} UAVs, {how})", self.cfg.algorithm.name(), self.n)
+    }
+}
+
+impl Policy {
+    /// Observations `[E, N, D]` of this run's scenario as a tensor, and E.
+    fn observations(&self, obs: &numpy::PyReadonlyArray3<'_, f32>) -> PyResult<(Tensor<3>, usize)> {
+        let shape = obs.shape().to_vec();
+        if shape[1] != self.n || shape[2] != self.d {
+            return Err(PyValueError::new_err(format!(
+                "observations must be [E, {}, {}] (this run's UAVs and observation width), got {shape:?}",
+                self.n, self.d
+            )));
+        }
+        let values: Vec<f32> = obs.as_array().iter().copied().collect();
+        Ok((Tensor::<3>::from_data(TensorData::new(values, [shape[0], self.n, self.d]), &self.device), shape[0]))
     }
 }

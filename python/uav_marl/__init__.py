@@ -15,7 +15,9 @@ batched environment over the crate's fused CPU kernel, with numpy arrays in and 
         obs, rewards, terminated, truncated, info = env.step(actions)
     print(uav_marl.evaluate(uav_marl.oracle_policy, seed=0))   # = uav-marl eval --policy oracle
 
-A trained run from Python: ``uav_marl.Policy.load("runs/masac")`` acts with the run's networks
+Training from Python: ``uav_marl.train(out="runs/masac", episodes=50_000)`` runs the Rust
+trainer as ``uav-marl train`` does and returns the test evaluation. A trained run:
+``uav_marl.Policy.load("runs/masac")`` acts with the run's networks
 (``policy(obs)`` gives ``[E, N]`` greedy actions; ``uav_marl.evaluate(policy, seed=0)`` equals
 ``uav-marl eval --checkpoint runs/masac --seed 0``), and ``uav_marl.load_metrics("runs/masac")``
 reads its training log.
@@ -25,7 +27,7 @@ Adapters: :mod:`uav_marl.pettingzoo` (``ParallelEnv``), :mod:`uav_marl.gymnasium
 :mod:`uav_marl.benchmarl` (a ``TaskClass``); each imports its library only when used.
 """
 
-from ._core import PAPER_CONFIG_TOML, Policy, VecEnv, eval_metrics
+from ._core import PAPER_CONFIG_TOML, Policy, VecEnv, eval_metrics, train
 from .evaluate import evaluate, oracle_policy, random_policy
 from .runs import load_metrics
 
@@ -34,6 +36,7 @@ __all__ = [
     "Policy",
     "evaluate",
     "load_metrics",
+    "train",
     "oracle_policy",
     "random_policy",
     "eval_metrics",

@@ -8,12 +8,32 @@ import numpy.typing as npt
 
 PAPER_CONFIG_TOML: str
 
+def train(
+    config: str | PathLike[str] | dict[str, Any] | None = None,
+    *,
+    algo: str | None = None,
+    set: dict[str, Any] | None = None,
+    out: str | PathLike[str] = "runs/masac",
+    seed: int = 0,
+    seeds: list[int] | None = None,
+    episodes: int | None = None,
+    resume: str | PathLike[str] | None = None,
+    init_from: str | PathLike[str] | None = None,
+    overwrite: bool = False,
+    eval_episodes: int = 500,
+    render_at: list[int] | None = None,
+    backend: str | None = None,
+    progress: bool = True,
+    watch_sigint: bool = True,
+) -> dict[str, Any] | list[dict[str, Any]]: ...
+
 class Policy:
     """A trained run's policy through the crate's networks (its last checkpoint)."""
 
     @staticmethod
     def load(run_dir: str | PathLike[str], *, sample: bool = False) -> Policy: ...
     def __call__(self, obs: npt.NDArray[np.float32], env: Any = None) -> npt.NDArray[np.int64]: ...
+    def logits(self, obs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]: ...
     @property
     def config(self) -> str: ...
     @property

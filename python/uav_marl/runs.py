@@ -1,4 +1,4 @@
-"""What a ``uav-marl train`` run folder holds, read from Python."""
+"""What a ``uav-marl train`` run folder holds, read from Python (``uav_marl.train`` makes one)."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ const OBSTACLE_DIM: usize = 4;
 /// action (5) and alive flag.
 pub const CRITIC_UAV_DIM: usize = 6 + NUM_ACTIONS;
 /// Scores of masked entities (their weight underflows to zero).
-const MASKED: f32 = -1.0e9;
+pub const MASKED: f32 = -1.0e9;
 
 /// Where the entity sets lie in one UAV's observation of a scenario (N UAVs, M tasks, K
 /// obstacles): the network itself has no such sizes.
@@ -52,6 +52,33 @@ impl ObsLayout {
     /// Observation values per UAV: `8 + 3 M + 3 (N - 1) + 4 K`.
     pub fn dim(&self) -> usize {
         SELF_DIM + TASK_DIM * self.m + UAV_DIM * (self.n - 1) + OBSTACLE_DIM * self.k
+    }
+
+    /// Where the tasks, the other UAVs and the obstacles lie in one observation, in that order.
+    pub fn spans(&self) -> [Span; 3] {
+        let tasks = Span { start: 6, count: self.m, dim: TASK_DIM };
+        let uavs = Span { start: tasks.end(), count: self.n - 1, dim: UAV_DIM };
+        let obstacles = Span { start: uavs.end(), count: self.k, dim: OBSTACLE_DIM };
+        [tasks, uavs, obstacles]
+    }
+}
+
+/// One entity set's values in an observation: `count` entities of `dim` values from `start`,
+/// each entity's flag last.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Span {
+    /// The first value's index.
+    pub start: usize,
+    /// Entities.
+    pub count: usize,
+    /// Values per entity.
+    pub dim: usize,
+}
+
+impl Span {
+    /// The index after the set's last value.
+    pub fn end(&self) -> usize {
+        self.start + self.count * self.dim
     }
 }
 
@@ -74,23 +101,23 @@ impl EntitySets {
     /// The sets of observations `obs` `[R, D]` of the scenario `layout`, as the actor reads them.
     pub fn of_observations(obs: Tensor<2>, layout: ObsLayout) -> Self {
         let sets = Self::own_and_tasks(obs.clone(), layout);
-        let start = 6 + TASK_DIM * layout.m;
-        let set = |at: usize, count: usize, dim: usize| {
-            let r = obs.dims()[0];
-            (count > 0).then(|| obs.clone().narrow(1, at, count * dim).reshape([r, count, dim]))
-        };
-        let uavs = set(start, layout.n - 1, UAV_DIM);
-        let obstacles = set(start + UAV_DIM * (layout.n - 1), layout.k, OBSTACLE_DIM);
+        let [_, uavs, obstacles] = layout.spans().map(|s| Self::set(&obs, s));
         Self { uavs, obstacles, ..sets }
+    }
+
+    /// The entities of `span` in observations `obs` `[R, D]`: `[R, count, dim]`, or `None`.
+    fn set(obs: &Tensor<2>, span: Span) -> Option<Tensor<3>> {
+        let r = obs.dims()[0];
+        (span.count > 0)
+            .then(|| obs.clone().narrow(1, span.start, span.count * span.dim).reshape([r, span.count, span.dim]))
     }
 
     /// The own values and the task set of observations `obs` `[R, D]` of the scenario
     /// `layout`, the other sets left empty (for a caller that builds them otherwise).
     pub fn own_and_tasks(obs: Tensor<2>, layout: ObsLayout) -> Self {
-        let [r, d] = obs.dims();
+        let [_, d] = obs.dims();
         assert_eq!(d, layout.dim(), "observations of {d} values for a layout of {}", layout.dim());
-        let m = layout.m;
-        let tasks = (m > 0).then(|| obs.clone().narrow(1, 6, TASK_DIM * m).reshape([r, m, TASK_DIM]));
+        let tasks = Self::set(&obs, layout.spans()[0]);
         let own = Tensor::cat(vec![obs.clone().narrow(1, 0, 6), obs.narrow(1, d - 2, 2)], 1);
         Self { own, tasks, uavs: None, obstacles: None }
     }
@@ -131,6 +158,24 @@ pub struct EntityAttention {
     out: Linear,
 }
 
+/// The layers of an [`EntityAttention`] network, by role.
+pub struct AttentionLayers<'a> {
+    /// The UAV's own values (8) to its embedding.
+    pub own: &'a Linear,
+    /// The embeddings of a task, another UAV and an obstacle (the sets of [`ObsLayout::spans`]).
+    pub sets: [&'a Linear; 3],
+    /// The query of the own embedding.
+    pub query: &'a Linear,
+    /// The keys of the entity embeddings (shared by the sets).
+    pub key: &'a Linear,
+    /// The values of the entity embeddings (shared by the sets).
+    pub value: &'a Linear,
+    /// The hidden layer over the own embedding and the three summaries.
+    pub hidden: &'a Linear,
+    /// The 5 outputs.
+    pub out: &'a Linear,
+}
+
 /// `layer` applied to every entity of `x` `[R, count, in]` as one `[R count, in]` matmul: a
 /// `Linear` on a 3-D input broadcasts its weight over R, and its weight gradient then is R
 /// separate outer products `[R, in, out]` summed afterwards (84 MB at R = 1,280 and width 128).
@@ -166,6 +211,21 @@ impl EntityAttention {
             value: linear(width, width),
             hidden: linear(4 * width, width),
             out: linear(width, NUM_ACTIONS),
+        }
+    }
+
+    /// The layers, as [`EntityAttention::attend`] applies them: the own embedding; the task,
+    /// other-UAV and obstacle embeddings; query, key and value; the hidden and output layers
+    /// (burn `Linear`s: weight `[in, out]`, bias `[out]`).
+    pub fn layers(&self) -> AttentionLayers<'_> {
+        AttentionLayers {
+            own: &self.own,
+            sets: [&self.tasks.embed, &self.uavs.embed, &self.obstacles.embed],
+            query: &self.query,
+            key: &self.key,
+            value: &self.value,
+            hidden: &self.hidden,
+            out: &self.out,
         }
     }
 

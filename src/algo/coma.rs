@@ -39,7 +39,7 @@ use super::nets::{
     soft_update_toward, state_and_others,
 };
 use super::stabilize::{RewardScaling, Stabilizers};
-use super::{Algorithm, Learner, UpdateStats};
+use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::env::{NUM_ACTIONS, OBS_WORKING};
 use crate::replay::Batch;
@@ -427,6 +427,10 @@ impl Learner for Coma {
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         policy_actions(self.policy(self.actor.valid().forward(obs.swap_dims(0, 1))), explore, &self.rng)
+    }
+
+    fn policy_net(&self) -> PolicyNet<'_> {
+        PolicyNet::Mlp(&self.actor)
     }
 
     fn on_policy(&self) -> bool {

@@ -25,7 +25,7 @@ use super::nets::{
     save_part, soft_update_toward,
 };
 use super::stabilize::{RewardScaling, Stabilizers};
-use super::{Algorithm, Learner, UpdateStats};
+use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::env::NUM_ACTIONS;
 use crate::replay::Batch;
@@ -164,6 +164,10 @@ impl Learner for Maddpg {
             logits.argmax(2).float()
         };
         a.squeeze_dim::<2>(2).swap_dims(0, 1).int()
+    }
+
+    fn policy_net(&self) -> PolicyNet<'_> {
+        PolicyNet::Mlp(&self.actor)
     }
 
     fn update(&mut self, batch: &Batch) -> UpdateStats {

@@ -32,11 +32,14 @@ pub mod vdn;
 use std::path::Path;
 
 use anyhow::Result;
+use burn::module::Module;
 use burn::tensor::{Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::replay::Batch;
 use crate::rng::SeedStreams;
+use attention::{EntityAttention, ObsLayout};
+use nets::StackedMlp;
 
 /// Which algorithm trains (`algorithm` in the config, `--algo` on the command line).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
@@ -134,6 +137,36 @@ pub struct UpdateStats {
     pub q_mean: Option<Tensor<1>>,
 }
 
+/// The network behind a learner's greedy policy: each UAV's greedy action is the largest of
+/// its scores `[N, B, 5]` for the UAVs' observations `[N, B, D]` (UAV-major): the actors'
+/// logits, VDN's and QMIX's Q values. `uav-marl export` writes it as an ONNX graph.
+pub enum PolicyNet<'a> {
+    /// Stacked MLPs, one per UAV, or one shared by the UAVs (with the one-hot UAV id).
+    Mlp(&'a StackedMlp),
+    /// MA-SAC's entity-attention actor on the scenario's observation layout.
+    Attention(&'a EntityAttention, ObsLayout),
+}
+
+impl PolicyNet<'_> {
+    /// The scores `[E, N, 5]` of observations `[E, N, D]` (no autodiff graph).
+    pub fn scores(&self, obs: Tensor<3>) -> Tensor<3> {
+        let groups = obs.swap_dims(0, 1);
+        let scores = match self {
+            Self::Mlp(m) => m.valid().forward(groups),
+            Self::Attention(a, layout) => a.valid().forward(groups, *layout),
+        };
+        scores.swap_dims(0, 1)
+    }
+
+    /// The actor's kind, as the config names it (`masac.actor`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::Mlp(_) => "mlp",
+            Self::Attention(..) => "attention",
+        }
+    }
+}
+
 /// What the training loop, checkpoints and evaluation need from an algorithm.
 pub trait Learner {
     /// Which algorithm this is.
@@ -142,6 +175,9 @@ pub trait Learner {
     /// Actions `[E, N]` for observations `[E, N, D]`: exploring when `explore`, else greedy
     /// (evaluation).
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int>;
+
+    /// The network whose scores pick [`Learner::act`]'s greedy actions (one seed's).
+    fn policy_net(&self) -> PolicyNet<'_>;
 
     /// Whether its batches must carry the episodes' layout rows ([`crate::replay::Batch::layout`]:
     /// critics that see the entity state, [`critic_state::CriticState::Entities`]).

@@ -22,7 +22,7 @@ use super::nets::{
 };
 use super::qmix::{Mixing, QmixConfig};
 use super::stabilize::{RewardScaling, Stabilizers};
-use super::{Algorithm, Learner, UpdateStats};
+use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::algo::kernels::cpu_vdn::{VdnBatch, VdnWorkspace, vdn_grads};
 use crate::algo::kernels::host::{self, HostF32};
@@ -178,6 +178,10 @@ impl Learner for Vdn {
         let random = self.rng.below([e, n], NUM_ACTIONS as u32, &device).float();
         let explore_mask = self.rng.uniform([e, n], &device).lower_elem(self.epsilon);
         greedy.mask_where(explore_mask, random).int()
+    }
+
+    fn policy_net(&self) -> PolicyNet<'_> {
+        PolicyNet::Mlp(&self.q)
     }
 
     fn set_progress(&mut self, transitions: u64) {

@@ -3,6 +3,7 @@
 
 mod compare;
 mod eval;
+mod export;
 mod inspect;
 mod render;
 mod sweep;
@@ -15,6 +16,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 
 use compare::CompareArgs;
 use eval::EvalArgs;
+use export::ExportArgs;
 use inspect::InspectArgs;
 use render::RenderArgs;
 use sweep::SweepArgs;
@@ -48,6 +50,8 @@ enum Command {
     Sweep(SweepArgs),
     /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
     Render(RenderArgs),
+    /// Write a trained run's greedy policy as an ONNX file (for ONNX Runtime and other ONNX tools).
+    Export(ExportArgs),
     /// Print the channels, schemas, message counts, time range and `run_config` of an MCAP file.
     Inspect(InspectArgs),
     /// Print the embedded default config (the paper's setting) as TOML.
@@ -157,6 +161,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Compare(args) => compare::compare(args),
         Command::Sweep(args) => sweep::sweep(args),
         Command::Render(args) => render::render_cmd(args),
+        Command::Export(args) => export::export(args),
         Command::Inspect(args) => inspect::inspect(args),
         Command::Config => {
             print!("{}", uav_marl::config::PAPER_TOML);

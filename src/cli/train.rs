@@ -2,12 +2,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 
 use uav_marl::algo::Algorithm;
-use uav_marl::checkpoint::checkpoint_seeds;
 use uav_marl::config::Config;
-use uav_marl::run::RunOptions;
+use uav_marl::launch::TrainRequest;
 use uav_marl::train::MAX_BATCH_SEEDS;
 
 use super::*;
@@ -113,129 +112,40 @@ fn parse_seeds(text: &str) -> Result<SeedList, String> {
     Ok(SeedList(seeds))
 }
 
-/// The folder of one seed of a batched `train --seeds` run in `out`.
-fn seed_dir(out: &std::path::Path, seed: u64) -> PathBuf {
-    out.join(format!("seed_{seed}"))
-}
-
 pub fn train(args: TrainArgs) -> Result<()> {
-    let out = args.resume.clone().unwrap_or(args.out.clone());
-    // Before the folder is read: one writer per run folder (a folder not made yet is locked
-    // when the run makes it, so that a refused run makes nothing).
-    anyhow::ensure!(args.resume.as_ref().is_none_or(|d| d.is_dir()), "--resume {}: no such run folder", out.display());
-    let _lock = out.is_dir().then(|| uav_marl::run_folder::RunLock::acquire(&out)).transpose()?;
-    // (`--init-from` the output folder itself is refused with its own reason.)
-    let init_is_out = args.init_from.as_ref().is_some_and(|i| i.canonicalize().ok() == out.canonicalize().ok());
-    if args.resume.is_none()
-        && !init_is_out
-        && let Some(held) = uav_marl::run_folder::held_run(&out)
-    {
-        anyhow::ensure!(
-            args.overwrite,
-            "{} holds {held}: `--resume {}` goes on with it, another `--out` starts a new run beside it, \
-             `--overwrite` replaces it",
-            out.display(),
-            out.display()
-        );
-        let removed = uav_marl::run_folder::remove_run(&out)?;
-        eprintln!("--overwrite: removed {} entries of the run in {}", removed.len(), out.display());
-    }
-    let batch_dir = out.join("batch");
-    // A resumed batch names its seeds in its checkpoint.
-    let seeds = match (&args.resume, &args.seeds) {
-        (Some(_), None) if batch_dir.exists() => Some(checkpoint_seeds(&batch_dir)?),
-        (Some(_), Some(SeedList(seeds))) if batch_dir.exists() => {
-            let saved = checkpoint_seeds(&batch_dir)?;
-            anyhow::ensure!(&saved == seeds, "{} trains seeds {saved:?}, not {seeds:?}", out.display());
-            Some(saved)
-        }
-        (_, seeds) => seeds.clone().map(|s| s.0),
-    };
-    let run_config = args.resume.as_ref().map(|d| d.join("config.toml"));
     anyhow::ensure!(
         args.resume.is_none() || args.run.set.is_empty(),
         "--set cannot change the config of a resumed run (its config.toml); start a new run with --out"
     );
-    let mut cfg = match (&args.run.config, &run_config) {
-        (None, Some(stored)) => Config::from_run_file(stored)?,
-        (given, _) => Config::load(given.as_deref())?,
-    }
-    .with_settings(&args.run.set)?;
-    if let Some(algo) = args.algo {
-        anyhow::ensure!(
-            args.resume.is_none() || algo == cfg.algorithm,
-            "--algo {} does not match the resumed run's algorithm {}",
-            algo.name(),
-            cfg.algorithm.name()
-        );
-        cfg.algorithm = algo;
-    }
-    // A new run's folder records its episode count as `train.episodes`, so that a plain
-    // `--resume DIR` (a requeued job, say) goes on to the count the run was started with.
-    if let (None, Some(episodes)) = (&args.resume, args.episodes) {
-        cfg.train.episodes = episodes;
-    }
-    // A resumed one-seed run goes on with the seed its checkpoint names.
-    let seed = match (&args.resume, &seeds) {
-        (Some(dir), None) => match checkpoint_seeds(dir).ok().as_deref() {
-            Some(&[saved]) => {
-                anyhow::ensure!(
-                    args.run.seed == 0 || args.run.seed == saved,
-                    "{} was trained with --seed {saved}, not {}",
-                    dir.display(),
-                    args.run.seed
-                );
-                saved
-            }
-            _ => args.run.seed,
-        },
-        _ => args.run.seed,
+    let config = match (&args.run.config, &args.resume) {
+        (None, Some(_)) => None,
+        (given, _) => Some(Config::load(given.as_deref())?.with_settings(&args.run.set)?),
     };
-    let device = args.run.backend.device()?;
-    if args.profile && uav_marl::backend::is_gpu(&device) && !uav_marl::launches::install() {
-        eprintln!("note: another logger is installed; --profile will not count kernel launches");
-    }
-    let options = RunOptions {
-        episodes: args.episodes.unwrap_or(cfg.train.episodes),
-        cfg,
-        out: out.clone(),
-        resume: args.resume.is_some(),
+    let request = TrainRequest {
+        config,
+        algo: args.algo,
+        episodes: args.episodes,
+        out: args.out,
+        resume: args.resume,
         init_from: args.init_from,
-        seed,
-        engine: args.run.engine.unwrap_or(args.run.backend.default_engine()),
+        seed: args.run.seed,
+        seeds: args.seeds.map(|s| s.0),
+        backend: args.run.backend,
+        engine: args.run.engine,
         eval_episodes: args.eval_episodes,
         render_at: args.render_at,
         mcap_every: args.mcap_every,
         mcap_episodes: args.mcap_episodes,
-        progress: true,
         profile: args.profile,
+        overwrite: args.overwrite,
+        progress: true,
     };
-    if !options.cfg.curriculum.uavs.is_empty() {
-        anyhow::ensure!(seeds.is_none(), "a curriculum trains one seed: pass --seed S, not --seeds");
-        let run = uav_marl::curriculum::run_curriculum(&options, &device)?;
-        println!("{}", serde_json::to_string(&run.metrics)?);
-        return Ok(());
-    }
-    let Some(seeds) = seeds else {
-        let run = uav_marl::run::run(&options, &device)?;
-        println!("{}", serde_json::to_string(&run.metrics)?);
-        return Ok(());
-    };
-    anyhow::ensure!(
-        seeds.len() == 1 || options.cfg.batches_seeds(),
-        "{} trains one seed at a time: run `train --seed S` per seed, or a sweep",
-        options.cfg.learner_label()
-    );
-    uav_marl::train::check_fits(&options.cfg, seeds.len(), options.engine)?;
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    if !options.resume {
-        std::fs::write(out.join("config.toml"), options.cfg.to_toml()).context("writing config.toml")?;
-    }
-    let runs: Vec<RunOptions> =
-        seeds.iter().map(|&seed| RunOptions { seed, out: seed_dir(&out, seed), ..options.clone() }).collect();
-    let results = uav_marl::run::run_seeds(&runs, Some(&batch_dir), &device)?;
-    for (seed, run) in seeds.iter().zip(results) {
-        println!("{}", serde_json::json!({ "seed": seed, "metrics": run.metrics }));
+    let outcome = uav_marl::launch::train(&request)?;
+    for run in outcome.runs {
+        match outcome.batched {
+            true => println!("{}", serde_json::json!({ "seed": run.seed, "metrics": run.metrics })),
+            false => println!("{}", serde_json::to_string(&run.metrics)?),
+        }
     }
     Ok(())
 }

@@ -64,6 +64,11 @@ pub mod info {
     pub const RETURN: usize = 4;
 }
 
+/// The version of the observation layout of the module docs (the order and meaning of one
+/// UAV's observation values): raised whenever either changes, so that a policy exported with
+/// its version (`uav-marl export`) is never fed observations it was not trained on.
+pub const OBS_LAYOUT_VERSION: u32 = 1;
+
 /// Layouts kept on the device per environment by the tensor and cube engines; the host tops the bank up
 /// every `LAYOUT_BANK_DEPTH` steps (one read-back of the reset counters).
 pub const LAYOUT_BANK_DEPTH: usize = 32;

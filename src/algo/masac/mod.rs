@@ -37,7 +37,7 @@ use super::nets::{
     StackedMlp, descend_along, from_groups, load_module, load_optimizer, others_index, sample, save_part, to_groups,
 };
 use super::stabilize::{RewardScaling, Stabilizers};
-use super::{Algorithm, Learner, UpdateStats};
+use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_masac::Workspace;
 use crate::algo::kernels::cpu_optim::adam;
 use crate::algo::kernels::groups::Stacking;
@@ -430,6 +430,13 @@ impl Learner for Masac {
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         Masac::act(self, obs, explore)
+    }
+
+    fn policy_net(&self) -> PolicyNet<'_> {
+        match &self.actor {
+            Actors::Mlp(m) => PolicyNet::Mlp(m),
+            Actors::Attention(a) => PolicyNet::Attention(a, self.layout),
+        }
     }
 
     fn needs_layouts(&self) -> bool {

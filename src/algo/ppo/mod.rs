@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 use super::critic_state::StateView;
 use super::nets::{StackedMlp, descend_clipped_along, load_module, load_optimizer, policy_actions, save_part};
-use super::{Algorithm, Learner, UpdateStats};
+use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::algo::kernels::cpu_ppo::{PpoCoefs, PpoWorkspace};
 use crate::algo::kernels::host;
@@ -395,6 +395,10 @@ impl Learner for Ppo {
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
         policy_actions(softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2), explore, &self.rng)
+    }
+
+    fn policy_net(&self) -> PolicyNet<'_> {
+        PolicyNet::Mlp(&self.actor)
     }
 
     fn on_policy(&self) -> bool {
