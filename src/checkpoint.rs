@@ -195,12 +195,13 @@ pub fn policy_folders(path: &Path) -> (PathBuf, PathBuf, bool) {
 }
 
 /// The policy of the one-seed run (or checkpoint folder) `path` under `cfg`: what acting needs
-/// of its last checkpoint (`eval --checkpoint`, `render`, Python's `Policy.load`).
+/// of its last checkpoint (`eval --checkpoint`, `render`, `export`, Python's `Policy.load`),
+/// its exploring actions drawn from the streams of `seed` (`None`: the run's own seed).
 ///
 /// # Errors
 /// If `path` holds a batch of several seeds, or its checkpoint is missing, damaged or does
 /// not fit `cfg` (the error names the file).
-pub fn load_policy(cfg: &Config, path: &Path, device: &Device) -> Result<Box<dyn Learner>> {
+pub fn load_policy(cfg: &Config, path: &Path, device: &Device, seed: Option<u64>) -> Result<Box<dyn Learner>> {
     let (dir, checkpoint, itself) = policy_folders(path);
     // The seed only steers exploration, which evaluation does not use; without readable
     // metadata the learner files themselves tell what is missing.
@@ -210,7 +211,7 @@ pub fn load_policy(cfg: &Config, path: &Path, device: &Device) -> Result<Box<dyn
         "{} holds the checkpoint of a batch of seeds {seeds:?}; pass one seed's folder (seed_<s>) instead",
         dir.display()
     );
-    load_learner(cfg, &seeds, device, &checkpoint, true)
+    load_learner(cfg, &[seed.unwrap_or(seeds[0])], device, &checkpoint, true)
 }
 
 /// Restores a learner of `cfg.algorithm` for `seeds` from `dir` with its optimizer states (to

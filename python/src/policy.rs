@@ -20,10 +20,11 @@ pub(crate) struct Policy {
 #[pymethods]
 impl Policy {
     /// The policy of the run folder (or checkpoint folder) `run_dir`, with the run's config:
-    /// greedy actions, or drawn from the policy with `sample` (from the run seed's stream).
+    /// greedy actions, or drawn from the policy with `sample`, from the random streams of
+    /// `seed` (default: the run's seed), so that the same seed draws the same actions.
     #[staticmethod]
-    #[pyo3(signature = (run_dir, *, sample = false))]
-    fn load(run_dir: PathBuf, sample: bool) -> PyResult<Self> {
+    #[pyo3(signature = (run_dir, *, sample = false, seed = None))]
+    fn load(run_dir: PathBuf, sample: bool, seed: Option<u64>) -> PyResult<Self> {
         let (run, _, _) = uav_marl::checkpoint::policy_folders(&run_dir);
         let stored = run.join("config.toml");
         if !stored.is_file() {
@@ -32,7 +33,7 @@ impl Policy {
         let cfg = Config::from_run_file(&stored).map_err(value_error)?;
         let p = cfg.env_params().map_err(value_error)?;
         let device = BackendKind::default_cpu().device().map_err(value_error)?;
-        let learner = uav_marl::checkpoint::load_policy(&cfg, &run_dir, &device).map_err(value_error)?;
+        let learner = uav_marl::checkpoint::load_policy(&cfg, &run_dir, &device, seed).map_err(value_error)?;
         Ok(Self { learner, device, sample, n: p.n_uavs, d: p.obs_dim(), cfg })
     }
 

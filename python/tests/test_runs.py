@@ -30,6 +30,11 @@ def test_a_loaded_policy_scores_what_eval_scores(run):
     obs = uav_marl.VecEnv(str(ROOT / "configs" / "smoke.toml"), num_envs=8, seed=3).reset()
     assert policy(obs).shape == (8, 2) and policy(obs).dtype == np.int64
     assert (policy(obs) == policy(obs)).all()
+    # Sampled ones come from the seed's streams: the same seed draws the same actions.
+    many = uav_marl.VecEnv(str(ROOT / "configs" / "smoke.toml"), num_envs=256, seed=3).reset()
+    draws = [uav_marl.Policy.load(run, sample=True, seed=s)(many) for s in (5, 5, 6)]
+    assert (draws[0] == draws[1]).all() and (draws[0] != draws[2]).any()
+    assert (draws[0] != policy(many)).any()
 
 
 def test_bad_inputs_are_refused(run, tmp_path):

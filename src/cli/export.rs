@@ -28,7 +28,7 @@ pub fn export(args: ExportArgs) -> Result<()> {
     anyhow::ensure!(stored.is_file(), "{} is not a run folder (no config.toml)", dir.display());
     let cfg = Config::from_run_file(&stored)?;
     let device = BackendKind::default_cpu().device()?;
-    let learner = load_policy(&cfg, &args.run, &device)?;
+    let learner = load_policy(&cfg, &args.run, &device, None)?;
     let bytes = onnx_policy(&cfg, &learner.policy_net(), episodes_in(&checkpoint))?;
     write_file(&args.onnx, &bytes)?;
     let p = cfg.env_params()?;

@@ -127,7 +127,7 @@ impl PolicyArgs {
 
     /// The checkpoint's learner, if any.
     fn learner(&self, cfg: &Config, device: &burn::tensor::Device) -> Result<Option<Box<dyn Learner>>> {
-        self.checkpoint.as_deref().map(|path| load_policy(cfg, path, device)).transpose()
+        self.checkpoint.as_deref().map(|path| load_policy(cfg, path, device, None)).transpose()
     }
 
     /// The policy's name in reports.
