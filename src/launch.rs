@@ -81,8 +81,9 @@ impl TrainRequest {
     }
 }
 
-/// The evaluation of one trained seed.
-#[derive(Debug, Clone)]
+/// The evaluation of one trained seed (as JSON: `{"seed": s, "metrics": {...}}`, a line of
+/// `train --seeds`' output).
+#[derive(Debug, Clone, serde::Serialize)]
 pub struct Trained {
     /// The seed.
     pub seed: u64,
@@ -98,6 +99,17 @@ pub struct Outcome {
     pub batched: bool,
     /// The seeds' evaluations (one for a run that is not batched).
     pub runs: Vec<Trained>,
+}
+
+impl Outcome {
+    /// The evaluation as JSON: a one-seed run's metrics, or the list of each seed's
+    /// [`Trained`] of a batch (what Python's `uav_marl.train` returns).
+    pub fn to_json(&self) -> serde_json::Value {
+        match (self.batched, self.runs.as_slice()) {
+            (false, [one]) => serde_json::json!(one.metrics),
+            _ => serde_json::json!(self.runs),
+        }
+    }
 }
 
 /// Trains what `req` asks for and returns each seed's evaluation. A stop by signal is the error [`crate::signals::Interrupted`].

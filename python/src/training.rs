@@ -87,18 +87,7 @@ pub(crate) fn train(
     let outcome = py.detach(|| uav_marl::launch::train(&request));
     drop(watch);
     match outcome {
-        Ok(done) => {
-            let json = match done.batched {
-                true => serde_json::json!(
-                    done.runs
-                        .iter()
-                        .map(|r| serde_json::json!({ "seed": r.seed, "metrics": r.metrics }))
-                        .collect::<Vec<_>>()
-                ),
-                false => serde_json::json!(done.runs[0].metrics),
-            };
-            Ok(py.import("json")?.call_method1("loads", (json.to_string(),))?.unbind())
-        }
+        Ok(done) => Ok(py.import("json")?.call_method1("loads", (done.to_json().to_string(),))?.unbind()),
         Err(e) => match e.chain().find_map(|c| c.downcast_ref::<Interrupted>()) {
             Some(stop) => {
                 // Python's own handler saw the signal too: its KeyboardInterrupt gives way to

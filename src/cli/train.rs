@@ -140,12 +140,11 @@ pub fn train(args: TrainArgs) -> Result<()> {
         overwrite: args.overwrite,
         progress: true,
     };
+    // One line of JSON per seed; a one-seed run's line is its metrics alone.
     let outcome = uav_marl::launch::train(&request)?;
-    for run in outcome.runs {
-        match outcome.batched {
-            true => println!("{}", serde_json::json!({ "seed": run.seed, "metrics": run.metrics })),
-            false => println!("{}", serde_json::to_string(&run.metrics)?),
-        }
+    for run in &outcome.runs {
+        let line = if outcome.batched { serde_json::to_string(run)? } else { serde_json::to_string(&run.metrics)? };
+        println!("{line}");
     }
     Ok(())
 }
