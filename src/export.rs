@@ -19,7 +19,7 @@ use onnx_ir::AttributeType;
 use onnx_ir::{AttributeProto, GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto};
 
 use crate::algo::PolicyNet;
-use crate::algo::attention::{EntityAttention, MASKED, ObsLayout};
+use crate::algo::attention::{EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout};
 use crate::algo::nets::StackedMlp;
 use crate::config::Config;
 use crate::env::{NUM_ACTIONS, OBS_LAYOUT_VERSION};
@@ -174,7 +174,7 @@ fn mlp_graph(g: &mut Graph, mlp: &StackedMlp, n: usize, d: usize) -> Result<()> 
 
 /// The entity-attention actor of [`EntityAttention::attend`] on the observation layout
 /// `layout`, from `observations` to `logits`: every UAV's observation a row `[batch N, D]`,
-/// its own values (the first 6 and the last 2) and its entity sets sliced out, each set's
+/// its own values ([`OWN_HEAD`] first, [`OWN_TAIL`] last) and its entity sets sliced out, each set's
 /// summary the masked softmax of the query-key scores over its entities (zero for a set
 /// without entities), the head over the own embedding and the summaries.
 fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> Result<()> {
@@ -182,8 +182,8 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
     let l = net.layers();
     let rows_shape = g.ints_constant("rows.shape", &[-1, d as i64]);
     let rows = g.node("Reshape", &["observations", &rows_shape], "rows", vec![]);
-    let head = g.slice(&rows, "own.head", 1, 0, 6);
-    let tail = g.slice(&rows, "own.tail", 1, d - 2, d);
+    let head = g.slice(&rows, "own.head", 1, 0, OWN_HEAD);
+    let tail = g.slice(&rows, "own.tail", 1, d - OWN_TAIL, d);
     let own = g.node("Concat", &[&head, &tail], "own", vec![int("axis", 1)]);
     let own = g.linear(&own, "own.embed", l.own)?;
     let me = g.node("Relu", &[&own], "me", vec![]);

@@ -24,8 +24,12 @@ use burn::tensor::{Device, Tensor};
 
 use crate::env::NUM_ACTIONS;
 
+/// Values of a UAV's own part before the entity sets (position, velocity, working, crashed).
+pub const OWN_HEAD: usize = 6;
+/// Values of a UAV's own part after the entity sets (base distance, step).
+pub const OWN_TAIL: usize = 2;
 /// Values of a UAV's own part of the observation.
-const SELF_DIM: usize = 8;
+const SELF_DIM: usize = OWN_HEAD + OWN_TAIL;
 /// Values per task, per other UAV and per obstacle in the observation.
 const TASK_DIM: usize = 3;
 const UAV_DIM: usize = 3;
@@ -56,7 +60,7 @@ impl ObsLayout {
 
     /// Where the tasks, the other UAVs and the obstacles lie in one observation, in that order.
     pub fn spans(&self) -> [Span; 3] {
-        let tasks = Span { start: 6, count: self.m, dim: TASK_DIM };
+        let tasks = Span { start: OWN_HEAD, count: self.m, dim: TASK_DIM };
         let uavs = Span { start: tasks.end(), count: self.n - 1, dim: UAV_DIM };
         let obstacles = Span { start: uavs.end(), count: self.k, dim: OBSTACLE_DIM };
         [tasks, uavs, obstacles]
@@ -118,7 +122,7 @@ impl EntitySets {
         let [_, d] = obs.dims();
         assert_eq!(d, layout.dim(), "observations of {d} values for a layout of {}", layout.dim());
         let tasks = Self::set(&obs, layout.spans()[0]);
-        let own = Tensor::cat(vec![obs.clone().narrow(1, 0, 6), obs.narrow(1, d - 2, 2)], 1);
+        let own = Tensor::cat(vec![obs.clone().narrow(1, 0, OWN_HEAD), obs.narrow(1, d - OWN_TAIL, OWN_TAIL)], 1);
         Self { own, tasks, uavs: None, obstacles: None }
     }
 
