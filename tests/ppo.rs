@@ -224,3 +224,58 @@ fn value_normalisation_tracks_the_returns_and_leaves_the_policy() {
     let greedy = |l: &dyn Learner| l.act(obs.clone(), false).into_data().try_to_vec::<i64>().unwrap();
     assert_eq!(greedy(&with_norm), greedy(without.as_ref()));
 }
+
+/// `ppo.lr_decay_transitions`: one minibatch step moves the actor's logits half as far at half
+/// the decay as at its start (Adam's first step is the learning rate times the gradient's
+/// sign), and not at all once the decay is over.
+#[test]
+fn the_learning_rates_fall_linearly_to_nothing() {
+    let dev = cpu();
+    let cfg = PpoConfig { lr_decay_transitions: 1000, epochs: 1, minibatches: 1, ..PpoConfig::default() };
+    let dir = tempfile::tempdir().unwrap();
+    Ppo::new(cfg.clone(), Algorithm::Mappo, StateView::observations(3, 7), false, 0, &dev).save(dir.path()).unwrap();
+    let mb = rows(Algorithm::Mappo, 64, &dev);
+    let obs = Tensor::<3>::random([32, 3, 7], Distribution::Normal(0.0, 1.0), &dev);
+    // The largest change of a logit after one step at `transitions`, from the same weights.
+    let moved = |transitions: u64| {
+        let fresh = Ppo::new(cfg.clone(), Algorithm::Mappo, StateView::observations(3, 7), false, 0, &dev);
+        let mut ppo = fresh.load(dir.path(), false).unwrap();
+        let before = values(ppo.policy_net().scores(obs.clone()));
+        ppo.set_progress(transitions);
+        ppo.train_on(&mb);
+        let after = values(ppo.policy_net().scores(obs.clone()));
+        before.iter().zip(&after).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+    };
+    let (start, half, end, past) = (moved(0), moved(500), moved(1000), moved(5000));
+    assert!(start > 1e-4, "a step at the full rates moves the logits ({start})");
+    let ratio = half / start;
+    assert!((0.45..0.55).contains(&ratio), "half the decay, half the step: {half} against {start}");
+    assert_eq!((end, past), (0.0, 0.0), "no step once the rates reached 0");
+}
+
+/// `ppo.entropy_decay_transitions`: halfway through the decay a minibatch's gradients are those
+/// of half the entropy bonus, and at its end those of no bonus (both engines).
+#[test]
+fn the_entropy_bonus_falls_linearly_to_nothing() {
+    let dev = cpu();
+    let base = PpoConfig { entropy_coef: 0.05, huber_delta: 1.0, ..PpoConfig::default() };
+    let dir = tempfile::tempdir().unwrap();
+    let view = StateView::observations(3, 7);
+    Ppo::new(base.clone(), Algorithm::Mappo, view, false, 0, &dev).save(dir.path()).unwrap();
+    let mb = rows(Algorithm::Mappo, 96, &dev);
+    let at = |cfg: PpoConfig, transitions: u64, engine: GradEngine| {
+        let mut ppo = Ppo::new(cfg, Algorithm::Mappo, view, false, 0, &dev).load(dir.path(), false).unwrap();
+        ppo.set_progress(transitions);
+        ppo.minibatch_grads(&mb, engine)
+    };
+    let decaying = PpoConfig { entropy_decay_transitions: 1000, ..base.clone() };
+    for engine in [GradEngine::Host, GradEngine::Autodiff] {
+        for (transitions, coef) in [(500, 0.025), (1000, 0.0), (3000, 0.0)] {
+            let fixed = PpoConfig { entropy_coef: coef, ..base.clone() };
+            let (got, want) = (at(decaying.clone(), transitions, engine), at(fixed, 0, engine));
+            assert_grads_near(&got, &want, 1e-6, &format!("{engine:?} at {transitions} transitions"));
+        }
+        let (start, full) = (at(decaying.clone(), 0, engine), at(base.clone(), 0, engine));
+        assert_grads_near(&start, &full, 1e-6, &format!("{engine:?} at the start"));
+    }
+}

@@ -14,7 +14,7 @@ use crate::algo::nets::StackedMlp;
 impl Ppo {
     /// [`Ppo::minibatch_grads`] by burn's autodiff of the losses as tensor ops.
     pub(super) fn grads_autodiff(&self, mb: &Rollout) -> MinibatchGrads {
-        let c = &self.cfg;
+        let c = self.cfg.coefs_at(self.transitions);
         let ad = |t: &Tensor<3>| t.clone().autodiff();
         let mask = ad(&mb.mask);
         let count = mask.clone().sum().clamp_min(1.0);
@@ -97,7 +97,8 @@ impl Ppo {
             };
             // The parameters' host views end with this block, before an optimizer takes them.
             let (actor, critic) = (self.actor.host(), self.critic.host());
-            ppo_grads(&actor.params(), &critic.params(), &batch, &self.cfg.coefs(), &mut self.workspace)
+            let coefs = self.cfg.coefs_at(self.transitions);
+            ppo_grads(&actor.params(), &critic.params(), &batch, &coefs, &mut self.workspace)
         };
         let tensors = |net: &StackedMlp, g: StackGrads| {
             net.layers

@@ -57,6 +57,12 @@ pub struct PpoConfig {
     pub lr_actor: f64,
     /// Adam learning rate of the critics.
     pub lr_critic: f64,
+    /// Transitions (per seed, over every environment) over which both learning rates fall
+    /// linearly to 0, as CleanRL's `anneal_lr` and MAPPO's `use_linear_lr_decay`; training past
+    /// them changes nothing more. 0 = constant rates.
+    pub lr_decay_transitions: u64,
+    /// Transitions over which the entropy bonus falls linearly to 0; 0 = a constant bonus.
+    pub entropy_decay_transitions: u64,
     /// Discount factor.
     pub gamma: f32,
     /// Lambda of GAE.
@@ -93,6 +99,8 @@ impl Default for PpoConfig {
         Self {
             lr_actor: 1e-3,
             lr_critic: 1e-3,
+            lr_decay_transitions: 0,
+            entropy_decay_transitions: 0,
             gamma: 0.99,
             gae_lambda: 0.95,
             clip: 0.2,
@@ -112,14 +120,23 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
-    /// The loss coefficients.
-    fn coefs(&self) -> PpoCoefs {
+    /// The loss coefficients after `transitions` transitions (the entropy bonus on its schedule).
+    fn coefs_at(&self, transitions: u64) -> PpoCoefs {
         PpoCoefs {
             clip: self.clip,
             value_clip: self.value_clip,
             huber_delta: self.huber_delta,
-            entropy_coef: self.entropy_coef,
+            entropy_coef: self.entropy_coef * linear_decay(self.entropy_decay_transitions, transitions) as f32,
         }
+    }
+}
+
+/// The factor of a linear decay over `span` transitions after `transitions` of them: `1 -
+/// transitions / span`, at least 0; 1 when `span` is 0 (no decay).
+pub fn linear_decay(span: u64, transitions: u64) -> f64 {
+    match span {
+        0 => 1.0,
+        span => (1.0 - transitions as f64 / span as f64).max(0.0),
     }
 }
 
@@ -206,6 +223,8 @@ pub struct Ppo {
     critic_opt: ModuleOptimizer,
     value_norm: ValueNorm,
     engine: GradEngine,
+    /// Transitions collected so far (the schedules of the learning rates and the entropy bonus).
+    transitions: u64,
     /// The rollout so far: each lockstep step and its `done` flags `[E]`.
     steps: Vec<(Batch, Tensor<1>)>,
     rng: SeedStreams,
@@ -236,6 +255,7 @@ impl Ppo {
             critic_opt: adam(),
             value_norm: ValueNorm::new(cfg.value_norm, device),
             engine,
+            transitions: 0,
             steps: Vec::new(),
             rng: SeedStreams::new(&[seed], Purpose::Learner),
             workspace: PpoWorkspace::default(),
@@ -346,9 +366,11 @@ impl Ppo {
     fn apply(&mut self, grads: MinibatchGrads) {
         let clip = (self.cfg.grad_clip_norm > 0.0).then_some(self.cfg.grad_clip_norm);
         let actor_grads = self.actor.gradients_of(grads.actor);
-        descend_clipped_along(&mut self.actor_opt, self.cfg.lr_actor, &mut self.actor, actor_grads, clip);
+        let scale = linear_decay(self.cfg.lr_decay_transitions, self.transitions);
+        let (lr_actor, lr_critic) = (self.cfg.lr_actor * scale, self.cfg.lr_critic * scale);
+        descend_clipped_along(&mut self.actor_opt, lr_actor, &mut self.actor, actor_grads, clip);
         let critic_grads = self.critic.gradients_of(grads.critic);
-        descend_clipped_along(&mut self.critic_opt, self.cfg.lr_critic, &mut self.critic, critic_grads, clip);
+        descend_clipped_along(&mut self.critic_opt, lr_critic, &mut self.critic, critic_grads, clip);
     }
 
     /// A random order of `rows` rows, from the learner's stream.
@@ -430,6 +452,10 @@ impl Learner for Ppo {
 
     fn mid_rollout(&self) -> bool {
         !self.steps.is_empty()
+    }
+
+    fn set_progress(&mut self, transitions: u64) {
+        self.transitions = transitions;
     }
 
     fn streams(&self) -> &SeedStreams {
