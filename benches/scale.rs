@@ -10,7 +10,7 @@ use burn::module::Module;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::attention::EntityAttention;
 use uav_marl::algo::critic_state::{CriticState, StateView};
-use uav_marl::algo::masac::NetKind;
+use uav_marl::algo::mlp_or_attention::NetKind;
 use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::new_learner;
 use uav_marl::config::Config;

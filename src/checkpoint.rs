@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use burn::tensor::Device;
 
-use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, ppo, vdn};
+use crate::algo::{Algorithm, Learner, coma, critic_state, maddpg, masac, mlp_or_attention, ppo, vdn};
 use crate::config::Config;
 use crate::state_file::StateFile;
 
@@ -89,8 +89,8 @@ impl Resume {
         };
         // The attention networks' weights fit any team: only the MLP critics' sizes follow it.
         let attention = cfg.algorithm == Algorithm::Masac
-            && cfg.masac.actor == masac::NetKind::Attention
-            && source.masac.actor == masac::NetKind::Attention;
+            && cfg.masac.actor == mlp_or_attention::NetKind::Attention
+            && source.masac.actor == mlp_or_attention::NetKind::Attention;
         let shape = if attention { differing(&["algorithm"]) } else { differing(&SHAPE_KEYS) };
         let kinds = cfg.masac.actor == source.masac.actor && cfg.masac.critic == source.masac.critic;
         anyhow::ensure!(
@@ -103,7 +103,7 @@ impl Resume {
         );
         let critics_differ = attention && !differing(&SHAPE_KEYS).is_empty();
         if critics_differ {
-            let loaded = if cfg.masac.critic == masac::NetKind::Attention {
+            let loaded = if cfg.masac.critic == mlp_or_attention::NetKind::Attention {
                 "its attention actor and critics are loaded; the temperature starts afresh"
             } else {
                 "only its attention actor is loaded; the critics and the temperature start afresh"

@@ -357,7 +357,7 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     assert!(String::from_utf8_lossy(&res.stderr).contains("only its attention actor is loaded"));
     let mut five = uav_marl::config::Config::from_file(&cfg_path).unwrap();
-    five.masac.actor = uav_marl::algo::masac::NetKind::Attention;
+    five.masac.actor = uav_marl::algo::mlp_or_attention::NetKind::Attention;
     (five.scenario.uavs, five.scenario.tasks, five.scenario.obstacles, five.arena.size_m) = (5, 4, 2, 1000.0);
     let device = common::cpu();
     let init = Resume::init_from(&five, &[0], &device, &a).unwrap();
@@ -400,7 +400,7 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
 
 #[test]
 fn attention_critics_come_along_to_another_team_size() {
-    use uav_marl::algo::masac::NetKind;
+    use uav_marl::algo::mlp_or_attention::NetKind;
     use uav_marl::checkpoint::Resume;
     let dir = tempfile::tempdir().unwrap();
     let cfg_path = tiny_config(dir.path());

@@ -164,7 +164,7 @@ fn every_policy_network_exports_with_its_scores_and_greedy_actions() {
 #[test]
 fn the_attention_actor_exports_as_a_graph_of_standard_operators() {
     let mut cfg = smoke();
-    cfg.masac.actor = uav_marl::algo::masac::NetKind::Attention;
+    cfg.masac.actor = uav_marl::algo::mlp_or_attention::NetKind::Attention;
     let learner = new_learner(&cfg, &[0], &cpu()).unwrap();
     assert!(matches!(learner.policy_net(), PolicyNet::Attention(..)));
     let model = ModelProto::parse_from_bytes(&onnx_policy(&cfg, &learner.policy_net(), None).unwrap()).unwrap();

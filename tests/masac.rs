@@ -506,7 +506,7 @@ fn the_attention_critics_ignore_the_order_of_uavs_and_obstacles_and_crashed_uavs
 #[test]
 fn stacked_mlps_load_from_checkpoint_files_of_before_their_wrapper() {
     use burn::module::Module;
-    use uav_marl::algo::masac::Critics;
+    use uav_marl::algo::mlp_or_attention::Critics;
     use uav_marl::algo::nets::StackedMlp;
     let dev = cpu();
     dev.seed(3);

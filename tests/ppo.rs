@@ -7,8 +7,9 @@ mod common;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use common::updates::*;
 use common::*;
-use uav_marl::algo::critic_state::StateView;
-use uav_marl::algo::ppo::{GradEngine, MinibatchGrads, Ppo, PpoConfig, Rollout, ValueNorm, gae};
+use uav_marl::algo::critic_state::{CriticState, StateView};
+use uav_marl::algo::mlp_or_attention::NetKind;
+use uav_marl::algo::ppo::{ActorGrads, GradEngine, MinibatchGrads, Ppo, PpoConfig, Rollout, ValueNorm, gae};
 use uav_marl::algo::{Algorithm, Learner};
 use uav_marl::env::NUM_ACTIONS;
 
@@ -70,8 +71,13 @@ fn learner(algo: Algorithm, share: bool, device: &Device) -> Ppo {
 /// the values (Huber's linear part), old values around them (clipped and not), a third of the
 /// rows masked.
 fn rows(algo: Algorithm, b: usize, device: &Device) -> Rollout {
-    let (n, d) = (3, 7);
-    let dc = if algo == Algorithm::Mappo { n * d } else { d };
+    rows_of(StateView::observations(3, 7), algo, b, device)
+}
+
+/// [`rows`] for the UAVs and observations of `view` (MAPPO's critics on its state).
+fn rows_of(view: StateView, algo: Algorithm, b: usize, device: &Device) -> Rollout {
+    let (n, d) = (view.n, view.d);
+    let dc = if algo == Algorithm::Mappo { view.dim() } else { d };
     let normal = |shape: [usize; 3], sd: f64| Tensor::<3>::random(shape, Distribution::Normal(0.0, sd), device);
     let obs = normal([n, b, d], 1.0);
     let critic_in = normal([n, b, dc], 1.0);
@@ -93,7 +99,12 @@ fn rows(algo: Algorithm, b: usize, device: &Device) -> Rollout {
 /// Every gradient and loss of `a` and `b` within `tol` (relative).
 fn assert_grads_near(a: &MinibatchGrads, b: &MinibatchGrads, tol: f32, what: &str) {
     let flat = |t: &Tensor<3>| values(t.clone());
-    for (net, (x, y)) in [("actor", (&a.actor, &b.actor)), ("critic", (&a.critic, &b.critic))] {
+    let mlp = |g: &MinibatchGrads| match &g.actor {
+        ActorGrads::Mlp(layers) => layers.clone(),
+        ActorGrads::Attention(_) => panic!("{what}: MLP actors expected"),
+    };
+    let (actor_a, actor_b) = (mlp(a), mlp(b));
+    for (net, (x, y)) in [("actor", (&actor_a, &actor_b)), ("critic", (&a.critic, &b.critic))] {
         for (l, (gx, gy)) in x.iter().zip(y.iter()).enumerate() {
             for (k, part) in ["weight", "bias"].iter().enumerate() {
                 let (u, v) = (flat(&gx[k]), flat(&gy[k]));
@@ -147,7 +158,10 @@ fn the_clipped_objective_stops_where_the_ratio_left_its_range() {
     let with_obs = |obs: Tensor<3>| Rollout { obs, ..mb.clone() };
     let clipped_changed = with_obs(halves(other.clone().narrow(1, 0, half), mb.obs.clone().narrow(1, half, half)));
     let kept_changed = with_obs(halves(mb.obs.clone().narrow(1, 0, half), other.narrow(1, half, half)));
-    let actor = |g: &MinibatchGrads| g.actor.iter().flat_map(|l| values(l[0].clone())).collect::<Vec<f32>>();
+    let actor = |g: &MinibatchGrads| match &g.actor {
+        ActorGrads::Mlp(layers) => layers.iter().flat_map(|l| values(l[0].clone())).collect::<Vec<f32>>(),
+        ActorGrads::Attention(_) => panic!("MLP actors expected"),
+    };
     for engine in [GradEngine::Host, GradEngine::Autodiff] {
         let base = actor(&ppo.minibatch_grads(&mb, engine));
         assert!(base.iter().any(|g| g.abs() > 1e-4), "{engine:?}: the unclipped rows pull");
@@ -278,4 +292,50 @@ fn the_entropy_bonus_falls_linearly_to_nothing() {
         let (start, full) = (at(decaying.clone(), 0, engine), at(base.clone(), 0, engine));
         assert_grads_near(&start, &full, 1e-6, &format!("{engine:?} at the start"));
     }
+}
+
+/// MAPPO with the entity-attention actor (`ppo.actor = "attention"`): its gradients come from
+/// autodiff (the host passes refuse it); one step moves its logits; rows where a UAV no longer
+/// works change nothing in that step; a checkpoint restores its greedy actions.
+#[test]
+fn the_attention_actor_trains_on_the_working_rows() {
+    let dev = cpu();
+    let p = hand_config(3, 3).env_params().unwrap();
+    let view = StateView::new(CriticState::Observations, &p);
+    let cfg = PpoConfig { actor: NetKind::Attention, epochs: 1, minibatches: 1, ..PpoConfig::default() };
+    let build = || Ppo::new(cfg.clone(), Algorithm::Mappo, view, false, 0, &dev);
+    let ppo = build();
+    assert_eq!(ppo.engine(), GradEngine::Autodiff, "the attention actor trains by autodiff");
+    assert!(build().with_engine(GradEngine::Host).is_err(), "the host passes serve the MLP actors only");
+    let dir = tempfile::tempdir().unwrap();
+    ppo.save(dir.path()).unwrap();
+    let obs = Tensor::<3>::random([16, 3, p.obs_dim()], Distribution::Normal(0.0, 1.0), &dev);
+    let restored = || build().load(dir.path(), false).unwrap();
+    let greedy = |l: &Ppo| l.act(obs.clone(), false).into_data().try_to_vec::<i64>().unwrap();
+    assert_eq!(greedy(&ppo), greedy(&restored()), "a checkpoint restores the greedy actions");
+    let mb = rows_of(view, Algorithm::Mappo, 48, &dev);
+    let other = rows_of(view, Algorithm::Mappo, 48, &dev);
+    let keep = mb.mask.clone().bool();
+    let swap = |a: &Tensor<3>, b: &Tensor<3>| {
+        let [n, r, k] = a.dims();
+        b.clone().mask_where(keep.clone().expand([n, r, k]), a.clone())
+    };
+    let changed = Rollout {
+        obs: swap(&mb.obs, &other.obs),
+        actions: other.actions.clone().mask_where(keep.clone(), mb.actions.clone()),
+        old_logp: swap(&mb.old_logp, &other.old_logp),
+        adv: swap(&mb.adv, &other.adv),
+        ..mb.clone()
+    };
+    let logits = |l: &Ppo| values(l.policy_net().scores(obs.clone()));
+    let before = logits(&ppo);
+    let after = |rollout: &Rollout| {
+        let mut l = restored();
+        l.train_on(rollout);
+        logits(&l)
+    };
+    let (stepped, stepped_changed) = (after(&mb), after(&changed));
+    let moved = before.iter().zip(&stepped).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(moved > 1e-4, "one step moves the attention actor's logits ({moved})");
+    assert_near(&stepped_changed, &stepped, 1e-5, "the masked rows' data");
 }

@@ -97,8 +97,8 @@ fn short_trainings_beat_random() {
     // MA-SAC with the entity-attention actor and critics (tests at 0.795 after 4,000 episodes
     // in a trial run; the attention actor with MLP critics got 0.36 at 5,000).
     let mut attention = masac.clone();
-    attention.masac.actor = uav_marl::algo::masac::NetKind::Attention;
-    attention.masac.critic = uav_marl::algo::masac::NetKind::Attention;
+    attention.masac.actor = uav_marl::algo::mlp_or_attention::NetKind::Attention;
+    attention.masac.critic = uav_marl::algo::mlp_or_attention::NetKind::Attention;
     // MAPPO on 256 environments in rollouts of 4 steps (the paper scenario's 1,024 envs would
     // finish the short run in a few updates).
     let mut mappo = short(Algorithm::Mappo);

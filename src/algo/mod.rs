@@ -23,6 +23,7 @@ pub mod kernels {
 pub mod critic_state;
 pub mod maddpg;
 pub mod masac;
+pub mod mlp_or_attention;
 pub mod nets;
 pub mod ppo;
 pub mod qmix;

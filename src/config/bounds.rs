@@ -185,7 +185,7 @@ impl Config {
             let uavs = format!("{:?}", c.uavs);
             check(
                 self.algorithm == crate::algo::Algorithm::Masac
-                    && self.masac.actor == crate::algo::masac::NetKind::Attention,
+                    && self.masac.actor == crate::algo::mlp_or_attention::NetKind::Attention,
                 "curriculum.uavs",
                 uavs.clone(),
                 "a curriculum over team size needs algorithm = \"masac\" and masac.actor = \"attention\" (the one network that runs at every team size)",

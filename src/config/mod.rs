@@ -421,19 +421,22 @@ impl Config {
     /// Whether several seeds of this config train as one batch (MA-SAC with stacked MLP
     /// actors and critics; the attention networks train one seed at a time).
     pub fn batches_seeds(&self) -> bool {
-        use crate::algo::masac::NetKind::Mlp;
+        use crate::algo::mlp_or_attention::NetKind::Mlp;
         self.algorithm.batches_seeds() && self.masac.actor == Mlp && self.masac.critic == Mlp
     }
 
     /// A label for this config's learner in messages: the algorithm, with the networks' kinds
     /// where they are not the default.
     pub fn learner_label(&self) -> String {
-        use crate::algo::masac::NetKind::{Attention, Mlp};
+        use crate::algo::Algorithm::{Ippo, Mappo, Masac};
+        use crate::algo::mlp_or_attention::NetKind::{Attention, Mlp};
         let label = self.algorithm.label();
-        if self.algorithm != crate::algo::Algorithm::Masac {
-            return label.to_string();
-        }
-        match (self.masac.actor, self.masac.critic) {
+        let kinds = match self.algorithm {
+            Masac => (self.masac.actor, self.masac.critic),
+            Mappo | Ippo => (self.ppo.actor, Mlp),
+            _ => (Mlp, Mlp),
+        };
+        match kinds {
             (Mlp, Mlp) => label.to_string(),
             (Attention, Mlp) => format!("{label} with the attention actor"),
             (Mlp, Attention) => format!("{label} with the attention critics"),

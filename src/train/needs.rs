@@ -5,7 +5,7 @@
 use anyhow::Result;
 
 use crate::algo::critic_state::CriticState;
-use crate::algo::masac::NetKind;
+use crate::algo::mlp_or_attention::NetKind;
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine};
 use crate::replay;

@@ -9,12 +9,12 @@ use burn::optim::GradientsParams;
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Tensor};
 
-use super::nets::{Actors, Critics};
 use super::{Masac, Objective};
 use crate::algo::UpdateStats;
 use crate::algo::critic_state::{CriticState, StateView};
 use crate::algo::kernels::cpu_masac::{Coefficients, HostBatch, MasacNets, masac_grads};
 use crate::algo::kernels::host::{self, HostF32};
+use crate::algo::mlp_or_attention::{Actors, Critics};
 use crate::algo::nets::{StackedMlp, from_groups, per_seed_sum, rows_to_groups, sample, state_and_others, to_groups};
 use crate::replay::Batch;
 

@@ -18,7 +18,6 @@
 //! groups").
 
 mod engines;
-mod nets;
 
 use std::path::Path;
 
@@ -30,9 +29,9 @@ use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 pub use self::engines::{GradientEngine, Gradients};
-pub use self::nets::{Actors, Critics, Nets};
 use super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
 use super::critic_state::StateView;
+use super::mlp_or_attention::{Actors, Critics, NetKind, Nets};
 use super::nets::{
     StackedMlp, descend_along, from_groups, load_module, load_optimizer, others_index, sample, save_part, to_groups,
 };
@@ -77,17 +76,6 @@ pub struct MasacConfig {
     /// team size, on every entity of the scene and the other UAVs' actions; one seed per
     /// training).
     pub critic: NetKind,
-}
-
-/// Which network MA-SAC's actors (`masac.actor`) or critics (`masac.critic`) are.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum NetKind {
-    /// Fixed-slot MLPs over the whole input (the paper's).
-    #[default]
-    Mlp,
-    /// One entity-attention network shared by all UAVs, independent of N, M and K.
-    Attention,
 }
 
 impl Default for MasacConfig {

@@ -5,10 +5,11 @@ use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use burn::tensor::activation::log_softmax;
 
-use super::{MinibatchGrads, Ppo, Rollout};
+use super::{ActorGrads, MinibatchGrads, Ppo, Rollout};
 use crate::algo::kernels::cpu_mlp::StackGrads;
 use crate::algo::kernels::cpu_ppo::{PpoBatch, ppo_grads};
 use crate::algo::kernels::host::{self, HostF32};
+use crate::algo::mlp_or_attention::Actors;
 use crate::algo::nets::StackedMlp;
 
 impl Ppo {
@@ -24,7 +25,7 @@ impl Ppo {
         let mean = masked_mean(adv.clone()).reshape([1, 1, 1]);
         let std = masked_mean((adv.clone() - mean.clone()).powi_scalar(2)).sqrt().reshape([1, 1, 1]);
         let adv = (adv - mean) / (std + 1e-8);
-        let logp_all = log_softmax(self.actor.forward(ad(&mb.obs)), 2);
+        let logp_all = log_softmax(self.actor.forward(ad(&mb.obs), self.layout), 2);
         let logp = logp_all.clone().gather(2, mb.actions.clone().autodiff());
         let ratio = (logp - ad(&mb.old_logp)).exp();
         let surrogate = (ratio.clone() * adv.clone()).min_pair(ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv);
@@ -68,7 +69,11 @@ impl Ppo {
                 })
                 .collect()
         };
-        let actor = layer_grads(GradientsParams::from_grads(actor_loss.backward(), &self.actor), &self.actor);
+        let actor_params = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
+        let actor = match &self.actor {
+            Actors::Mlp(m) => ActorGrads::Mlp(layer_grads(actor_params, m)),
+            Actors::Attention(_) => ActorGrads::Attention(actor_params),
+        };
         let critic = layer_grads(GradientsParams::from_grads(value_loss.backward(), &self.critic), &self.critic);
         MinibatchGrads { actor, critic, losses }
     }
@@ -96,7 +101,7 @@ impl Ppo {
                 mask: mask.as_slice(),
             };
             // The parameters' host views end with this block, before an optimizer takes them.
-            let (actor, critic) = (self.actor.host(), self.critic.host());
+            let (actor, critic) = (self.actor.mlp().host(), self.critic.host());
             let coefs = self.cfg.coefs_at(self.transitions);
             ppo_grads(&actor.params(), &critic.params(), &batch, &coefs, &mut self.workspace)
         };
@@ -112,7 +117,7 @@ impl Ppo {
                 .collect()
         };
         MinibatchGrads {
-            actor: tensors(&self.actor, grads.actor),
+            actor: ActorGrads::Mlp(tensors(self.actor.mlp(), grads.actor)),
             critic: tensors(&self.critic, grads.critic),
             losses: host::tensor(vec![grads.actor_loss, grads.value_loss, grads.entropy], [3], &device),
         }

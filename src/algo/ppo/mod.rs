@@ -3,7 +3,9 @@
 //! x T steps collected by the current policies, then epochs of minibatches.
 //!
 //! - actors: softmax policies over the 5 actions, one MLP per UAV or one shared
-//!   (`train.share_params`); acting for all E environments is one batched forward pass;
+//!   (`train.share_params`), or one entity-attention network for every UAV (`ppo.actor =
+//!   "attention"`, [`super::attention`]); acting for all E environments is one batched forward
+//!   pass;
 //! - critics: a value per UAV, on the agent-specific centralized state (MAPPO:
 //!   `train.critic_state`, see [`super::critic_state`]) or the UAV's own observation (IPPO);
 //! - advantages: GAE(gamma, lambda) per UAV ([`gae`]): a truncation (the step limit, or the
@@ -18,19 +20,22 @@
 //! - every network's gradient norm clipped, Adam for actors and critics apart.
 //!
 //! The gradients come from one of two engines, chosen when the learner is built: the host
-//! passes on the CPU backends ([`crate::algo::kernels::cpu_ppo`]) or burn's autodiff of the same
-//! losses as tensor ops (every backend; the reference the host passes are tested against).
+//! passes on the CPU backends for the MLP actors ([`crate::algo::kernels::cpu_ppo`]) or burn's
+//! autodiff of the same losses as tensor ops (every backend and the attention actor; the
+//! reference the host passes are tested against).
 
 use std::path::Path;
 
 use anyhow::Result;
 use burn::module::Module;
-use burn::optim::ModuleOptimizer;
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
+use super::attention::{EntityAttention, ObsLayout};
 use super::critic_state::StateView;
+use super::mlp_or_attention::{Actors, NetKind};
 use super::nets::{StackedMlp, descend_clipped_along, load_module, load_optimizer, policy_actions, save_part};
 use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
@@ -92,6 +97,10 @@ pub struct PpoConfig {
     /// Train every UAV on the team reward (the sum of the UAVs' rewards); else each UAV on its
     /// own reward.
     pub common_reward: bool,
+    /// The actors' network: `mlp` (one per UAV, or one shared with `train.share_params`) or
+    /// `attention` (one entity-attention network for every UAV and every team size; its
+    /// gradients by autodiff, its norm not clipped).
+    pub actor: NetKind,
 }
 
 impl Default for PpoConfig {
@@ -115,6 +124,7 @@ impl Default for PpoConfig {
             grad_clip_norm: 10.0,
             value_norm: true,
             common_reward: false,
+            actor: NetKind::Mlp,
         }
     }
 }
@@ -198,12 +208,21 @@ impl Rollout {
     }
 }
 
-/// One minibatch's gradients (tensors without autodiff, per layer `[weight, bias]` shaped as the
-/// parameters) and losses.
-#[derive(Debug, Clone)]
+/// The actor's gradients of one minibatch.
+#[derive(Debug)]
+pub enum ActorGrads {
+    /// Of stacked MLPs: per layer `[weight, bias]` shaped as the parameters (no autodiff).
+    Mlp(Vec<[Tensor<3>; 2]>),
+    /// Of the attention actor, by parameter.
+    Attention(GradientsParams),
+}
+
+/// One minibatch's gradients (the critics' per layer `[weight, bias]` shaped as the parameters,
+/// no autodiff) and losses.
+#[derive(Debug)]
 pub struct MinibatchGrads {
     /// Of the actor loss.
-    pub actor: Vec<[Tensor<3>; 2]>,
+    pub actor: ActorGrads,
     /// Of the value loss.
     pub critic: Vec<[Tensor<3>; 2]>,
     /// `[3]`: actor loss, value loss, mean entropy.
@@ -217,7 +236,9 @@ pub struct Ppo {
     n: usize,
     /// The critics' centralized state (MAPPO); `None`: the own observation (IPPO).
     view: Option<StateView>,
-    actor: StackedMlp,
+    /// Where the entity sets lie in an observation (the attention actor's reading of it).
+    layout: ObsLayout,
+    actor: Actors,
     critic: StackedMlp,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
@@ -238,17 +259,25 @@ impl Ppo {
     pub fn new(cfg: PpoConfig, algorithm: Algorithm, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
         assert!(matches!(algorithm, Algorithm::Mappo | Algorithm::Ippo), "PPO trains MAPPO or IPPO");
         let ad = device.clone().autodiff();
-        let (n, d) = (view.n, view.d);
+        let (n, d, layout) = (view.n, view.d, view.obs_layout());
         let view = (algorithm == Algorithm::Mappo).then_some(view);
         let critic_dim = view.map_or(d, |v| v.dim());
-        let actor = StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad);
+        let actor = match cfg.actor {
+            NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad)),
+            NetKind::Attention => {
+                assert_eq!(layout.dim(), d, "the attention actor needs the scenario's entity counts");
+                Actors::Attention(EntityAttention::actor(cfg.hidden, &ad))
+            }
+        };
         let critic = StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad);
-        let dtype = actor.layers[0].weight.val().dtype();
-        let engine = if host::serves(device, dtype) { GradEngine::Host } else { GradEngine::Autodiff };
+        let dtype = critic.layers[0].weight.val().dtype();
+        let host = actor.is_mlp() && host::serves(device, dtype);
+        let engine = if host { GradEngine::Host } else { GradEngine::Autodiff };
         Self {
             algorithm,
             n,
             view,
+            layout,
             actor,
             critic,
             actor_opt: adam(),
@@ -263,13 +292,14 @@ impl Ppo {
         }
     }
 
-    /// This learner with its gradients from `engine`; the host engine only on the CPU backends.
+    /// This learner with its gradients from `engine`; the host engine only for the MLP actors on
+    /// the CPU backends.
     pub fn with_engine(self, engine: GradEngine) -> Result<Self> {
-        let device = self.actor.layers[0].weight.val().device();
-        let dtype = self.actor.layers[0].weight.val().dtype();
+        let device = self.critic.layers[0].weight.val().device();
+        let dtype = self.critic.layers[0].weight.val().dtype();
         anyhow::ensure!(
-            engine == GradEngine::Autodiff || host::serves(&device, dtype),
-            "the host passes run on the CPU backends with f32 values"
+            engine == GradEngine::Autodiff || (self.actor.is_mlp() && host::serves(&device, dtype)),
+            "the host passes run the MLP actors on the CPU backends with f32 values"
         );
         Ok(Self { engine, ..self })
     }
@@ -283,7 +313,7 @@ impl Ppo {
     /// `policy_only`).
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
-        m.actor = load_module(dir, "actor", m.actor)?;
+        m.actor = m.actor.load(dir, "actor")?;
         if !policy_only {
             m.critic = load_module(dir, "critic", m.critic)?;
             m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
@@ -327,7 +357,7 @@ impl Ppo {
         let (actor, critic) = (self.actor.valid(), self.critic.valid());
         let obs = obs.swap_dims(0, 1); // [N, T E, D]
         let actions = actions.swap_dims(0, 1).reshape([n, t * e, 1]).int();
-        let old_logp = log_softmax(actor.forward(obs.clone()), 2).gather(2, actions.clone());
+        let old_logp = log_softmax(actor.forward(obs.clone(), self.layout), 2).gather(2, actions.clone());
         let old_v = critic.forward(critic_in.clone());
         let next_v = self.value_norm.denormalize(critic.forward(next_in));
         let per_step = |x: Tensor<3>| x.reshape([n, t, e]);
@@ -365,10 +395,16 @@ impl Ppo {
     /// One optimizer step of actors and critics along `grads` (each network's norm clipped).
     fn apply(&mut self, grads: MinibatchGrads) {
         let clip = (self.cfg.grad_clip_norm > 0.0).then_some(self.cfg.grad_clip_norm);
-        let actor_grads = self.actor.gradients_of(grads.actor);
         let scale = linear_decay(self.cfg.lr_decay_transitions, self.transitions);
         let (lr_actor, lr_critic) = (self.cfg.lr_actor * scale, self.cfg.lr_critic * scale);
-        descend_clipped_along(&mut self.actor_opt, lr_actor, &mut self.actor, actor_grads, clip);
+        let actor_grads = match (&self.actor, grads.actor) {
+            (Actors::Mlp(m), ActorGrads::Mlp(g)) => m.gradients_of(g),
+            (_, ActorGrads::Attention(g)) => g,
+            (Actors::Attention(_), ActorGrads::Mlp(_)) => {
+                unreachable!("the attention actor's gradients are by parameter")
+            }
+        };
+        self.actor.step(&mut self.actor_opt, lr_actor, actor_grads, clip);
         let critic_grads = self.critic.gradients_of(grads.critic);
         descend_clipped_along(&mut self.critic_opt, lr_critic, &mut self.critic, critic_grads, clip);
     }
@@ -416,11 +452,14 @@ impl Learner for Ppo {
     }
 
     fn act(&self, obs: Tensor<3>, explore: bool) -> Tensor<2, Int> {
-        policy_actions(softmax(self.actor.valid().forward(obs.swap_dims(0, 1)), 2), explore, &self.rng)
+        policy_actions(softmax(self.actor.valid().forward(obs.swap_dims(0, 1), self.layout), 2), explore, &self.rng)
     }
 
     fn policy_net(&self) -> PolicyNet<'_> {
-        PolicyNet::Mlp(&self.actor)
+        match &self.actor {
+            Actors::Mlp(m) => PolicyNet::Mlp(m),
+            Actors::Attention(a) => PolicyNet::Attention(a, self.layout),
+        }
     }
 
     fn on_policy(&self) -> bool {

@@ -1,5 +1,6 @@
-//! MA-SAC's actors and twin critics as one module type: the stacked MLPs of the paper, or one
-//! entity-attention network that serves every UAV.
+//! Actors and critics as one module type of either kind (`masac.actor`, `masac.critic`,
+//! `ppo.actor`): the stacked MLPs of the paper, or one entity-attention network that serves
+//! every UAV.
 
 use std::path::Path;
 
@@ -7,11 +8,24 @@ use anyhow::Result;
 use burn::module::{Module, ModuleDisplay};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
 
-use super::super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
-use super::super::nets::{StackedMlp, descend_along, descend_clipped_along, load_module, soft_update_toward};
+use super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
+use super::nets::{StackedMlp, descend_along, descend_clipped_along, load_module, soft_update_toward};
 
-/// MA-SAC's actors or twin critics as one module: the stacked MLPs, or the attention network
+/// Which network the actors (`masac.actor`, `ppo.actor`) or MA-SAC's critics (`masac.critic`)
+/// are.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetKind {
+    /// Fixed-slot MLPs over the whole input (the paper's).
+    #[default]
+    Mlp,
+    /// One entity-attention network shared by all UAVs, independent of N, M and K.
+    Attention,
+}
+
+/// Actors or twin critics as one module: the stacked MLPs, or the attention network
 /// `A` that serves every group (UAV) alike.
 #[derive(Module, Debug)]
 pub enum Nets<A: Module + SoftUpdate> {
@@ -22,7 +36,7 @@ pub enum Nets<A: Module + SoftUpdate> {
     Attention(A),
 }
 
-/// MA-SAC's actors: stacked MLPs or one [`EntityAttention`] actor.
+/// Actors: stacked MLPs or one [`EntityAttention`] actor.
 pub type Actors = Nets<EntityAttention>;
 
 /// MA-SAC's twin critics: stacked MLPs or the [`AttentionCritics`].
@@ -33,7 +47,7 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
     ///
     /// # Panics
     /// For the attention networks (the engines serving them are picked at construction).
-    pub(super) fn mlp(&self) -> &StackedMlp {
+    pub(crate) fn mlp(&self) -> &StackedMlp {
         match self {
             Self::Mlp(m) => m,
             Self::Attention(_) => unreachable!("the attention networks train with tensor ops, one seed at a time"),
@@ -41,12 +55,12 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
     }
 
     /// Whether these are stacked MLPs.
-    pub(super) fn is_mlp(&self) -> bool {
+    pub(crate) fn is_mlp(&self) -> bool {
         matches!(self, Self::Mlp(_))
     }
 
     /// The `groups` of stacked MLPs; the attention network, which serves every group, as it is.
-    pub(super) fn narrow(&self, groups: std::ops::Range<usize>) -> Self {
+    pub(crate) fn narrow(&self, groups: std::ops::Range<usize>) -> Self {
         match self {
             Self::Mlp(m) => Self::Mlp(m.narrow(groups)),
             Self::Attention(a) => Self::Attention(a.clone()),
@@ -55,13 +69,13 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
 
     /// The parameters' gradients of `loss` (a scalar of the autodiff graph through these
     /// networks).
-    pub(super) fn gradients_of_loss(&self, loss: Tensor<1>) -> GradientsParams {
+    pub(crate) fn gradients_of_loss(&self, loss: Tensor<1>) -> GradientsParams {
         GradientsParams::from_grads(loss.backward(), self)
     }
 
     /// One optimizer step along `grads` (in place); the MLPs' per-network norms clipped to
     /// `clip` when given (the attention networks are not clipped).
-    pub(super) fn step(&mut self, opt: &mut ModuleOptimizer, lr: f64, grads: GradientsParams, clip: Option<f32>) {
+    pub(crate) fn step(&mut self, opt: &mut ModuleOptimizer, lr: f64, grads: GradientsParams, clip: Option<f32>) {
         match self {
             Self::Mlp(m) => descend_clipped_along(opt, lr, m, grads, clip),
             Self::Attention(a) => descend_along(opt, lr, a, grads),
@@ -84,7 +98,7 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
     }
 
     /// Moves this target toward `online` by `tau` (paper eqs. 16-17), in place.
-    pub(super) fn soft_update_toward(&mut self, online: &Self, tau: f32) {
+    pub(crate) fn soft_update_toward(&mut self, online: &Self, tau: f32) {
         match (self, online) {
             (Self::Mlp(t), Self::Mlp(o)) => soft_update_toward(t, o, tau),
             (Self::Attention(t), Self::Attention(o)) => {
@@ -98,7 +112,7 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
 
 impl Actors {
     /// Logits `[G, B, 5]` for the groups' observations `[G, B, D]` of the scenario `layout`.
-    pub(super) fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
+    pub(crate) fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
         match self {
             Self::Mlp(m) => m.forward(x),
             Self::Attention(a) => a.forward(x, layout),
