@@ -1,12 +1,13 @@
 //! A MAPPO training's environment steps per second on the paper scenario at E = 1,024 and
-//! 4,096 (`ppo_training`: one iteration is a whole rollout of `ppo.rollout_steps` lockstep
-//! steps, acting, stepping and collecting, then its update with the default epochs and
-//! minibatches), beside the environment alone at the same E with random actions
+//! 4,096 with the MLP actors, and at 1,024 with the entity-attention actor (`ppo_training`: one
+//! iteration is a whole rollout of `ppo.rollout_steps` lockstep steps, acting, stepping and
+//! collecting, then its update with the default epochs and minibatches), beside the environment alone at the same E with random actions
 //! (`ppo_env_alone`), in one sitting so that the ratio is one measurement. First CPU backend
 //! (`UAV_MARL_BENCH_BACKENDS` picks); `cargo bench --bench ppo`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use uav_marl::algo::Algorithm;
+use uav_marl::algo::mlp_or_attention::NetKind;
 use uav_marl::backend::BackendKind;
 use uav_marl::config::Config;
 use uav_marl::env::{BatchedEnv, Engine, NUM_ACTIONS};
@@ -23,15 +24,16 @@ fn bench_ppo(c: &mut Criterion) {
     let steps = cfg.ppo.rollout_steps;
     let mut group = c.benchmark_group("ppo_training");
     group.sample_size(10);
-    for e in [1024usize, 4096] {
+    for (actor, e) in [(NetKind::Mlp, 1024usize), (NetKind::Mlp, 4096), (NetKind::Attention, 1024)] {
         cfg.ppo.envs = e;
+        cfg.ppo.actor = actor;
         let params = cfg.env_params().unwrap();
         let mut env = BatchedEnv::new(&params, e, 0, &device, Engine::Fused).unwrap();
         device.seed(0);
         let mut learner = uav_marl::checkpoint::new_learner(&cfg, &[0], &device).unwrap();
         let mut obs = env.observe();
         group.throughput(Throughput::Elements((e * steps) as u64));
-        group.bench_function(BenchmarkId::new(format!("{}-mappo", kind.name()), e), |b| {
+        group.bench_function(BenchmarkId::new(format!("{}-mappo-{}", kind.name(), actor.name()), e), |b| {
             b.iter(|| {
                 for _ in 0..steps {
                     let actions = learner.act(obs.clone(), true);

@@ -152,7 +152,7 @@ fn train_one(
     total: usize,
 ) -> Result<SeedResult> {
     let dir = o.out.join(algo.name()).join(format!("seed_{seed}"));
-    let status = status(&dir, o.episodes);
+    let status = status(&dir, o.episodes, o.cfg.train.max_seconds);
     if o.progress {
         let what = match status {
             Status::Finished => "done, read back",

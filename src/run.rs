@@ -19,7 +19,7 @@ use crate::log::render::{self, title};
 use crate::log::rollout::{self, Episode};
 use crate::log::tensorboard::EventFile;
 use crate::oracle::Policy;
-use crate::run_folder::{RunLock, checkpoint_episodes};
+use crate::run_folder::{RunLock, checkpoint_counts, checkpoint_episodes};
 use crate::signals::Interrupted;
 use crate::state_file::StateFile;
 use crate::train::{Greedy, Phases, Sink, Spec, train};
@@ -99,12 +99,16 @@ pub enum Status {
     New,
 }
 
-/// Where the run folder `dir` stands against a target of `episodes` (`eval_episodes.csv` is the
-/// last file [`run`] writes).
-pub fn status(dir: &Path, episodes: usize) -> Status {
-    match checkpoint_episodes(dir) {
-        Some(e) if e >= episodes as u64 && dir.join("eval_episodes.csv").is_file() => Status::Finished,
-        Some(e) => Status::Partial(e),
+/// Where the run folder `dir` stands against a target of `episodes` or a training time of
+/// `max_seconds` (`train.max_seconds`, 0: none): finished once its checkpoint reached either
+/// and `eval_episodes.csv`, the last file [`run`] writes, is there.
+pub fn status(dir: &Path, episodes: usize, max_seconds: f64) -> Status {
+    let evaluated = dir.join("eval_episodes.csv").is_file();
+    match checkpoint_counts(dir) {
+        Some((e, s)) if evaluated && (e >= episodes as u64 || (max_seconds > 0.0 && s >= max_seconds)) => {
+            Status::Finished
+        }
+        Some((e, _)) => Status::Partial(e),
         None => Status::New,
     }
 }

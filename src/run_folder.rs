@@ -266,10 +266,17 @@ mod tests {
 /// Episodes of the run folder's last checkpoint, if it has one (also one a kill left as
 /// `checkpoint.old`, see [`crate::checkpoint::recover_checkpoint`]).
 pub fn checkpoint_episodes(dir: &Path) -> Option<u64> {
+    checkpoint_counts(dir).map(|(episodes, _)| episodes)
+}
+
+/// Episodes and training seconds of the run folder's last checkpoint (as
+/// [`checkpoint_episodes`]; seconds 0 where its meta has none).
+pub fn checkpoint_counts(dir: &Path) -> Option<(u64, f64)> {
     let text = std::fs::read_to_string(dir.join("checkpoint/meta.json"))
         .or_else(|_| std::fs::read_to_string(dir.join("checkpoint.old/meta.json")))
         .ok()?;
-    serde_json::from_str::<serde_json::Value>(&text).ok()?["episodes"].as_u64()
+    let meta = serde_json::from_str::<serde_json::Value>(&text).ok()?;
+    Some((meta["episodes"].as_u64()?, meta["seconds"].as_f64().unwrap_or(0.0)))
 }
 
 /// Whether `dir` holds a checkpoint (also one a kill left as `checkpoint.old`), of one seed or

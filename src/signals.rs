@@ -1,19 +1,25 @@
 //! Stop requests by signal: SIGTERM (what Slurm sends before it preempts or cancels a job),
 //! SIGINT (Ctrl-C) and SIGUSR1 (Slurm's `--signal` warning) ask a training to stop at its next
-//! step boundary with an exact checkpoint ([`crate::train`]); a second signal ends the process
-//! at once (exit `128 + signal`), leaving the last checkpoint as it was. The exit codes are in
+//! step boundary with an exact checkpoint ([`crate::train`]); a second signal a second or more
+//! after the first ends the process at once (exit `128 + signal`), leaving the last checkpoint
+//! as it was. A repeat within [`REPEAT_WINDOW`] is the same request: GNU `timeout` delivers its
+//! signal twice (to the process, then to its process group). The exit codes are in
 //! `docs/cli.md`, "Exit codes". A host program with handlers of its own (the Python package)
 //! watches SIGINT for one training at a time instead ([`Watch`]).
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, LazyLock, OnceLock};
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 
 /// The exit code of a run stopped by a signal after writing its exact checkpoint (EX_TEMPFAIL:
 /// the work is not done, and `--resume` goes on with it).
 pub const STOPPED_EXIT: i32 = 75;
+
+/// A stop signal within this time of the first is the same request, not a second one.
+pub const REPEAT_WINDOW: Duration = Duration::from_secs(1);
 
 /// The signals that ask a training to stop.
 pub const STOP_SIGNALS: [i32; 3] =
@@ -31,12 +37,22 @@ pub fn install() -> Result<()> {
     if INSTALLED.get().is_some() {
         return Ok(());
     }
-    let seen = Arc::new(AtomicBool::new(false));
+    // When the first stop signal came: nanoseconds after `epoch`, plus one (0: none yet).
+    let first = Arc::new(AtomicU64::new(0));
+    let epoch = Instant::now();
     for sig in STOP_SIGNALS {
-        // Registered first, so that it sees the flag as the previous signal left it: the second
-        // signal exits at once.
-        signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, Arc::clone(&seen))?;
-        signal_hook::flag::register(sig, Arc::clone(&seen))?;
+        let first = Arc::clone(&first);
+        let repeat = move || {
+            let now = epoch.elapsed().as_nanos() as u64 + 1;
+            if let Err(at) = first.compare_exchange(0, now, Ordering::SeqCst, Ordering::SeqCst)
+                && now - at >= REPEAT_WINDOW.as_nanos() as u64
+            {
+                signal_hook::low_level::exit(128 + sig);
+            }
+        };
+        // SAFETY: the action reads the monotonic clock (clock_gettime), compares and swaps an
+        // atomic and may call `_exit`: all async-signal-safe; it allocates and locks nothing.
+        unsafe { signal_hook::low_level::register(sig, repeat) }?;
         signal_hook::flag::register_usize(sig, Arc::clone(&REQUESTED), sig as usize)?;
     }
     let _ = INSTALLED.set(());

@@ -235,7 +235,7 @@ impl Manifest {
 
     /// Where a run stands.
     pub fn status(&self, run: &RunSpec) -> Status {
-        status(&run.dir, self.episodes)
+        status(&run.dir, self.episodes, run.cfg.train.max_seconds)
     }
 
     /// Writes `out/sweep.json`, or checks that the one there is the same sweep.

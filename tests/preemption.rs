@@ -130,8 +130,12 @@ fn a_kill_after_an_exact_periodic_checkpoint_resumes_exactly() {
     assert_eq!(results(&killed), results(&whole), "the resumed run differs from the uninterrupted one");
 }
 
+/// Two signals back to back (GNU `timeout` sends its signal to the process and then to its
+/// process group) are one stop request: the run writes its exact checkpoint and exits 75, and
+/// that checkpoint evaluates and resumes. (A second signal a second later ends a busy run at
+/// once, exit 130; the smoke run's stop is over by then.)
 #[test]
-fn a_second_signal_exits_at_once_and_the_last_checkpoint_stays_loadable() {
+fn a_signal_repeated_at_once_is_one_stop_with_an_exact_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let args = train_args(&out, "3000", &["--set", "train.checkpoint_every_episodes=200"]);
@@ -139,10 +143,11 @@ fn a_second_signal_exits_at_once_and_the_last_checkpoint_stays_loadable() {
     wait_for_rows(&mut child, &out, 2);
     signal(&child, libc::SIGINT);
     signal(&child, libc::SIGINT);
-    let status = child.wait().unwrap();
-    // Either the second signal came before the first was acted on (exit at once, 128 + 2), or
-    // the stop had already written its exact checkpoint.
-    assert!(matches!(status.code(), Some(130) | Some(75)), "{status:?}");
+    let output = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(75), "one stop, its exact checkpoint written: {err}");
+    let meta = std::fs::read_to_string(out.join("checkpoint/meta.json")).unwrap();
+    assert!(meta.contains("\"exact\":true"), "{meta}");
     let res = run(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "20", "--json"]);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let res = run(&["train", "--resume", out.to_str().unwrap(), "--episodes", "3000", "--eval-episodes", "20"]);
@@ -230,4 +235,44 @@ fn a_full_disk_stops_the_run_naming_the_path_and_keeps_the_last_checkpoint() {
     assert!((400..800).contains(&episodes), "the last good checkpoint is the first one: {meta}");
     let res = run(&["eval", "--checkpoint", out.to_str().unwrap(), "--episodes", "20", "--json"]);
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+}
+
+/// `train.max_seconds`: a run ends at its training-time budget as at its last episode (final
+/// checkpoint, test evaluation, exit 0), well before its episodes; `compare` run again reads
+/// that run back instead of training it on.
+#[test]
+fn a_time_budget_ends_the_run_and_compare_reads_it_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cmp");
+    let args = [
+        "compare",
+        "--algos",
+        "masac",
+        "--seeds",
+        "1",
+        "--episodes",
+        "1000000",
+        "--eval-episodes",
+        "20",
+        "--config",
+        SMOKE,
+        "--set",
+        "train.max_seconds=3",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let res = run(&args);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success(), "{err}");
+    assert!(err.contains("reaches train.max_seconds = 3"), "{err}");
+    let seed = out.join("masac/seed_0");
+    let meta: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(seed.join("checkpoint/meta.json")).unwrap()).unwrap();
+    let (episodes, seconds) = (meta["episodes"].as_u64().unwrap(), meta["seconds"].as_f64().unwrap());
+    assert!(episodes < 1_000_000 && (3.0..30.0).contains(&seconds), "ended at {episodes} episodes, {seconds} s");
+    let evaluated = std::fs::read(seed.join("eval_episodes.csv")).unwrap();
+    let res = run(&args);
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success() && err.contains("done, read back"), "{err}");
+    assert_eq!(std::fs::read(seed.join("eval_episodes.csv")).unwrap(), evaluated, "not trained again");
 }

@@ -123,7 +123,7 @@ fn a_killed_batch_resumes_with_nothing_lost_or_counted_twice() {
         assert!(rows.windows(2).all(|w| w[1].episodes - w[0].episodes < 200), "seed {seed}: rows lost");
         assert!(rows.last().unwrap().episodes >= 500);
         assert!(d.join("eval.json").is_file() && d.join("eval_episodes.csv").is_file());
-        assert_eq!(uav_marl::run::status(&d, 500), uav_marl::run::Status::Finished);
+        assert_eq!(uav_marl::run::status(&d, 500, 0.0), uav_marl::run::Status::Finished);
     }
     // A seed folder evaluates on its own; the batch folder names the way.
     let res = Command::new(env!("CARGO_BIN_EXE_uav-marl"))

@@ -25,6 +25,16 @@ pub enum NetKind {
     Attention,
 }
 
+impl NetKind {
+    /// The config value (`mlp` or `attention`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Mlp => "mlp",
+            Self::Attention => "attention",
+        }
+    }
+}
+
 /// Actors or twin critics as one module: the stacked MLPs, or the attention network
 /// `A` that serves every group (UAV) alike.
 #[derive(Module, Debug)]

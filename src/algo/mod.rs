@@ -159,11 +159,11 @@ impl PolicyNet<'_> {
         scores.swap_dims(0, 1)
     }
 
-    /// The actor's kind, as the config names it (`masac.actor`).
+    /// The actor's kind, as the config names it (`masac.actor`, `ppo.actor`).
     pub fn kind(&self) -> &'static str {
         match self {
-            Self::Mlp(_) => "mlp",
-            Self::Attention(..) => "attention",
+            Self::Mlp(_) => mlp_or_attention::NetKind::Mlp.name(),
+            Self::Attention(..) => mlp_or_attention::NetKind::Attention.name(),
         }
     }
 }

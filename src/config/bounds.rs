@@ -174,6 +174,12 @@ impl Config {
             t.stop_at_completion.to_string(),
             "is a completion rate: between 0 (off) and 1",
         );
+        check(
+            t.max_seconds.is_finite() && t.max_seconds >= 0.0,
+            "train.max_seconds",
+            t.max_seconds.to_string(),
+            "is a training time in seconds: 0 (no limit) or more",
+        );
         let c = &self.curriculum;
         check(
             c.advance_at > 0.0 && c.advance_at <= 1.0,

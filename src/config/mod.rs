@@ -175,6 +175,12 @@ pub struct Train {
     /// rate reaches this value, before `--episodes`; 0 (the default) trains to the end. A
     /// curriculum's stages end this way at `curriculum.advance_at`.
     pub stop_at_completion: f64,
+    /// Ends the training once its training time (over every part of a resumed run) reaches
+    /// this many seconds, before `--episodes`: the run ends as at its last episode (the final
+    /// checkpoint, the test evaluation). Checked at every read-back of the episode statistics
+    /// (8 lockstep steps), so the training ends at the first one at or past it. 0 (the
+    /// default): no limit. A wall-clock budget: where it ends depends on the machine and its load.
+    pub max_seconds: f64,
     /// What every learner sees at the step limit: `bootstrap` (a truncation, the value past
     /// it bootstrapped; the default) or `terminal` (as EPyMARL stores it on Gymnasium
     /// environments).
@@ -204,6 +210,7 @@ impl Default for Train {
             share_params: false,
             imitation_episodes: 0,
             stop_at_completion: 0.0,
+            max_seconds: 0.0,
             step_limit: StepLimit::Bootstrap,
             exact_checkpoints: false,
             tensorboard: true,

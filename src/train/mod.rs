@@ -102,11 +102,13 @@ struct Due {
 }
 
 impl Due {
-    /// What is due for `logs`, trained to `target` episodes, with the next periodic checkpoint
-    /// at `next_checkpoint` episodes of the furthest seed.
-    fn of(logs: &[SeedLog], target: u64, next_checkpoint: u64) -> Self {
+    /// What is due for `logs`, trained to `target` episodes (every seed still trained ends when
+    /// `out_of_time`), with the next periodic checkpoint at `next_checkpoint` episodes of the
+    /// furthest seed.
+    fn of(logs: &[SeedLog], target: u64, next_checkpoint: u64, out_of_time: bool) -> Self {
         let finished: Vec<u64> = logs.iter().map(SeedLog::finished).collect();
-        let stops: Vec<bool> = logs.iter().zip(&finished).map(|(l, &f)| l.active && f >= target).collect();
+        let stops: Vec<bool> =
+            logs.iter().zip(&finished).map(|(l, &f)| l.active && (f >= target || out_of_time)).collect();
         let rows = logs
             .iter()
             .zip(&finished)
@@ -358,7 +360,16 @@ impl<'a> Training<'a> {
         let (ns, target, progress) = (seeds.len(), self.spec.episodes as u64, self.spec.progress);
         let imitation = self.needs.imitation;
         self.episode_stats.read_into(&mut self.logs)?;
-        let due = Due::of(&self.logs, target, self.counters.next_checkpoint);
+        let seconds = self.base_seconds + self.start.elapsed().as_secs_f64();
+        let out_of_time = t.max_seconds > 0.0 && seconds >= t.max_seconds;
+        let due = Due::of(&self.logs, target, self.counters.next_checkpoint, out_of_time);
+        if progress && out_of_time {
+            let line = format!(
+                "training time {seconds:.0} s reaches train.max_seconds = {}; the training ends",
+                t.max_seconds
+            );
+            say(&self.bar, line);
+        }
         if progress && self.counters.furthest < imitation && due.furthest >= imitation {
             let line = format!(
                 "episode {}: imitation of the oracle ends; {} goes on alone",

@@ -14,8 +14,8 @@
 //!
 //! An update is [`Masac::gradients`] (one of three [`GradientEngine`]s, picked when the learner
 //! is built: `engines.rs`) then [`Masac::apply`] (every optimizer step and soft update, here);
-//! the networks are in `nets.rs` (docs/design.md section 3, "Gradient engines and stacked
-//! groups").
+//! its networks of either kind are [`crate::algo::mlp_or_attention`]'s (docs/design.md section
+//! 3, "Gradient engines and stacked groups").
 
 mod engines;
 
