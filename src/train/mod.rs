@@ -346,11 +346,15 @@ impl<'a> Training<'a> {
         self.counters.steps += 1;
     }
 
+    /// Training seconds so far, over every part of a resumed run.
+    fn seconds(&self) -> f64 {
+        self.base_seconds + self.start.elapsed().as_secs_f64()
+    }
+
     /// The counts of seed number `k` at `finished` episodes.
     fn counts(&self, finished: u64) -> Counts {
         let c = &self.counters;
-        let seconds = self.base_seconds + self.start.elapsed().as_secs_f64();
-        Counts { episodes: finished, updates: c.updates, transitions: c.transitions, seconds }
+        Counts { episodes: finished, updates: c.updates, transitions: c.transitions, seconds: self.seconds() }
     }
 
     /// Report, at a read-back: the episode statistics onto the host, then what falls due (rows,
@@ -360,7 +364,7 @@ impl<'a> Training<'a> {
         let (ns, target, progress) = (seeds.len(), self.spec.episodes as u64, self.spec.progress);
         let imitation = self.needs.imitation;
         self.episode_stats.read_into(&mut self.logs)?;
-        let seconds = self.base_seconds + self.start.elapsed().as_secs_f64();
+        let seconds = self.seconds();
         let out_of_time = t.max_seconds > 0.0 && seconds >= t.max_seconds;
         let due = Due::of(&self.logs, target, self.counters.next_checkpoint, out_of_time);
         if progress && out_of_time {
