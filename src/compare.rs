@@ -192,15 +192,22 @@ pub fn read_run(dir: &Path, seed: u64, n_tasks: usize) -> Result<SeedResult> {
 /// Training wall time from a log: the last row's cumulative `seconds` (logs from before resumed
 /// runs kept counting restarted at each resume: those parts are added up).
 pub fn train_seconds(rows: &[LogRow]) -> f64 {
-    let mut total = 0.0;
-    let mut last = 0.0;
-    for r in rows {
-        if r.seconds < last {
-            total += last;
-        }
-        last = r.seconds;
-    }
-    total + last
+    cumulative_seconds(rows).last().copied().unwrap_or(0.0)
+}
+
+/// Each row's training time counted from the run's start: `seconds` as logged, with the parts of
+/// logs from before resumed runs kept counting (restarted at each resume) added up.
+pub fn cumulative_seconds(rows: &[LogRow]) -> Vec<f64> {
+    let (mut before, mut last) = (0.0, 0.0);
+    rows.iter()
+        .map(|r| {
+            if r.seconds < last {
+                before += last;
+            }
+            last = r.seconds;
+            before + last
+        })
+        .collect()
 }
 
 /// `mean ± half` (just the mean without a finite half-width).
@@ -241,49 +248,97 @@ fn write_table(out: &Path, table: &[TableRow], o: &CompareOptions) -> Result<()>
     std::fs::write(out.join("table3.csv"), csv).context("writing table3.csv")
 }
 
-/// Fig. 3: mean reward per log row for each algorithm, the band a 95% interval over seeds,
-/// against training episodes (the paper's axis) and, below it, against environment steps and
-/// against training wall time (the on-policy learners spend far more environment steps per
-/// second than the replay learners). A run whose log predates a quantity leaves its algorithm
-/// out of that panel.
+/// Fig. 3 of algorithms' seeds: [`write_curves`] of their training logs, mean return.
 pub fn write_fig3(path: &Path, algos: &[TableRow]) -> Result<()> {
-    let curves = |x_of: fn(&LogRow) -> f64| {
+    let sets: Vec<CurveSet> = algos
+        .iter()
+        .map(|row| CurveSet { label: row.name.clone(), logs: row.seeds.iter().map(|s| s.rows.clone()).collect() })
+        .collect();
+    write_curves(path, &sets, CurveMetric::Return)
+}
+
+/// One curve of a training-curve figure: its legend label and the training logs of its seeds.
+#[derive(Debug, Clone)]
+pub struct CurveSet {
+    /// Legend text.
+    pub label: String,
+    /// One training log per seed (`metrics.csv` rows).
+    pub logs: Vec<Vec<LogRow>>,
+}
+
+/// What a training-curve figure plots against training progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CurveMetric {
+    /// The mean team reward of the training episodes (the paper's Fig. 3).
+    Return,
+    /// The exploring policy's task completion rate on the training episodes.
+    Completion,
+}
+
+impl CurveMetric {
+    fn of(self, r: &LogRow) -> f64 {
+        match self {
+            CurveMetric::Return => r.mean_return,
+            CurveMetric::Completion => r.completion_rate,
+        }
+    }
+
+    fn label(self) -> &'static str {
+        match self {
+            CurveMetric::Return => "mean team reward",
+            CurveMetric::Completion => "training completion rate",
+        }
+    }
+}
+
+/// Training curves, one per [`CurveSet`]: `metric` per log row, the band a 95% interval over the
+/// seeds, against training episodes (the paper's axis) and, below it, against environment steps
+/// and against training wall time (the on-policy learners spend far more environment steps per
+/// second than the replay learners). Row `k` of every seed makes one point, at the seeds' mean
+/// x, up to the shortest log. A set whose logs predate a quantity is left out of that panel.
+pub fn write_curves(path: &Path, sets: &[CurveSet], metric: CurveMetric) -> Result<()> {
+    let curves = |x_of: &dyn Fn(&[LogRow]) -> Vec<f64>| {
         let mut series = Vec::new();
-        for row in algos {
-            if row.seeds.iter().any(|s| s.rows.iter().any(|r| !x_of(r).is_finite())) {
+        for set in sets {
+            let xs: Vec<Vec<f64>> = set.logs.iter().map(|rows| x_of(rows)).collect();
+            if xs.iter().flatten().any(|x| !x.is_finite()) {
                 continue;
             }
-            let len = row.seeds.iter().map(|s| s.rows.len()).min().unwrap_or(0);
+            let len = set.logs.iter().map(Vec::len).min().unwrap_or(0);
             let mut points = Vec::new();
             let mut band = Vec::new();
             for k in 0..len {
-                let x = row.seeds.iter().map(|s| x_of(&s.rows[k])).sum::<f64>() / row.seeds.len() as f64;
-                let (m, h) = mean_ci95(&row.seeds.iter().map(|s| s.rows[k].mean_return).collect::<Vec<_>>());
+                let x = xs.iter().map(|x| x[k]).sum::<f64>() / xs.len() as f64;
+                let (m, h) = mean_ci95(&set.logs.iter().map(|rows| metric.of(&rows[k])).collect::<Vec<_>>());
                 points.push((x, m));
                 band.push(if h.is_finite() { (m - h, m + h) } else { (m, m) });
             }
-            series.push(Series { label: row.name.clone(), points, band: Some(band) });
+            series.push(Series { label: set.label.clone(), points, band: Some(band) });
         }
         series
     };
+    let what = match metric {
+        CurveMetric::Return => "Mean episode reward (paper Fig. 3)",
+        CurveMetric::Completion => "Task completion of the training episodes",
+    };
     let panels = [
         Panel {
-            title: "Mean episode reward (paper Fig. 3), band: 95% interval over seeds".into(),
+            title: format!("{what}, band: 95% interval over seeds"),
             x_label: "training episodes".into(),
-            y_label: "mean team reward".into(),
-            series: curves(|r| r.episodes as f64),
+            y_label: metric.label().into(),
+            series: curves(&|rows| rows.iter().map(|r| r.episodes as f64).collect()),
         },
         Panel {
             title: "The same against environment steps (mean over seeds)".into(),
             x_label: "environment steps (lockstep steps x environments)".into(),
-            y_label: "mean team reward".into(),
-            series: curves(|r| r.env_steps),
+            y_label: metric.label().into(),
+            series: curves(&|rows| rows.iter().map(|r| r.env_steps).collect()),
         },
         Panel {
             title: "The same against training wall time (mean over seeds)".into(),
             x_label: "training time (s)".into(),
-            y_label: "mean team reward".into(),
-            series: curves(|r| r.seconds),
+            y_label: metric.label().into(),
+            series: curves(&cumulative_seconds),
         },
     ];
     save_panels(path, &panels, 900, 520)

@@ -544,3 +544,62 @@ fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
         assert!(!res.status.success() && err.contains(want), "{extra:?}: {err}");
     }
 }
+
+#[test]
+fn curves_draws_run_folders_side_by_side_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let header = "episodes,row_episodes,mean_return,r_f,r_l,r_c,energy_j,completion_rate,crash_rate,alpha,critic_loss,actor_loss,entropy,updates,seconds,epsilon,q_mean,env_steps";
+    let write = |name: &str, rows: &[(u64, f64, f64, f64, f64)]| {
+        let run = dir.path().join(name);
+        std::fs::create_dir_all(&run).unwrap();
+        let mut text = format!("{header}\n");
+        for (episodes, ret, completion, seconds, steps) in rows {
+            text += &format!("{episodes},100,{ret},0,0,0,0,{completion},0,NaN,1,1,1,1,{seconds},NaN,NaN,{steps}\n");
+        }
+        std::fs::write(run.join("metrics.csv"), text).unwrap();
+        run.display().to_string()
+    };
+    // Seed b was resumed after its second row: its log's seconds restart there, 30 + 10 s in all.
+    let a =
+        write("a", &[(100, 10.0, 0.2, 10.0, 2000.0), (200, 20.0, 0.4, 20.0, 4000.0), (300, 30.0, 0.6, 30.0, 6000.0)]);
+    let b =
+        write("b", &[(100, 12.0, 0.3, 10.0, 2000.0), (200, 22.0, 0.5, 30.0, 4000.0), (300, 34.0, 0.8, 10.0, 6000.0)]);
+    let c = write("c", &[(500, -5.0, 0.1, 7.0, 9000.0)]);
+    let png = dir.path().join("figs/curves.png");
+    let out = uav_marl(&[
+        "curves",
+        "--metric",
+        "completion",
+        "--run",
+        &format!("two seeds={a},{b}"),
+        "--run",
+        &format!("one={c}/metrics.csv"),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = |label: &str| -> Vec<String> {
+        let line = text.lines().find(|l| l.starts_with(label)).unwrap_or_else(|| panic!("{text}"));
+        line[label.len()..].split_whitespace().map(str::to_string).collect()
+    };
+    // seeds, episodes, env steps, seconds (30 and 30 + 10), mean return, completion.
+    assert_eq!(row("two seeds"), ["2", "300", "6000", "35", "32.0", "0.700"], "{text}");
+    assert_eq!(row("one"), ["1", "500", "9000", "7", "-5.0", "0.100"], "{text}");
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (900, 1560), "three panels: against episodes, steps and time");
+    for (args, says) in [
+        (vec!["curves", "--run", "no label"], "expected LABEL=DIR"),
+        (vec!["curves", "--run", "=x"], "label before '=' is empty"),
+        (vec!["curves", "--run", "x="], "no run folder"),
+        (vec!["curves", "--run", "x=/no/such/run"], "not a run folder"),
+    ] {
+        let res = uav_marl(&args);
+        assert!(!res.status.success());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    let empty = write("empty", &[]);
+    let res = uav_marl(&["curves", "--run", &format!("e={empty}"), "--out", png.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&res.stderr).contains("no logged rows"), "{res:?}");
+}

@@ -2,6 +2,7 @@
 //! top-level parser and the options that several commands share.
 
 mod compare;
+mod curves;
 mod eval;
 mod export;
 mod inspect;
@@ -15,6 +16,7 @@ use anyhow::Result;
 use clap::{Parser, Subcommand, ValueEnum};
 
 use compare::CompareArgs;
+use curves::CurvesArgs;
 use eval::EvalArgs;
 use export::ExportArgs;
 use inspect::InspectArgs;
@@ -46,6 +48,8 @@ enum Command {
     Train(TrainArgs),
     /// Train every algorithm over several seeds and write the paper's Table 3 and Fig. 3.
     Compare(CompareArgs),
+    /// Draw the training curves of run folders side by side, against episodes, environment steps and wall time.
+    Curves(CurvesArgs),
     /// Run a sweep file's grid x seeds (or one shard of it), or `sweep merge DIR` its results.
     Sweep(SweepArgs),
     /// Draw one test episode of a policy as a top view (PNG and SVG): the paper's Figs. 4-6.
@@ -159,6 +163,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(args) => eval::eval(args),
         Command::Train(args) => train::train(args),
         Command::Compare(args) => compare::compare(args),
+        Command::Curves(args) => curves::curves(args),
         Command::Sweep(args) => sweep::sweep(args),
         Command::Render(args) => render::render_cmd(args),
         Command::Export(args) => export::export(args),
