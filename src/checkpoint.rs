@@ -88,25 +88,39 @@ impl Resume {
                 .collect()
         };
         // The attention networks' weights fit any team: only the MLP critics' sizes follow it.
-        let attention = cfg.algorithm == Algorithm::Masac
-            && cfg.masac.actor == mlp_or_attention::NetKind::Attention
-            && source.masac.actor == mlp_or_attention::NetKind::Attention;
+        use mlp_or_attention::NetKind::Attention;
+        let (actor, critic) = cfg.net_kinds();
+        let attention = actor == Attention && source.net_kinds().0 == Attention;
         let shape = if attention { differing(&["algorithm"]) } else { differing(&SHAPE_KEYS) };
-        let kinds = cfg.masac.actor == source.masac.actor && cfg.masac.critic == source.masac.critic;
+        let kinds = (actor, critic) == source.net_kinds();
+        let section = match cfg.algorithm {
+            Algorithm::Mappo | Algorithm::Ippo => "ppo",
+            _ => "masac",
+        };
         anyhow::ensure!(
             shape.is_empty() && kinds,
             "--init-from {}: its networks have other shapes: {} (this run's value, then that run's); \
              these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width, \
-             masac.actor and masac.critic",
+             {section}.actor and {section}.critic",
             run.display(),
-            if shape.is_empty() { differing(&["masac.actor", "masac.critic"]) } else { shape }.join(", ")
+            if shape.is_empty() {
+                differing(&[&format!("{section}.actor"), &format!("{section}.critic")])
+            } else {
+                shape
+            }
+            .join(", ")
         );
         let critics_differ = attention && !differing(&SHAPE_KEYS).is_empty();
         if critics_differ {
-            let loaded = if cfg.masac.critic == mlp_or_attention::NetKind::Attention {
-                "its attention actor and critics are loaded; the temperature starts afresh"
-            } else {
-                "only its attention actor is loaded; the critics and the temperature start afresh"
+            let loaded = match (cfg.algorithm == Algorithm::Masac, critic == Attention) {
+                (true, true) => "its attention actor and critics are loaded; the temperature starts afresh",
+                (true, false) => "only its attention actor is loaded; the critics and the temperature start afresh",
+                (false, true) => {
+                    "its attention actor and critic are loaded with the value statistics; the optimizers start afresh"
+                }
+                (false, false) => {
+                    "only its attention actor is loaded; the critics, the value statistics and the optimizers start afresh"
+                }
             };
             eprintln!("note: {} has another scenario ({}): {loaded}", run.display(), differing(&SHAPE_KEYS).join(", "));
         }

@@ -60,3 +60,35 @@ fn entity_state_equals_the_scene_by_hand() {
         assert!(still, "{engine:?}: the static scene and the open tasks: {state:?}");
     }
 }
+
+/// What MAPPO's attention critic reads (`ppo.critic = "attention"`), by hand: each UAV's own
+/// observation, then the other UAV (offset / L, velocity / v_max, working and alive flags), then
+/// the obstacle (offset / L, keep-out radius / L, flag), on both engines.
+#[test]
+fn value_inputs_are_each_uavs_scene_by_hand() {
+    // Two UAVs at (100, 50) and (200, 50), the obstacle (600, 500) of radius 80 with its 50 m
+    // buffer, L = 1000 m.
+    let cfg = hand_config(2, 2);
+    let p = cfg.env_params().unwrap();
+    let view = StateView::new(CriticState::Observations, &p);
+    let d = p.obs_dim();
+    let others = uav_marl::algo::nets::others_index(2, &cpu());
+    #[rustfmt::skip]
+    let scene = [
+        [0.1, 0.0, 0.0, 0.0, 1.0, 1.0,   0.5, 0.45, 0.13, 1.0], // UAV 0: UAV 1, the obstacle
+        [-0.1, 0.0, 0.0, 0.0, 1.0, 1.0,   0.4, 0.45, 0.13, 1.0], // UAV 1: UAV 0, the obstacle
+    ];
+    for engine in [Engine::Fused, Engine::Tensor] {
+        let env = batch(&cfg, 1, 0, engine);
+        let x = view.value_inputs(&env.observe(), &env.layouts(), &others);
+        assert_eq!(x.dims(), [2, 1, d + 6 + 4]);
+        let x = x.try_into_vec_as::<f32>().unwrap();
+        let obs = env.observe().try_into_vec_as::<f32>().unwrap();
+        for i in 0..2 {
+            let row = &x[i * (d + 10)..(i + 1) * (d + 10)];
+            assert_eq!(&row[..d], &obs[i * d..(i + 1) * d], "{engine:?} UAV {i}: its own observation");
+            let diff = row[d..].iter().zip(&scene[i]).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            assert!(diff < 1e-6, "{engine:?} UAV {i}: {:?}", &row[d..]);
+        }
+    }
+}

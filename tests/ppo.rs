@@ -9,7 +9,7 @@ use common::updates::*;
 use common::*;
 use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::algo::mlp_or_attention::NetKind;
-use uav_marl::algo::ppo::{ActorGrads, GradEngine, MinibatchGrads, Ppo, PpoConfig, Rollout, ValueNorm, gae};
+use uav_marl::algo::ppo::{GradEngine, MinibatchGrads, NetGrads, Ppo, PpoConfig, Rollout, ValueNorm, gae};
 use uav_marl::algo::{Algorithm, Learner};
 use uav_marl::env::NUM_ACTIONS;
 
@@ -99,12 +99,13 @@ fn rows_of(view: StateView, algo: Algorithm, b: usize, device: &Device) -> Rollo
 /// Every gradient and loss of `a` and `b` within `tol` (relative).
 fn assert_grads_near(a: &MinibatchGrads, b: &MinibatchGrads, tol: f32, what: &str) {
     let flat = |t: &Tensor<3>| values(t.clone());
-    let mlp = |g: &MinibatchGrads| match &g.actor {
-        ActorGrads::Mlp(layers) => layers.clone(),
-        ActorGrads::Attention(_) => panic!("{what}: MLP actors expected"),
+    let mlp = |g: &NetGrads| match g {
+        NetGrads::Mlp(layers) => layers.clone(),
+        NetGrads::Attention(_) => panic!("{what}: MLP networks expected"),
     };
-    let (actor_a, actor_b) = (mlp(a), mlp(b));
-    for (net, (x, y)) in [("actor", (&actor_a, &actor_b)), ("critic", (&a.critic, &b.critic))] {
+    let (actor_a, actor_b) = (mlp(&a.actor), mlp(&b.actor));
+    let (critic_a, critic_b) = (mlp(&a.critic), mlp(&b.critic));
+    for (net, (x, y)) in [("actor", (&actor_a, &actor_b)), ("critic", (&critic_a, &critic_b))] {
         for (l, (gx, gy)) in x.iter().zip(y.iter()).enumerate() {
             for (k, part) in ["weight", "bias"].iter().enumerate() {
                 let (u, v) = (flat(&gx[k]), flat(&gy[k]));
@@ -159,8 +160,8 @@ fn the_clipped_objective_stops_where_the_ratio_left_its_range() {
     let clipped_changed = with_obs(halves(other.clone().narrow(1, 0, half), mb.obs.clone().narrow(1, half, half)));
     let kept_changed = with_obs(halves(mb.obs.clone().narrow(1, 0, half), other.narrow(1, half, half)));
     let actor = |g: &MinibatchGrads| match &g.actor {
-        ActorGrads::Mlp(layers) => layers.iter().flat_map(|l| values(l[0].clone())).collect::<Vec<f32>>(),
-        ActorGrads::Attention(_) => panic!("MLP actors expected"),
+        NetGrads::Mlp(layers) => layers.iter().flat_map(|l| values(l[0].clone())).collect::<Vec<f32>>(),
+        NetGrads::Attention(_) => panic!("MLP actors expected"),
     };
     for engine in [GradEngine::Host, GradEngine::Autodiff] {
         let base = actor(&ppo.minibatch_grads(&mb, engine));
@@ -338,4 +339,86 @@ fn the_attention_actor_trains_on_the_working_rows() {
     let moved = before.iter().zip(&stepped).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(moved > 1e-4, "one step moves the attention actor's logits ({moved})");
     assert_near(&stepped_changed, &stepped, 1e-5, "the masked rows' data");
+}
+
+/// MAPPO and IPPO with the entity-attention critic (`ppo.critic = "attention"`): trained by
+/// autodiff (the host passes refuse it); one step moves its values, and rows where a UAV no
+/// longer works change nothing in that step; MAPPO's value ignores the order of the other
+/// UAVs; a checkpoint of 3 UAVs gives its critic, with the actor, to a learner of 5
+/// (`--init-from` across team sizes) and back to one of 3 unchanged.
+#[test]
+fn the_attention_critic_trains_on_the_working_rows_and_fits_any_team() {
+    let dev = cpu();
+    dev.seed(8);
+    let p = hand_config(3, 3).env_params().unwrap();
+    let view = StateView::new(CriticState::Observations, &p);
+    let (n, d, k) = (3, p.obs_dim(), p.n_obstacles);
+    for algo in [Algorithm::Mappo, Algorithm::Ippo] {
+        let critic_only = PpoConfig { critic: NetKind::Attention, ..PpoConfig::default() };
+        let mlp_actor = Ppo::new(critic_only.clone(), algo, view, false, 0, &dev);
+        assert_eq!(mlp_actor.engine(), GradEngine::Autodiff, "{algo:?}: the attention critic trains by autodiff");
+        assert!(mlp_actor.with_engine(GradEngine::Host).is_err(), "the host passes serve MLP critics only");
+        // Both networks attention: both fit any team.
+        let cfg = PpoConfig { actor: NetKind::Attention, epochs: 1, minibatches: 1, ..critic_only };
+        let build = |view: StateView| Ppo::new(cfg.clone(), algo, view, false, 0, &dev);
+        let ppo = build(view);
+        // MAPPO's critic reads each UAV's observation, the 2 others (6 values) and the obstacle
+        // (4); IPPO's the observation.
+        let dc = if algo == Algorithm::Mappo { d + 6 * (n - 1) + 4 * k } else { d };
+        let (b, half) = (48, 24);
+        let mut mb = rows_of(view, algo, b, &dev);
+        let other = rows_of(view, algo, b, &dev);
+        let normal = |shape: [usize; 3]| Tensor::<3>::random(shape, Distribution::Normal(0.0, 1.0), &dev);
+        mb.critic_in = normal([n, b, dc]);
+        let keep = mb.mask.clone().bool();
+        let swap = |a: &Tensor<3>, b: &Tensor<3>| {
+            let [n, r, k] = a.dims();
+            b.clone().mask_where(keep.clone().expand([n, r, k]), a.clone())
+        };
+        let changed = Rollout {
+            critic_in: swap(&mb.critic_in, &normal([n, b, dc])),
+            targets: swap(&mb.targets, &other.targets),
+            old_v: swap(&mb.old_v, &other.old_v),
+            ..mb.clone()
+        };
+        let probe = normal([n, half, dc]);
+        let before = values(ppo.critic_values(probe.clone()));
+        let dir = tempfile::tempdir().unwrap();
+        ppo.save(dir.path()).unwrap();
+        let after = |rollout: &Rollout| {
+            let mut l = build(view).load(dir.path(), false).unwrap();
+            l.train_on(rollout);
+            values(l.critic_values(probe.clone()))
+        };
+        let (stepped, stepped_changed) = (after(&mb), after(&changed));
+        let moved = before.iter().zip(&stepped).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(moved > 1e-4, "{algo:?}: one step moves the attention critic's values ({moved})");
+        assert_near(&stepped_changed, &stepped, 1e-5, &format!("{algo:?}: the masked rows' data"));
+        if algo == Algorithm::Mappo {
+            // The other UAVs' two blocks of 6 swapped in every row: the same values.
+            let blocks = |x: &Tensor<3>, from: usize| x.clone().narrow(2, from, 6);
+            let swapped = Tensor::cat(
+                vec![
+                    probe.clone().narrow(2, 0, d),
+                    blocks(&probe, d + 6),
+                    blocks(&probe, d),
+                    probe.clone().narrow(2, d + 12, 4 * k),
+                ],
+                2,
+            );
+            assert_near(&values(ppo.critic_values(swapped)), &before, 1e-5, "the other UAVs in another order");
+        }
+        // The critic comes along to a team of 5 and back, with the actor (policy_only).
+        let five = StateView::new(CriticState::Observations, &hand_config(5, 3).env_params().unwrap());
+        let larger = build(five).load(dir.path(), true).expect("the attention critic fits 5 UAVs");
+        let back = tempfile::tempdir().unwrap();
+        larger.save(back.path()).unwrap();
+        let again = build(view).load(back.path(), true).unwrap();
+        assert_near(
+            &values(again.critic_values(probe.clone())),
+            &before,
+            1e-6,
+            &format!("{algo:?}: the critic via 5 UAVs"),
+        );
+    }
 }

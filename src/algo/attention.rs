@@ -11,6 +11,9 @@
 //! - Each twin critic reads the centralized [`crate::algo::critic_state::StateView::entity_sets`]:
 //!   every other UAV with its velocity and its action (crashed ones masked out), every task,
 //!   every obstacle, sensed or not; it gives the 5 values of the UAV's own actions.
+//! - PPO's state-value critic (`ppo.critic = "attention"`) gives one value: MAPPO's reads the
+//!   same centralized sets without the actions ([`EntitySets::of_value_inputs`]), IPPO's the
+//!   UAV's own observation, as the actor.
 //!
 //! The observation's order is [`crate::env`]'s: own position (2), velocity (2), working and
 //! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag,
@@ -36,7 +39,10 @@ const UAV_DIM: usize = 3;
 const OBSTACLE_DIM: usize = 4;
 /// Values per other UAV in a critic's input: offset (2), velocity (2), working flag, one-hot
 /// action (5) and alive flag.
-pub const CRITIC_UAV_DIM: usize = 6 + NUM_ACTIONS;
+const CRITIC_UAV_DIM: usize = 6 + NUM_ACTIONS;
+/// Values per other UAV in a centralized state-value critic's input: offset (2), velocity (2),
+/// working flag and alive flag.
+const VALUE_UAV_DIM: usize = 6;
 /// Scores of masked entities (their weight underflows to zero).
 pub const MASKED: f32 = -1.0e9;
 
@@ -126,6 +132,20 @@ impl EntitySets {
         Self { own, tasks, uavs: None, obstacles: None }
     }
 
+    /// The sets of a centralized state-value critic's flat inputs `x` `[R, D + 6 (N - 1) + 4 K]`:
+    /// the UAV's observation, then every other UAV and every obstacle, sensed or not (see
+    /// [`crate::algo::critic_state::StateView::value_inputs`]).
+    pub fn of_value_inputs(x: Tensor<2>, layout: ObsLayout) -> Self {
+        let [r, _] = x.dims();
+        let (d, others, k) = (layout.dim(), layout.n - 1, layout.k);
+        let sets = Self::own_and_tasks(x.clone().narrow(1, 0, d), layout);
+        let uavs =
+            (others > 0).then(|| x.clone().narrow(1, d, others * VALUE_UAV_DIM).reshape([r, others, VALUE_UAV_DIM]));
+        let obstacles = (k > 0)
+            .then(|| x.clone().narrow(1, d + others * VALUE_UAV_DIM, k * OBSTACLE_DIM).reshape([r, k, OBSTACLE_DIM]));
+        Self { uavs, obstacles, ..sets }
+    }
+
     /// The same sets on the autodiff graph (inputs of an online network).
     pub fn autodiff(self) -> Self {
         let ad = |x: Option<Tensor<3>>| x.map(Tensor::autodiff);
@@ -148,7 +168,7 @@ struct SetEmbedding {
 /// An entity-attention network: embeddings per entity kind, one attention head (query from the
 /// UAV itself, keys and values shared by the sets), and a two-layer head over the UAV's own
 /// embedding and the three attended summaries, giving 5 values (the actor's logits or a
-/// critic's action values).
+/// critic's action values) or one (a state value).
 #[derive(Module, Debug)]
 pub struct EntityAttention {
     own: Linear,
@@ -193,16 +213,22 @@ fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
 impl EntityAttention {
     /// A fresh actor of width `width` on `device` (burn's default initialization).
     pub fn actor(width: usize, device: &Device) -> Self {
-        Self::new(UAV_DIM, width, device)
+        Self::new(UAV_DIM, width, NUM_ACTIONS, device)
     }
 
     /// A fresh critic (one twin) of width `width` on `device`.
     pub fn critic(width: usize, device: &Device) -> Self {
-        Self::new(CRITIC_UAV_DIM, width, device)
+        Self::new(CRITIC_UAV_DIM, width, NUM_ACTIONS, device)
     }
 
-    /// A fresh network whose other-UAV entities have `uav_dim` values.
-    fn new(uav_dim: usize, width: usize, device: &Device) -> Self {
+    /// A fresh state-value critic of width `width` on `device`: on the centralized sets of
+    /// [`EntitySets::of_value_inputs`] when `central`, else on the UAV's own observation.
+    pub fn state_value(central: bool, width: usize, device: &Device) -> Self {
+        Self::new(if central { VALUE_UAV_DIM } else { UAV_DIM }, width, 1, device)
+    }
+
+    /// A fresh network whose other-UAV entities have `uav_dim` values, with `outputs` outputs.
+    fn new(uav_dim: usize, width: usize, outputs: usize, device: &Device) -> Self {
         let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         let set = |i: usize| SetEmbedding { embed: linear(i, width) };
         Self {
@@ -214,7 +240,7 @@ impl EntityAttention {
             key: linear(width, width),
             value: linear(width, width),
             hidden: linear(4 * width, width),
-            out: linear(width, NUM_ACTIONS),
+            out: linear(width, outputs),
         }
     }
 
@@ -233,7 +259,7 @@ impl EntityAttention {
         }
     }
 
-    /// The 5 outputs `[R, 5]` for the entity sets `sets` of R rows.
+    /// The outputs `[R, 5]` (or `[R, 1]` of a state value) for the entity sets `sets` of R rows.
     pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
         let me = relu(self.own.forward(sets.own)); // [R, W]
         let [r, width] = me.dims();
@@ -266,10 +292,20 @@ impl EntityAttention {
     }
 
     /// Logits `[N, B, 5]` of the actor for the groups' observations `[N, B, D]` (the layout of
-    /// the stacked networks: one group per UAV, all through the one network).
+    /// the stacked networks: one group per UAV, all through the one network); an IPPO value
+    /// critic's values `[N, B, 1]` the same way.
     pub fn forward(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
         let [g, b, d] = x.dims();
-        self.logits(x.reshape([g * b, d]), layout).reshape([g, b, NUM_ACTIONS])
+        let y = self.logits(x.reshape([g * b, d]), layout);
+        let outputs = y.dims()[1];
+        y.reshape([g, b, outputs])
+    }
+
+    /// A MAPPO value critic's values `[N, B, 1]` for the groups' flat inputs `[N, B, Dv]` (see
+    /// [`EntitySets::of_value_inputs`]).
+    pub fn central_values(&self, x: Tensor<3>, layout: ObsLayout) -> Tensor<3> {
+        let [g, b, d] = x.dims();
+        self.attend(EntitySets::of_value_inputs(x.reshape([g * b, d]), layout)).reshape([g, b, 1])
     }
 }
 

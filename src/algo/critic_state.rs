@@ -16,7 +16,7 @@
 use burn::tensor::{Int, Tensor};
 use serde::{Deserialize, Serialize};
 
-use super::attention::{CRITIC_UAV_DIM, EntitySets, ObsLayout};
+use super::attention::{EntitySets, ObsLayout};
 use super::nets::{global_state, one_hot, to_groups};
 use crate::env::{EnvParams, NUM_ACTIONS};
 
@@ -115,32 +115,69 @@ impl StateView {
         others: &Tensor<1, Int>,
     ) -> EntitySets {
         let [b, n, d] = obs.dims();
-        let (m, k, s) = (self.m, self.k, self.inv_arena);
         let own_rows = to_groups(obs.clone(), 1).reshape([n * b, d]);
         let mut sets = EntitySets::own_and_tasks(own_rows, self.obs_layout());
+        let (uavs, obstacles) = self.scene(obs, layout, Some(actions), others);
+        let groups = |x: Tensor<4>| {
+            let [_, _, count, dim] = x.dims();
+            x.swap_dims(0, 1).reshape([n * b, count, dim])
+        };
+        sets.uavs = uavs.map(groups);
+        sets.obstacles = obstacles.map(groups);
+        sets
+    }
+
+    /// What each UAV's attention state-value critic sees (MAPPO with `ppo.critic =
+    /// "attention"`), as one flat input per UAV `[N, B, D + 6 (N - 1) + 4 K]` (what
+    /// [`EntitySets::of_value_inputs`] reads back): its own observation, then the other UAVs,
+    /// sensed or not (offset / L, velocity / v_max, working flag, alive flag), then the
+    /// obstacles, sensed or not (offset / L, (radius + buffer) / L, a flag of 1); arguments as
+    /// [`StateView::entity_sets`].
+    pub fn value_inputs(&self, obs: &Tensor<3>, layout: &Tensor<2>, others: &Tensor<1, Int>) -> Tensor<3> {
+        let [b, n, _] = obs.dims();
+        let (uavs, obstacles) = self.scene(obs, layout, None, others);
+        let flat = |x: Tensor<4>| {
+            let [_, _, count, dim] = x.dims();
+            x.reshape([b, n, count * dim])
+        };
+        let parts = std::iter::once(obs.clone()).chain(uavs.map(flat)).chain(obstacles.map(flat)).collect();
+        Tensor::cat(parts, 2).swap_dims(0, 1)
+    }
+
+    /// Each UAV's view of the whole scene: the other UAVs `[B, N, N - 1, dim]` (offset / L,
+    /// velocity / v_max, working flag, the one-hot action when `actions` are given, alive flag)
+    /// and the obstacles `[B, N, K, 4]`; `None` for a set without entities.
+    fn scene(
+        &self,
+        obs: &Tensor<3>,
+        layout: &Tensor<2>,
+        actions: Option<Tensor<2>>,
+        others: &Tensor<1, Int>,
+    ) -> (Option<Tensor<4>>, Option<Tensor<4>>) {
+        let [b, n, _] = obs.dims();
+        let (m, k, s) = (self.m, self.k, self.inv_arena);
         let pos = obs.clone().narrow(2, 0, 2); // [B, N, 2]
-        sets.uavs = (n > 1).then(|| {
-            let onehot = one_hot(actions.unsqueeze_dim::<3>(2), NUM_ACTIONS); // [B, N, 5]
+        let uavs = (n > 1).then(|| {
             let alive = obs.clone().narrow(2, 5, 1).neg() + 1.0;
-            let all = Tensor::cat(vec![pos.clone(), obs.clone().narrow(2, 2, 3), onehot, alive], 2); // [B, N, 11]
-            let other = all.select(1, others.clone()).reshape([b, n, n - 1, CRITIC_UAV_DIM]);
+            let mut values = vec![pos.clone(), obs.clone().narrow(2, 2, 3)];
+            values.extend(actions.map(|a| one_hot(a.unsqueeze_dim::<3>(2), NUM_ACTIONS))); // [B, N, 5]
+            values.push(alive);
+            let all = Tensor::cat(values, 2); // [B, N, dim]
+            let dim = all.dims()[2];
+            let other = all.select(1, others.clone()).reshape([b, n, n - 1, dim]);
             let from = pos.clone().unsqueeze_dim::<4>(2).expand([b, n, n - 1, 2]);
             let offset = other.clone().narrow(3, 0, 2) - from;
-            Tensor::cat(vec![offset, other.narrow(3, 2, CRITIC_UAV_DIM - 2)], 3).swap_dims(0, 1).reshape([
-                n * b,
-                n - 1,
-                CRITIC_UAV_DIM,
-            ])
+            Tensor::cat(vec![offset, other.narrow(3, 2, dim - 2)], 3)
         });
-        sets.obstacles = (k > 0).then(|| {
+        let obstacles = (k > 0).then(|| {
             let obstacles = layout.clone().narrow(1, 2 * n + 2 * m, 3 * k).reshape([b, 1, k, 3]) * s;
             let at = obstacles.clone().narrow(3, 0, 2).expand([b, n, k, 2]);
-            let offset = at - pos.unsqueeze_dim::<4>(2).expand([b, n, k, 2]);
+            let offset = at - pos.clone().unsqueeze_dim::<4>(2).expand([b, n, k, 2]);
             let keep_out = (obstacles.narrow(3, 2, 1) + self.buffer * s).expand([b, n, k, 1]);
             let flag = keep_out.ones_like();
-            Tensor::cat(vec![offset, keep_out, flag], 3).swap_dims(0, 1).reshape([n * b, k, 4])
+            Tensor::cat(vec![offset, keep_out, flag], 3)
         });
-        sets
+        (uavs, obstacles)
     }
 
     /// Whether building the state needs the episodes' layout rows.

@@ -119,7 +119,12 @@ pub fn train(args: TrainArgs) -> Result<()> {
     );
     let config = match (&args.run.config, &args.resume) {
         (None, Some(_)) => None,
-        (given, _) => Some(Config::load(given.as_deref())?.with_settings(&args.run.set)?),
+        // --algo first, so that the settings are checked against the algorithm that trains.
+        (given, _) => {
+            let mut cfg = Config::load(given.as_deref())?;
+            cfg.algorithm = args.algo.unwrap_or(cfg.algorithm);
+            Some(cfg.with_settings(&args.run.set)?)
+        }
     };
     let request = TrainRequest {
         config,

@@ -190,11 +190,10 @@ impl Config {
         if !c.uavs.is_empty() {
             let uavs = format!("{:?}", c.uavs);
             check(
-                self.algorithm == crate::algo::Algorithm::Masac
-                    && self.masac.actor == crate::algo::mlp_or_attention::NetKind::Attention,
+                self.net_kinds().0 == crate::algo::mlp_or_attention::NetKind::Attention,
                 "curriculum.uavs",
                 uavs.clone(),
-                "a curriculum over team size needs algorithm = \"masac\" and masac.actor = \"attention\" (the one network that runs at every team size)",
+                "a curriculum over team size needs an attention actor, the one network that runs at every team size: algorithm = \"masac\" with masac.actor = \"attention\", or \"mappo\" or \"ippo\" with ppo.actor = \"attention\"",
             );
             check(
                 c.uavs.windows(2).all(|w| w[0] < w[1]) && c.uavs[0] >= 1 && *c.uavs.last().unwrap() < s.uavs,

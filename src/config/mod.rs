@@ -177,9 +177,10 @@ pub struct Train {
     pub stop_at_completion: f64,
     /// Ends the training once its training time (over every part of a resumed run) reaches
     /// this many seconds, before `--episodes`: the run ends as at its last episode (the final
-    /// checkpoint, the test evaluation). Checked at every read-back of the episode statistics
-    /// (8 lockstep steps), so the training ends at the first one at or past it. 0 (the
-    /// default): no limit. A wall-clock budget: where it ends depends on the machine and its load.
+    /// checkpoint, the test evaluation). Checked at every lockstep step (one past it reads the
+    /// episode statistics back at once), so the training ends at the first step at or past it.
+    /// 0 (the default): no limit. A wall-clock budget: where it ends depends on the machine and
+    /// its load.
     pub max_seconds: f64,
     /// What every learner sees at the step limit: `bootstrap` (a truncation, the value past
     /// it bootstrapped; the default) or `terminal` (as EPyMARL stores it on Gymnasium
@@ -432,18 +433,24 @@ impl Config {
         self.algorithm.batches_seeds() && self.masac.actor == Mlp && self.masac.critic == Mlp
     }
 
+    /// The kinds of this config's actor and critic networks (MLPs for the algorithms that have
+    /// no attention networks).
+    pub fn net_kinds(&self) -> (crate::algo::mlp_or_attention::NetKind, crate::algo::mlp_or_attention::NetKind) {
+        use crate::algo::Algorithm::{Ippo, Mappo, Masac};
+        use crate::algo::mlp_or_attention::NetKind::Mlp;
+        match self.algorithm {
+            Masac => (self.masac.actor, self.masac.critic),
+            Mappo | Ippo => (self.ppo.actor, self.ppo.critic),
+            _ => (Mlp, Mlp),
+        }
+    }
+
     /// A label for this config's learner in messages: the algorithm, with the networks' kinds
     /// where they are not the default.
     pub fn learner_label(&self) -> String {
-        use crate::algo::Algorithm::{Ippo, Mappo, Masac};
         use crate::algo::mlp_or_attention::NetKind::{Attention, Mlp};
         let label = self.algorithm.label();
-        let kinds = match self.algorithm {
-            Masac => (self.masac.actor, self.masac.critic),
-            Mappo | Ippo => (self.ppo.actor, Mlp),
-            _ => (Mlp, Mlp),
-        };
-        match kinds {
+        match self.net_kinds() {
             (Mlp, Mlp) => label.to_string(),
             (Attention, Mlp) => format!("{label} with the attention actor"),
             (Mlp, Attention) => format!("{label} with the attention critics"),

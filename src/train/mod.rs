@@ -351,6 +351,12 @@ impl<'a> Training<'a> {
         self.base_seconds + self.start.elapsed().as_secs_f64()
     }
 
+    /// Whether the training time has reached `train.max_seconds` (where it is set).
+    fn out_of_time(&self) -> bool {
+        let limit = self.spec.cfg.train.max_seconds;
+        limit > 0.0 && self.seconds() >= limit
+    }
+
     /// The counts of seed number `k` at `finished` episodes.
     fn counts(&self, finished: u64) -> Counts {
         let c = &self.counters;
@@ -365,7 +371,7 @@ impl<'a> Training<'a> {
         let imitation = self.needs.imitation;
         self.episode_stats.read_into(&mut self.logs)?;
         let seconds = self.seconds();
-        let out_of_time = t.max_seconds > 0.0 && seconds >= t.max_seconds;
+        let out_of_time = self.out_of_time();
         let due = Due::of(&self.logs, target, self.counters.next_checkpoint, out_of_time);
         if progress && out_of_time {
             let line = format!(
@@ -481,7 +487,8 @@ pub fn train(spec: &Spec<'_>, resume: Resume, sink: &mut dyn Sink) -> Result<Box
         phases.updates += run.update(&step, &out, chosen.imitating)?;
         phases.add(Phase::Update, clock.lap());
         run.tally(out);
-        if run.counters.steps % SYNC_STEPS as u64 != 0 {
+        // `train.max_seconds` is checked at every step: its read-back ends the run at once.
+        if run.counters.steps % SYNC_STEPS as u64 != 0 && !run.out_of_time() {
             continue;
         }
         run.report(sink)?;

@@ -33,9 +33,9 @@ impl Needs {
     pub fn of(cfg: &Config) -> Result<Self> {
         let p = cfg.env_params()?;
         let on_policy = cfg.algorithm.on_policy();
-        // MA-SAC's attention critics build their state from the layout rows whatever
-        // `train.critic_state` says.
-        let attention = cfg.algorithm == crate::algo::Algorithm::Masac && cfg.masac.critic == NetKind::Attention;
+        // The attention critics (MA-SAC's, MAPPO's) build their state from the layout rows
+        // whatever `train.critic_state` says.
+        let attention = cfg.net_kinds().1 == NetKind::Attention;
         let entities =
             cfg.algorithm.reads_critic_state() && (cfg.train.critic_state == CriticState::Entities || attention);
         Ok(Self {

@@ -5,11 +5,12 @@ use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use burn::tensor::activation::log_softmax;
 
-use super::{ActorGrads, MinibatchGrads, Ppo, Rollout};
+use super::{MinibatchGrads, NetGrads, Ppo, Rollout};
+use crate::algo::attention::EntityAttention;
 use crate::algo::kernels::cpu_mlp::StackGrads;
 use crate::algo::kernels::cpu_ppo::{PpoBatch, ppo_grads};
 use crate::algo::kernels::host::{self, HostF32};
-use crate::algo::mlp_or_attention::Actors;
+use crate::algo::mlp_or_attention::Nets;
 use crate::algo::nets::StackedMlp;
 
 impl Ppo {
@@ -31,7 +32,7 @@ impl Ppo {
         let surrogate = (ratio.clone() * adv.clone()).min_pair(ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv);
         let entropy = masked_mean((logp_all.clone().exp() * logp_all).sum_dim(2).neg());
         let actor_loss = masked_mean(surrogate).neg() - entropy.clone() * c.entropy_coef;
-        let v = self.critic.forward(ad(&mb.critic_in));
+        let v = self.values(&self.critic, ad(&mb.critic_in));
         let targets = ad(&mb.targets);
         let huber = |e: Tensor<3>| {
             let quad = e.clone().powi_scalar(2) * 0.5;
@@ -60,21 +61,25 @@ impl Ppo {
             ],
             0,
         );
-        let layer_grads = |grads: GradientsParams, net: &StackedMlp| {
-            net.layers
-                .iter()
-                .map(|l| {
-                    let get = |id| grads.get::<3>(id).expect("every parameter has a gradient");
-                    [get(l.weight.id), get(l.bias.id)]
-                })
-                .collect()
+        // Stacked MLPs' gradients per layer (what the host passes give), an attention network's
+        // by parameter.
+        let net_grads = |loss: Tensor<1>, net: &Nets<EntityAttention>| {
+            let grads = GradientsParams::from_grads(loss.backward(), net);
+            match net {
+                Nets::Mlp(m) => NetGrads::Mlp(
+                    m.layers
+                        .iter()
+                        .map(|l| {
+                            let get = |id| grads.get::<3>(id).expect("every parameter has a gradient");
+                            [get(l.weight.id), get(l.bias.id)]
+                        })
+                        .collect(),
+                ),
+                Nets::Attention(_) => NetGrads::Attention(grads),
+            }
         };
-        let actor_params = GradientsParams::from_grads(actor_loss.backward(), &self.actor);
-        let actor = match &self.actor {
-            Actors::Mlp(m) => ActorGrads::Mlp(layer_grads(actor_params, m)),
-            Actors::Attention(_) => ActorGrads::Attention(actor_params),
-        };
-        let critic = layer_grads(GradientsParams::from_grads(value_loss.backward(), &self.critic), &self.critic);
+        let actor = net_grads(actor_loss, &self.actor);
+        let critic = net_grads(value_loss, &self.critic);
         MinibatchGrads { actor, critic, losses }
     }
 
@@ -101,7 +106,7 @@ impl Ppo {
                 mask: mask.as_slice(),
             };
             // The parameters' host views end with this block, before an optimizer takes them.
-            let (actor, critic) = (self.actor.mlp().host(), self.critic.host());
+            let (actor, critic) = (self.actor.mlp().host(), self.critic.mlp().host());
             let coefs = self.cfg.coefs_at(self.transitions);
             ppo_grads(&actor.params(), &critic.params(), &batch, &coefs, &mut self.workspace)
         };
@@ -117,8 +122,8 @@ impl Ppo {
                 .collect()
         };
         MinibatchGrads {
-            actor: ActorGrads::Mlp(tensors(self.actor.mlp(), grads.actor)),
-            critic: tensors(&self.critic, grads.critic),
+            actor: NetGrads::Mlp(tensors(self.actor.mlp(), grads.actor)),
+            critic: NetGrads::Mlp(tensors(self.critic.mlp(), grads.critic)),
             losses: host::tensor(vec![grads.actor_loss, grads.value_loss, grads.entropy], [3], &device),
         }
     }

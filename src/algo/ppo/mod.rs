@@ -8,6 +8,8 @@
 //!   pass;
 //! - critics: a value per UAV, on the agent-specific centralized state (MAPPO:
 //!   `train.critic_state`, see [`super::critic_state`]) or the UAV's own observation (IPPO);
+//!   MLPs, or one entity-attention network for every UAV (`ppo.critic = "attention"`: MAPPO's
+//!   on every other UAV and obstacle of the scene, sensed or not, IPPO's on the observation);
 //! - advantages: GAE(gamma, lambda) per UAV ([`gae`]): a truncation (the step limit, or the
 //!   rollout's cut) bootstraps from the value of the observation it reached (`next_obs`, the
 //!   final observation before an auto-reset), a termination does not, and a UAV's trajectory
@@ -20,8 +22,8 @@
 //! - every network's gradient norm clipped, Adam for actors and critics apart.
 //!
 //! The gradients come from one of two engines, chosen when the learner is built: the host
-//! passes on the CPU backends for the MLP actors ([`crate::algo::kernels::cpu_ppo`]) or burn's
-//! autodiff of the same losses as tensor ops (every backend and the attention actor; the
+//! passes on the CPU backends for the MLP networks ([`crate::algo::kernels::cpu_ppo`]) or burn's
+//! autodiff of the same losses as tensor ops (every backend and the attention networks; the
 //! reference the host passes are tested against).
 
 use std::path::Path;
@@ -35,8 +37,8 @@ use serde::{Deserialize, Serialize};
 
 use super::attention::{EntityAttention, ObsLayout};
 use super::critic_state::StateView;
-use super::mlp_or_attention::{Actors, NetKind};
-use super::nets::{StackedMlp, descend_clipped_along, load_module, load_optimizer, policy_actions, save_part};
+use super::mlp_or_attention::{Actors, NetKind, Nets};
+use super::nets::{StackedMlp, load_optimizer, others_index, policy_actions, save_part};
 use super::{Algorithm, Learner, PolicyNet, UpdateStats};
 use crate::algo::kernels::cpu_optim::adam;
 use crate::algo::kernels::cpu_ppo::{PpoCoefs, PpoWorkspace};
@@ -101,6 +103,10 @@ pub struct PpoConfig {
     /// `attention` (one entity-attention network for every UAV and every team size; its
     /// gradients by autodiff, its norm not clipped).
     pub actor: NetKind,
+    /// The critics' network: `mlp` (on `train.critic_state` for MAPPO) or `attention` (one
+    /// entity-attention value network for every UAV and team size; MAPPO's reads every other
+    /// UAV and obstacle of the scene, whatever `train.critic_state`; by autodiff, not clipped).
+    pub critic: NetKind,
 }
 
 impl Default for PpoConfig {
@@ -125,6 +131,7 @@ impl Default for PpoConfig {
             value_norm: true,
             common_reward: false,
             actor: NetKind::Mlp,
+            critic: NetKind::Mlp,
         }
     }
 }
@@ -208,23 +215,22 @@ impl Rollout {
     }
 }
 
-/// The actor's gradients of one minibatch.
+/// One network's gradients of one minibatch.
 #[derive(Debug)]
-pub enum ActorGrads {
+pub enum NetGrads {
     /// Of stacked MLPs: per layer `[weight, bias]` shaped as the parameters (no autodiff).
     Mlp(Vec<[Tensor<3>; 2]>),
-    /// Of the attention actor, by parameter.
+    /// Of an attention network, by parameter.
     Attention(GradientsParams),
 }
 
-/// One minibatch's gradients (the critics' per layer `[weight, bias]` shaped as the parameters,
-/// no autodiff) and losses.
+/// One minibatch's gradients and losses.
 #[derive(Debug)]
 pub struct MinibatchGrads {
     /// Of the actor loss.
-    pub actor: ActorGrads,
+    pub actor: NetGrads,
     /// Of the value loss.
-    pub critic: Vec<[Tensor<3>; 2]>,
+    pub critic: NetGrads,
     /// `[3]`: actor loss, value loss, mean entropy.
     pub losses: Tensor<1>,
 }
@@ -239,7 +245,9 @@ pub struct Ppo {
     /// Where the entity sets lie in an observation (the attention actor's reading of it).
     layout: ObsLayout,
     actor: Actors,
-    critic: StackedMlp,
+    critic: Nets<EntityAttention>,
+    /// [`others_index`] of the N UAVs (MAPPO's attention critic's scene).
+    others: Tensor<1, Int>,
     actor_opt: ModuleOptimizer,
     critic_opt: ModuleOptimizer,
     value_norm: ValueNorm,
@@ -269,9 +277,14 @@ impl Ppo {
                 Actors::Attention(EntityAttention::actor(cfg.hidden, &ad))
             }
         };
-        let critic = StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad);
-        let dtype = critic.layers[0].weight.val().dtype();
-        let host = actor.is_mlp() && host::serves(device, dtype);
+        let critic = match cfg.critic {
+            NetKind::Mlp => Nets::Mlp(StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad)),
+            NetKind::Attention => {
+                assert_eq!(layout.dim(), d, "the attention critic needs the scenario's entity counts");
+                Nets::Attention(EntityAttention::state_value(view.is_some(), cfg.hidden, &ad))
+            }
+        };
+        let host = actor.is_mlp() && critic.is_mlp() && host::serves(device, dtype_of(device));
         let engine = if host { GradEngine::Host } else { GradEngine::Autodiff };
         Self {
             algorithm,
@@ -280,6 +293,7 @@ impl Ppo {
             layout,
             actor,
             critic,
+            others: others_index(n, device),
             actor_opt: adam(),
             critic_opt: adam(),
             value_norm: ValueNorm::new(cfg.value_norm, device),
@@ -292,14 +306,14 @@ impl Ppo {
         }
     }
 
-    /// This learner with its gradients from `engine`; the host engine only for the MLP actors on
-    /// the CPU backends.
+    /// This learner with its gradients from `engine`; the host engine only for MLP actors and
+    /// critics on the CPU backends.
     pub fn with_engine(self, engine: GradEngine) -> Result<Self> {
-        let device = self.critic.layers[0].weight.val().device();
-        let dtype = self.critic.layers[0].weight.val().dtype();
+        let device = self.others.device();
         anyhow::ensure!(
-            engine == GradEngine::Autodiff || (self.actor.is_mlp() && host::serves(&device, dtype)),
-            "the host passes run the MLP actors on the CPU backends with f32 values"
+            engine == GradEngine::Autodiff
+                || (self.actor.is_mlp() && self.critic.is_mlp() && host::serves(&device, dtype_of(&device))),
+            "the host passes run MLP actors and critics on the CPU backends with f32 values"
         );
         Ok(Self { engine, ..self })
     }
@@ -309,13 +323,19 @@ impl Ppo {
         self.engine
     }
 
-    /// Restores into this (fresh) learner what [`Learner::save`] wrote (actors only when
-    /// `policy_only`).
+    /// Restores into this (fresh) learner what [`Learner::save`] wrote (when `policy_only`: the
+    /// actors, and an attention critic with its value statistics).
     pub fn load(self, dir: &Path, policy_only: bool) -> Result<Self> {
         let mut m = self;
         m.actor = m.actor.load(dir, "actor")?;
+        if policy_only && !m.critic.is_mlp() {
+            // The attention critic fits any team too (`--init-from`): it comes along with the
+            // statistics of the values it predicts.
+            m.critic = m.critic.load(dir, "critic")?;
+            m.value_norm = m.value_norm.clone().load(dir)?;
+        }
         if !policy_only {
-            m.critic = load_module(dir, "critic", m.critic)?;
+            m.critic = m.critic.load(dir, "critic")?;
             m.actor_opt = load_optimizer(dir, "actor_opt", m.actor_opt)?;
             m.critic_opt = load_optimizer(dir, "critic_opt", m.critic_opt)?;
             m.value_norm = m.value_norm.clone().load(dir)?;
@@ -326,9 +346,28 @@ impl Ppo {
     /// The critics' inputs `[N, B, Dc]` for observations `obs` `[B, N, D]` in episodes of layout
     /// rows `layout`.
     fn critic_input(&self, obs: &Tensor<3>, layout: Option<&Tensor<2>>) -> Tensor<3> {
-        match &self.view {
-            Some(view) => view.per_uav(obs, layout, 1),
-            None => obs.clone().swap_dims(0, 1),
+        match (&self.view, &self.critic) {
+            (Some(view), Nets::Attention(_)) => {
+                view.value_inputs(obs, layout.expect("the attention critic reads the layout rows"), &self.others)
+            }
+            (Some(view), Nets::Mlp(_)) => view.per_uav(obs, layout, 1),
+            (None, _) => obs.clone().swap_dims(0, 1),
+        }
+    }
+
+    /// The critics' values `[N, R, 1]` (normalised units) for critic inputs `x` `[N, R, Dc]`,
+    /// as a [`Rollout`]'s `critic_in` holds them.
+    pub fn critic_values(&self, x: Tensor<3>) -> Tensor<3> {
+        self.values(&self.critic.valid(), x)
+    }
+
+    /// The values `[N, R, 1]` of `critic` (this learner's critics, or their copy off the
+    /// autodiff graph) for critic inputs `x` `[N, R, Dc]`.
+    fn values(&self, critic: &Nets<EntityAttention>, x: Tensor<3>) -> Tensor<3> {
+        match (critic, &self.view) {
+            (Nets::Mlp(m), _) => m.forward(x),
+            (Nets::Attention(a), Some(_)) => a.central_values(x, self.layout),
+            (Nets::Attention(a), None) => a.forward(x, self.layout),
         }
     }
 
@@ -342,10 +381,7 @@ impl Ppo {
         let cat2 = |f: fn(&Batch) -> Tensor<2>| Tensor::cat(steps.iter().map(|(b, _)| f(b)).collect(), 0);
         let (obs, next_obs) = (cat3(|b| b.obs.clone()), cat3(|b| b.next_obs.clone())); // [T E, N, D]
         let (actions, reward) = (cat2(|b| b.actions.clone()), cat2(|b| b.reward.clone())); // [T E, N]
-        let layout = self
-            .view
-            .filter(StateView::needs_layouts)
-            .map(|_| cat2(|b| b.layout.clone().expect("the steps carry layout rows")));
+        let layout = self.needs_layouts().then(|| cat2(|b| b.layout.clone().expect("the steps carry layout rows")));
         let reward = if self.cfg.common_reward { reward.sum_dim(1).expand([t * e, n]) } else { reward };
         let flags = |f: &dyn Fn(&(Batch, Tensor<1>)) -> Tensor<1>| {
             Tensor::stack::<2>(steps.iter().map(f).collect(), 0) // [T, E]
@@ -358,8 +394,8 @@ impl Ppo {
         let obs = obs.swap_dims(0, 1); // [N, T E, D]
         let actions = actions.swap_dims(0, 1).reshape([n, t * e, 1]).int();
         let old_logp = log_softmax(actor.forward(obs.clone(), self.layout), 2).gather(2, actions.clone());
-        let old_v = critic.forward(critic_in.clone());
-        let next_v = self.value_norm.denormalize(critic.forward(next_in));
+        let old_v = self.values(&critic, critic_in.clone());
+        let next_v = self.value_norm.denormalize(self.values(&critic, next_in));
         let per_step = |x: Tensor<3>| x.reshape([n, t, e]);
         let mask = obs.clone().narrow(2, OBS_WORKING, 1); // [N, T E, 1]
         let next_working = next_obs.swap_dims(0, 1).narrow(2, OBS_WORKING, 1);
@@ -397,16 +433,14 @@ impl Ppo {
         let clip = (self.cfg.grad_clip_norm > 0.0).then_some(self.cfg.grad_clip_norm);
         let scale = linear_decay(self.cfg.lr_decay_transitions, self.transitions);
         let (lr_actor, lr_critic) = (self.cfg.lr_actor * scale, self.cfg.lr_critic * scale);
-        let actor_grads = match (&self.actor, grads.actor) {
-            (Actors::Mlp(m), ActorGrads::Mlp(g)) => m.gradients_of(g),
-            (_, ActorGrads::Attention(g)) => g,
-            (Actors::Attention(_), ActorGrads::Mlp(_)) => {
-                unreachable!("the attention actor's gradients are by parameter")
-            }
+        let params = |net: &Nets<EntityAttention>, g: NetGrads| match (net, g) {
+            (Nets::Mlp(m), NetGrads::Mlp(g)) => m.gradients_of(g),
+            (_, NetGrads::Attention(g)) => g,
+            (Nets::Attention(_), NetGrads::Mlp(_)) => unreachable!("an attention network's gradients are by parameter"),
         };
+        let (actor_grads, critic_grads) = (params(&self.actor, grads.actor), params(&self.critic, grads.critic));
         self.actor.step(&mut self.actor_opt, lr_actor, actor_grads, clip);
-        let critic_grads = self.critic.gradients_of(grads.critic);
-        descend_clipped_along(&mut self.critic_opt, lr_critic, &mut self.critic, critic_grads, clip);
+        self.critic.step(&mut self.critic_opt, lr_critic, critic_grads, clip);
     }
 
     /// A random order of `rows` rows, from the learner's stream.
@@ -467,7 +501,7 @@ impl Learner for Ppo {
     }
 
     fn needs_layouts(&self) -> bool {
-        self.view.is_some_and(|v| v.needs_layouts())
+        self.view.is_some_and(|v| v.needs_layouts() || !self.critic.is_mlp())
     }
 
     /// One rollout of one step.
@@ -512,6 +546,11 @@ impl Learner for Ppo {
         save_part(dir, "critic_opt", |p| self.critic_opt.save(p))?;
         self.value_norm.save(dir)
     }
+}
+
+/// The float type of the networks on `device` (what the host passes must serve).
+fn dtype_of(device: &Device) -> burn::tensor::DType {
+    Tensor::<1>::zeros([1], device).dtype()
 }
 
 /// The update's statistics from the mean losses `[3]` (actor, value, entropy).
