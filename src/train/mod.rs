@@ -370,8 +370,9 @@ impl<'a> Training<'a> {
         let (ns, target, progress) = (seeds.len(), self.spec.episodes as u64, self.spec.progress);
         let imitation = self.needs.imitation;
         self.episode_stats.read_into(&mut self.logs)?;
-        let seconds = self.seconds();
+        // In this order, a run out of time reports at least its budget.
         let out_of_time = self.out_of_time();
+        let seconds = self.seconds();
         let due = Due::of(&self.logs, target, self.counters.next_checkpoint, out_of_time);
         if progress && out_of_time {
             let line = format!(
