@@ -26,7 +26,7 @@ impl Config {
             s.tasks.to_string(),
             "must not exceed scenario.uavs (one task per UAV, one UAV per task: eqs. 10-11)",
         );
-        check(s.obstacles <= 16, "scenario.obstacles", s.obstacles.to_string(), "must be in 0..=16");
+        check(s.obstacles <= 64, "scenario.obstacles", s.obstacles.to_string(), "must be in 0..=64");
         check(
             s.max_steps >= 1 && s.max_steps <= 100_000,
             "scenario.max_steps",
