@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
-use uav_marl::compare::{CurveMetric, CurveSet, cumulative_seconds, write_curves};
+use uav_marl::compare::{CurveMetric, CurveSet, train_seconds, write_curves};
 use uav_marl::log::metrics::read_csv_for_resume;
 
 #[derive(Debug, clap::Args)]
@@ -44,7 +44,7 @@ pub fn curves(args: CurvesArgs) -> Result<()> {
             set.logs.len(),
             last(&|l| l[l.len() - 1].episodes as f64),
             last(&|l| l[l.len() - 1].env_steps),
-            last(&|l| cumulative_seconds(l)[l.len() - 1]),
+            last(&|l| train_seconds(l)),
             last(&|l| l[l.len() - 1].mean_return),
             last(&|l| l[l.len() - 1].completion_rate),
         );
