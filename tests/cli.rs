@@ -601,6 +601,17 @@ fn curves_draws_run_folders_side_by_side_and_refuses_bad_input() {
         let err = String::from_utf8_lossy(&res.stderr);
         assert!(err.contains(says), "{args:?}: {err}");
     }
+    // A log whose one row comes before any episode ended (a time budget that ended the run
+    // first): no finite value to plot, and the figure is still drawn (it used to hang).
+    let early = dir.path().join("early");
+    std::fs::create_dir_all(&early).unwrap();
+    std::fs::write(
+        early.join("metrics.csv"),
+        format!("{header}\n0,0,NaN,NaN,NaN,NaN,NaN,NaN,NaN,NaN,1,1,1,7,191.8,NaN,NaN,7168\n"),
+    )
+    .unwrap();
+    let res = uav_marl(&["curves", "--run", &format!("early={}", early.display()), "--out", png.to_str().unwrap()]);
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     let empty = write("empty", &[]);
     let res = uav_marl(&["curves", "--run", &format!("e={empty}"), "--out", png.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&res.stderr).contains("no logged rows"), "{res:?}");

@@ -96,6 +96,9 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         .iter()
         .flat_map(|s| s.points.iter().map(|p| p.1).chain(s.band.iter().flatten().flat_map(|b| [b.0, b.1])));
     let (y_min, y_max) = ys.filter(|v| finite(*v)).fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(v), b.max(v)));
+    // No finite value (a log row before any episode ended): an empty chart on 0..1. The
+    // reversed range of the fold would make the mesh's ticks run forever.
+    let (y_min, y_max) = if y_min <= y_max { (y_min, y_max) } else { (0.0, 1.0) };
     let pad = ((y_max - y_min) * 0.05).max(1e-6);
     let x_range = if x_max > x_min { x_min..x_max } else { x_min - 0.5..x_max + 0.5 };
     let mut chart = ChartBuilder::on(area)
