@@ -616,3 +616,57 @@ fn curves_draws_run_folders_side_by_side_and_refuses_bad_input() {
     let res = uav_marl(&["curves", "--run", &format!("e={empty}"), "--out", png.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&res.stderr).contains("no logged rows"), "{res:?}");
 }
+
+#[test]
+fn an_imitation_hands_over_through_the_anchor_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny_config(dir.path());
+    let out = dir.path().join("run");
+    let (cfg, out_s) = (cfg.to_str().unwrap(), out.to_str().unwrap());
+    let args = [
+        "train",
+        "--config",
+        cfg,
+        "--episodes",
+        "300",
+        "--out",
+        out_s,
+        "--eval-episodes",
+        "10",
+        "--set",
+        "train.imitation_episodes=100",
+        "--set",
+        "train.imitation_anchor_episodes=100",
+    ];
+    let res = uav_marl(&args);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success(), "{stderr}");
+    let switch =
+        stderr.find("imitation of the oracle ends; MA-SAC goes on, pulled toward the oracle's labels for 100 more");
+    let release = stderr.find("the pull toward the oracle ends; MA-SAC goes on alone");
+    assert!(switch.is_some() && release.is_some() && switch < release, "{stderr}");
+    let log = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert_eq!(log.lines().count(), 4, "a header and three rows: {log}");
+    // Without imitation the anchor has nothing to keep.
+    let res = uav_marl(&["train", "--config", cfg, "--set", "train.imitation_anchor_episodes=100"]);
+    assert!(!res.status.success());
+    assert!(String::from_utf8_lossy(&res.stderr).contains("it needs train.imitation_episodes > 0"));
+}
+
+#[test]
+fn compare_checks_its_settings_against_every_algorithm_it_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("cmp");
+    let out_s = out.to_str().unwrap();
+    let sets = ["--set", "ppo.actor=attention", "--set", "curriculum.uavs=[2]"];
+    // Valid for MAPPO (the settings pass; `--seeds 0` is then the error), though not for the
+    // default config's MA-SAC.
+    let res = uav_marl(&[&["compare", "--algos", "mappo", "--seeds", "0", "--out", out_s][..], &sets].concat());
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("--seeds must be at least 1"), "{err}");
+    // Not valid for VDN, also in the list: refused, naming it.
+    let res = uav_marl(&[&["compare", "--algos", "mappo,vdn", "--seeds", "1", "--out", out_s][..], &sets].concat());
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(!res.status.success() && err.contains("for VDN") && err.contains("curriculum.uavs"), "{err}");
+    assert!(!out.exists(), "nothing is written before the settings are checked");
+}

@@ -76,6 +76,8 @@ fn bad_values_name_their_key() {
         ("[coma]\nepsilon_anneal_transitions = 0", "coma.epsilon_anneal_transitions"),
         ("[coma]\ncritic_fit = \"sometimes\"", "critic_fit"),
         ("algorithm = \"vdn\"\n[train]\nimitation_episodes = 100", "only MA-SAC imitates the oracle"),
+        ("[train]\nimitation_anchor_episodes = 100", "train.imitation_anchor_episodes"),
+        ("[train]\nimitation_episodes = 10\nimitation_anchor_weight = -1.0", "train.imitation_anchor_weight"),
     ] {
         let e = err_of(toml);
         assert!(e.contains(key), "error for {toml:?} should name {key:?}, got: {e}");

@@ -141,6 +141,43 @@ fn host_imitation_matches_the_tensor_ops() {
     }
 }
 
+/// The anchored objective of `train.imitation_anchor_episodes`: from the same weights and
+/// batch, its actors' loss is eq. 13's plus the weight times the imitation's cross-entropy, and
+/// a learner of the host engine computes it as the autodiff engine does (the host passes serve
+/// only the pure objectives), the temperature tuning as under eq. 13.
+#[test]
+fn anchored_update_adds_the_weighted_cross_entropy_to_eq_13() {
+    let _seeding = SEEDING.lock().unwrap_or_else(|e| e.into_inner());
+    let p = Config::paper().env_params().unwrap();
+    let dev = cpu();
+    let view = StateView::new(CriticState::Observations, &p);
+    let cfg = MasacConfig { lr: 3e-3, ..MasacConfig::default() };
+    let batch = batches(&dev, 1, 48, 1).remove(0);
+    let batch = Batch { expert: Some(batch.actions.clone().add_scalar(2.0).remainder_scalar(5.0)), ..batch };
+    let probe = batch.obs.clone();
+    let actor_loss = |objective| {
+        let mut m = learner(&cfg, view, false, 1, &probe);
+        let grads = m.gradients(&batch, objective);
+        grads.stats.actor_loss.unwrap().into_scalar::<f32>()
+    };
+    let (soft, cross_entropy) = (actor_loss(Objective::Soft), actor_loss(Objective::Imitate));
+    let anchored = actor_loss(Objective::Anchored(10.0));
+    assert!(cross_entropy > 3.0, "3 UAVs' cross-entropy of labels the fresh actors do not prefer: {cross_entropy}");
+    let sum = soft + 10.0 * cross_entropy;
+    assert!(
+        (anchored - sum).abs() <= 1e-5 * (1.0 + sum.abs()),
+        "anchored {anchored}, eq. 13 {soft} + 10 x {cross_entropy}"
+    );
+    let (mut on_host, mut tensor_ops) =
+        (learner(&cfg, view, false, 1, &probe), on_autodiff(learner(&cfg, view, false, 1, &probe)));
+    assert_eq!(on_host.engine(), GradientEngine::Host);
+    let [a, b] = paired_update(&mut on_host, &mut tensor_ops, &batch, Objective::Anchored(10.0), 1e-5, "anchored");
+    assert_near(&a, &b, 1e-5, "anchored statistics");
+    // The statistics: critic loss, actor loss, mean temperature, entropy.
+    let next = stats(&on_host.gradients(&batch, Objective::Soft).stats)[2];
+    assert!((next - a[2]).abs() > 1e-7, "the temperatures tune: {} -> {next}", a[2]);
+}
+
 /// Six VDN updates on the host and as tensor ops from the same weights and batches: the same
 /// losses and greedy team values at every update and the same greedy actions after, with and
 /// without parameter sharing, with VDN's defaults (gradient clipping at 10, reward

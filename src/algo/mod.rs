@@ -211,10 +211,12 @@ pub trait Learner {
     /// One gradient update on `batch` (replay samples); nothing is read back to the host.
     fn update(&mut self, batch: &Batch) -> UpdateStats;
 
-    /// One update on replay samples whose actors imitate the batch's expert actions
-    /// ([`Batch::expert`], the oracle's during `train.imitation_episodes`) while the critics
-    /// learn as in [`Learner::update`]; an error for algorithms that cannot.
-    fn imitate(&mut self, _batch: &Batch) -> Result<UpdateStats> {
+    /// One update on replay samples whose actors learn from the batch's expert actions
+    /// ([`Batch::expert`], the oracle's labels) while the critics learn as in
+    /// [`Learner::update`]: by their cross-entropy alone (`anchor` `None`,
+    /// `train.imitation_episodes`), or by the learner's own objective plus `anchor` times it
+    /// (`train.imitation_anchor_episodes`); an error for algorithms that cannot.
+    fn imitate(&mut self, _batch: &Batch, _anchor: Option<f32>) -> Result<UpdateStats> {
         anyhow::bail!("{} cannot imitate the oracle (train.imitation_episodes is for MA-SAC)", self.algorithm().label())
     }
 

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 
 use uav_marl::algo::Algorithm;
 use uav_marl::backend::BackendKind;
@@ -49,7 +49,16 @@ pub struct CompareArgs {
 }
 
 pub fn compare(args: CompareArgs) -> Result<()> {
-    let cfg = Config::load(args.config.as_deref())?.with_settings(&args.set)?;
+    // The settings apply to every algorithm's runs, so each algorithm checks them.
+    let base = Config::load(args.config.as_deref())?;
+    let for_algorithm = |algorithm| Config { algorithm, ..base.clone() }.with_settings(&args.set);
+    let cfg = match args.algos.first() {
+        Some(&first) => for_algorithm(first)?,
+        None => base.with_settings(&args.set)?,
+    };
+    for &algorithm in args.algos.iter().skip(1) {
+        for_algorithm(algorithm).with_context(|| format!("for {}", algorithm.label()))?;
+    }
     anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1 (got {})", args.seeds);
     anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes must be at least 1");
     let device = args.backend.device()?;

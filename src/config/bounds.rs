@@ -169,6 +169,18 @@ impl Config {
             "only MA-SAC imitates the oracle: set it to 0 for the other algorithms",
         );
         check(
+            t.imitation_anchor_episodes == 0 || t.imitation_episodes > 0,
+            "train.imitation_anchor_episodes",
+            t.imitation_anchor_episodes.to_string(),
+            "keeps the pull of an imitation toward the oracle: it needs train.imitation_episodes > 0",
+        );
+        check(
+            t.imitation_anchor_weight.is_finite() && (0.0..=1e4).contains(&t.imitation_anchor_weight),
+            "train.imitation_anchor_weight",
+            t.imitation_anchor_weight.to_string(),
+            "is a loss weight: between 0 and 10,000",
+        );
+        check(
             (0.0..=1.0).contains(&t.stop_at_completion),
             "train.stop_at_completion",
             t.stop_at_completion.to_string(),

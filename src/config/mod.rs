@@ -171,6 +171,16 @@ pub struct Train {
     /// 0 over these episodes, the actors learn its actions by cross-entropy and the critics
     /// learn as usual; 0 (the default) imitates nothing.
     pub imitation_episodes: usize,
+    /// Episodes after `imitation_episodes` during which MA-SAC's actors keep a decaying pull
+    /// toward the oracle: the oracle labels every observation but no longer acts, and the
+    /// actors minimize eq. 13 plus `imitation_anchor_weight` times the cross-entropy of its
+    /// labels, the weight falling linearly to 0 over these episodes; 0 (the default): the
+    /// actors go on by eq. 13 alone at once.
+    pub imitation_anchor_episodes: usize,
+    /// The cross-entropy's weight at the start of `imitation_anchor_episodes`, on the scale of
+    /// the critics' values (eq. 13's gradient per action is a value difference, the
+    /// cross-entropy's at most 1).
+    pub imitation_anchor_weight: f64,
     /// Ends the training at its first log row (after any imitation) whose training completion
     /// rate reaches this value, before `--episodes`; 0 (the default) trains to the end. A
     /// curriculum's stages end this way at `curriculum.advance_at`.
@@ -210,6 +220,8 @@ impl Default for Train {
             critic_state: CriticState::Observations,
             share_params: false,
             imitation_episodes: 0,
+            imitation_anchor_episodes: 0,
+            imitation_anchor_weight: 10.0,
             stop_at_completion: 0.0,
             max_seconds: 0.0,
             step_limit: StepLimit::Bootstrap,

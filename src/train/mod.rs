@@ -165,11 +165,24 @@ struct Training<'a> {
     bar: ProgressBar,
 }
 
-/// What the act phase chose: the actions, and the oracle's while imitating.
+/// What the act phase chose: the actions, the oracle's labels while the actors learn from
+/// them, and how they do.
 struct Chosen {
     actions: Tensor<2, burn::tensor::Int>,
     expert: Option<Tensor<2, burn::tensor::Int>>,
-    imitating: bool,
+    guidance: Guidance,
+}
+
+/// How the actors learn from the oracle at a lockstep step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Guidance {
+    /// By their own objective alone.
+    Alone,
+    /// By imitating it (DAgger, `train.imitation_episodes`): it acts for a share of the UAVs.
+    Imitate,
+    /// By their own objective plus this weight times the cross-entropy of its labels
+    /// (`train.imitation_anchor_episodes`); the actors act.
+    Anchor(f32),
 }
 
 impl<'a> Training<'a> {
@@ -207,7 +220,7 @@ impl<'a> Training<'a> {
         let furthest = firsts.iter().copied().max().unwrap_or(0);
         let keeps_expert = match &exact {
             Some(file) => state::keeps_expert(file),
-            None => furthest < needs.imitation,
+            None => furthest < needs.imitation + needs.anchor,
         };
         let buffer = (!needs.on_policy).then(|| {
             let buffer = replay_buffer(cfg, seeds, &firsts, (n, d), needs.layouts, device);
@@ -262,6 +275,21 @@ impl<'a> Training<'a> {
         self.logs.iter().all(|l| !l.active)
     }
 
+    /// How the actors learn from the oracle now, by the furthest seed's finished episodes:
+    /// imitating it during the first `train.imitation_episodes`, then pulled toward it with a
+    /// weight falling linearly to 0 over `train.imitation_anchor_episodes`, then alone.
+    fn guidance(&self) -> Guidance {
+        let (f, imitation, anchor) = (self.counters.furthest, self.needs.imitation, self.needs.anchor);
+        if self.buffer.is_none() || f >= imitation + anchor {
+            Guidance::Alone
+        } else if f < imitation {
+            Guidance::Imitate
+        } else {
+            let left = 1.0 - (f - imitation) as f64 / anchor as f64;
+            Guidance::Anchor((self.spec.cfg.train.imitation_anchor_weight * left) as f32)
+        }
+    }
+
     /// Act: the actions of every environment, as one batched forward pass (the oracle's mixed
     /// in while imitating, uniformly random ones during the random warm-up).
     fn act(&mut self) -> Chosen {
@@ -269,21 +297,21 @@ impl<'a> Training<'a> {
         let [se, n, _] = self.obs.dims();
         let stored = self.buffer.as_ref().map_or(0, ReplayBuffer::len);
         self.learner.set_progress(c.transitions);
-        // DAgger while the furthest seed has finished fewer than `train.imitation_episodes`
-        // episodes: the oracle labels every observation and acts for each UAV with probability
-        // beta, falling linearly from 1 to 0 over those episodes.
-        let imitating = self.buffer.is_some() && c.furthest < self.needs.imitation;
-        let expert = imitating.then(|| OraclePolicy.act(&self.env, &self.obs));
+        // While the actors learn from the oracle, it labels every observation. DAgger while
+        // imitating: it acts for each UAV with probability beta, falling linearly from 1 to 0
+        // over `train.imitation_episodes` episodes of the furthest seed.
+        let guidance = self.guidance();
+        let expert = (guidance != Guidance::Alone).then(|| OraclePolicy.act(&self.env, &self.obs));
         let actions = match &expert {
-            Some(oracle) => {
+            Some(oracle) if guidance == Guidance::Imitate => {
                 let beta = 1.0 - c.furthest as f32 / self.needs.imitation as f32;
                 let by_oracle = self.warmup_actions.uniform([se, n], device).lower_elem(beta);
                 self.learner.act(self.obs.clone(), true).mask_where(by_oracle, oracle.clone())
             }
-            None if stored < c.random_warmup => self.warmup_actions.below([se, n], NUM_ACTIONS as u32, device),
-            None => self.learner.act(self.obs.clone(), true),
+            _ if stored < c.random_warmup => self.warmup_actions.below([se, n], NUM_ACTIONS as u32, device),
+            _ => self.learner.act(self.obs.clone(), true),
         };
-        Chosen { actions, expert, imitating }
+        Chosen { actions, expert, guidance }
     }
 
     /// Step: every environment one step (auto-resetting those that end), and the transitions.
@@ -315,7 +343,7 @@ impl<'a> Training<'a> {
     /// Learn: replay learners update on sampled batches once the buffer holds the warm-up;
     /// on-policy learners collect the step into their rollout and update when it is complete.
     /// Returns the updates done.
-    fn update(&mut self, step: &Batch, out: &crate::env::StepOutput, imitating: bool) -> Result<u64> {
+    fn update(&mut self, step: &Batch, out: &crate::env::StepOutput, guidance: Guidance) -> Result<u64> {
         let before = self.counters.updates;
         match &self.buffer {
             None => {
@@ -329,7 +357,11 @@ impl<'a> Training<'a> {
                 if buffer.len() >= self.needs.warmup.max(pace.batch_size) {
                     for _ in 0..pace.updates_per_step {
                         let batch = buffer.sample(pace.batch_size);
-                        let s = if imitating { self.learner.imitate(&batch)? } else { self.learner.update(&batch) };
+                        let s = match guidance {
+                            Guidance::Alone => self.learner.update(&batch),
+                            Guidance::Imitate => self.learner.imitate(&batch, None)?,
+                            Guidance::Anchor(weight) => self.learner.imitate(&batch, Some(weight))?,
+                        };
                         self.stats = Some(s);
                         self.counters.updates += 1;
                     }
@@ -381,9 +413,26 @@ impl<'a> Training<'a> {
             );
             say(&self.bar, line);
         }
+        let anchor = self.needs.anchor;
         if progress && self.counters.furthest < imitation && due.furthest >= imitation {
+            let line = match anchor {
+                0 => format!(
+                    "episode {}: imitation of the oracle ends; {} goes on alone",
+                    due.furthest,
+                    cfg.learner_label()
+                ),
+                _ => format!(
+                    "episode {}: imitation of the oracle ends; {} goes on, pulled toward the oracle's labels for {anchor} more episodes",
+                    due.furthest,
+                    cfg.learner_label()
+                ),
+            };
+            say(&self.bar, line);
+        }
+        let released = imitation + anchor;
+        if progress && anchor > 0 && self.counters.furthest < released && due.furthest >= released {
             let line = format!(
-                "episode {}: imitation of the oracle ends; {} goes on alone",
+                "episode {}: the pull toward the oracle ends; {} goes on alone",
                 due.furthest,
                 cfg.learner_label()
             );
@@ -485,7 +534,7 @@ pub fn train(spec: &Spec<'_>, resume: Resume, sink: &mut dyn Sink) -> Result<Box
         phases.steps += 1;
         run.store(&step);
         phases.add(Phase::Store, clock.lap());
-        phases.updates += run.update(&step, &out, chosen.imitating)?;
+        phases.updates += run.update(&step, &out, chosen.guidance)?;
         phases.add(Phase::Update, clock.lap());
         run.tally(out);
         // `train.max_seconds` is checked at every step: its read-back ends the run at once.

@@ -26,6 +26,9 @@ pub struct Needs {
     pub warmup: usize,
     /// Episodes of the furthest seed during which the actors imitate the oracle.
     pub imitation: u64,
+    /// Episodes after those during which the oracle still labels and the actors are pulled
+    /// toward its labels.
+    pub anchor: u64,
 }
 
 impl Needs {
@@ -43,6 +46,7 @@ impl Needs {
             layouts: entities.then(|| p.layout_len()),
             warmup: if on_policy { 0 } else { cfg.train.warmup_transitions },
             imitation: cfg.train.imitation_episodes as u64,
+            anchor: cfg.train.imitation_anchor_episodes as u64,
         })
     }
 }

@@ -102,15 +102,16 @@ impl Masac {
     /// If the objective imitates and `batch` carries no expert actions, or (host and kernel
     /// engines) the batch's values are not f32.
     pub fn gradients(&mut self, batch: &Batch, objective: Objective) -> Gradients {
-        let expert = match objective {
-            Objective::Soft => None,
-            Objective::Imitate => Some(batch.expert.clone().expect("an imitation batch carries the expert's actions")),
-        };
-        if self.engine != GradientEngine::Autodiff {
-            assert_eq!(batch.obs.dtype(), burn::tensor::DType::F32, "the {:?} engine runs on f32 values", self.engine);
+        let expert = objective
+            .reads_expert()
+            .then(|| batch.expert.clone().expect("an imitation batch carries the expert's actions"));
+        // The host passes and kernels compute the pure objectives; the anchored sum is autodiff's.
+        let engine = if matches!(objective, Objective::Anchored(_)) { GradientEngine::Autodiff } else { self.engine };
+        if engine != GradientEngine::Autodiff {
+            assert_eq!(batch.obs.dtype(), burn::tensor::DType::F32, "the {engine:?} engine runs on f32 values");
         }
-        match self.engine {
-            GradientEngine::Autodiff => self.autodiff_gradients(batch, expert),
+        match engine {
+            GradientEngine::Autodiff => self.autodiff_gradients(batch, expert, objective),
             GradientEngine::Host => self.host_gradients(batch, expert),
             GradientEngine::Kernels => self.kernel_gradients(batch, expert),
         }
@@ -139,25 +140,28 @@ impl Masac {
 
     /// The autodiff engine: the losses of [`crate::algo::masac`] as tensor ops, differentiated
     /// by burn (every backend and network). Nothing is read back to the host.
-    fn autodiff_gradients(&mut self, batch: &Batch, expert: Option<Tensor<2>>) -> Gradients {
+    fn autodiff_gradients(&mut self, batch: &Batch, expert: Option<Tensor<2>>, objective: Objective) -> Gradients {
         let (n, s) = (self.n, self.seeds());
         let (critic, critic_losses, q_now, alpha) = self.critic_gradients(batch);
         let logits = self.actor.forward(to_groups(batch.obs.clone(), s).autodiff(), self.layout);
         let logp = log_softmax(logits.clone(), 2); // [S N, B, 5]
-        let (actor_losses, entropy) = match expert {
-            // Eq. 13, the exact expectation over own actions against the critics' values before
-            // their step.
-            None => {
-                let q_min = self.min_twin(q_now);
-                let p = softmax(logits, 2);
-                let losses = (p.clone() * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1); // [S N, 1, 1]
-                (losses, (p * logp).sum_dim(2).neg().mean_dim(1))
-            }
-            Some(expert) => {
-                let labels = to_groups(expert.unsqueeze_dim::<3>(2), s).int().autodiff();
-                let losses = logp.clone().gather(2, labels).neg().mean_dim(1); // [S N, 1, 1]
-                (losses, (logp.clone().exp() * logp).sum_dim(2).neg().mean_dim(1))
-            }
+        let p = softmax(logits, 2);
+        let entropy = (p.clone() * logp.clone()).sum_dim(2).neg().mean_dim(1);
+        // Eq. 13, the exact expectation over own actions against the critics' values before
+        // their step, and the cross-entropy of the expert's actions: [S N, 1, 1] each.
+        let soft = || {
+            let q_min = self.min_twin(q_now);
+            (p * (logp.clone() * alpha.clone() - q_min)).sum_dim(2).mean_dim(1)
+        };
+        let cross_entropy = || {
+            let expert = expert.expect("the objective reads the expert's actions");
+            let labels = to_groups(expert.unsqueeze_dim::<3>(2), s).int().autodiff();
+            logp.clone().gather(2, labels).neg().mean_dim(1)
+        };
+        let actor_losses = match objective {
+            Objective::Soft => soft(),
+            Objective::Imitate => cross_entropy(),
+            Objective::Anchored(weight) => cross_entropy().mul_scalar(weight) + soft(),
         };
         let actor = self.actor.gradients_of_loss(actor_losses.clone().sum());
         let entropy = entropy.reshape([s * n]).without_autodiff(); // [S N]

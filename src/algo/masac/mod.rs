@@ -104,7 +104,7 @@ pub struct Temperature {
 }
 
 /// What the actors' step minimizes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Objective {
     /// Eq. 13, the soft policy objective against the critics; the temperatures tune toward the
     /// target entropy (with `auto_alpha`).
@@ -112,6 +112,17 @@ pub enum Objective {
     /// The cross-entropy of the batch's expert actions ([`Batch::expert`]); the temperatures
     /// are held.
     Imitate,
+    /// Eq. 13 plus this weight times the cross-entropy of the batch's expert actions
+    /// (`train.imitation_anchor_episodes`); the temperatures tune as with [`Objective::Soft`].
+    /// Computed by the autodiff engine whatever the learner's engine.
+    Anchored(f32),
+}
+
+impl Objective {
+    /// Whether the actors' loss reads the batch's expert actions.
+    pub fn reads_expert(self) -> bool {
+        self != Self::Soft
+    }
 }
 
 /// The MA-SAC learner: networks, targets, optimizers; for S seeds trained as one batch, every
@@ -317,6 +328,16 @@ impl Masac {
         self.apply(grads, Objective::Imitate)
     }
 
+    /// One update as [`Masac::update`] whose actors minimize eq. 13 plus `weight` times the
+    /// cross-entropy of the expert actions of `batch` ([`Objective::Anchored`]).
+    ///
+    /// # Panics
+    /// If `batch` carries no expert actions.
+    pub fn anchored(&mut self, batch: &Batch, weight: f32) -> UpdateStats {
+        let grads = self.gradients(batch, Objective::Anchored(weight));
+        self.apply(grads, Objective::Anchored(weight))
+    }
+
     /// The target entropy `target_entropy_ratio ln 5` that the temperatures tune toward.
     fn target_entropy(&self) -> f32 {
         self.cfg.target_entropy_ratio * (NUM_ACTIONS as f32).ln()
@@ -336,7 +357,7 @@ impl Masac {
         };
         let (actor, actor_opt, target_actor) = (&mut self.actor, &mut self.actor_opt, &mut self.target_actor);
         let (temperature, alpha_opt) = (&mut self.temperature, &mut self.alpha_opt);
-        let tune = self.cfg.auto_alpha && objective == Objective::Soft;
+        let tune = self.cfg.auto_alpha && objective != Objective::Imitate;
         let actor_side = move || {
             actor.step(actor_opt, lr, actor_grads, clip);
             if tune {
@@ -435,8 +456,11 @@ impl Learner for Masac {
         Masac::update(self, batch)
     }
 
-    fn imitate(&mut self, batch: &Batch) -> Result<UpdateStats> {
-        Ok(Masac::imitate(self, batch))
+    fn imitate(&mut self, batch: &Batch, anchor: Option<f32>) -> Result<UpdateStats> {
+        Ok(match anchor {
+            None => Masac::imitate(self, batch),
+            Some(weight) => Masac::anchored(self, batch, weight),
+        })
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
