@@ -312,7 +312,9 @@ impl Vdn {
         let y = team_target(&mut self.stabilizers, batch, next_tot, self.cfg.gamma);
         let own = batch.actions.clone().swap_dims(0, 1).reshape([n, b, 1]).int();
         let q = self.q.forward(batch.obs.clone().swap_dims(0, 1).autodiff());
-        let greedy_tot = q.clone().without_autodiff().max_dim(2).sum_dim(0).mean().reshape([1]);
+        // The mixed team value of the greedy actions, which the TD target bootstraps on.
+        let greedy = q.clone().without_autodiff().max_dim(2).reshape([n, b]).swap_dims(0, 1); // [B, N]
+        let greedy_tot = mixing.mixer.valid().forward(greedy, state.clone()).mean().reshape([1]);
         let taken = q.gather(2, own.autodiff()).reshape([n, b]).swap_dims(0, 1); // [B, N]
         let loss = (mixing.mixer.forward(taken, state.autodiff()) - y.autodiff()).powi_scalar(2).mean();
         let mut grads = loss.backward();

@@ -40,7 +40,8 @@ pub struct LogRow {
     pub seconds: f64,
     /// Exploration rate at the row's end (VDN's epsilon, COMA's policy floor; NaN otherwise).
     pub epsilon: f64,
-    /// Mean greedy team value `sum_i max_a Q_i` of the last update (VDN; NaN otherwise).
+    /// Mean greedy team value of the last update: `sum_i max_a Q_i` (VDN), the mixer's `Q_tot`
+    /// of those values (QMIX); NaN otherwise.
     pub q_mean: f64,
     /// Lockstep environment steps of this seed's environments so far (each step of one
     /// environment counts once; NaN in logs written before it was logged).
