@@ -51,13 +51,13 @@ pub struct CompareArgs {
 pub fn compare(args: CompareArgs) -> Result<()> {
     // The settings apply to every algorithm's runs, so each algorithm checks them.
     let base = Config::load(args.config.as_deref())?;
-    let for_algorithm = |algorithm| Config { algorithm, ..base.clone() }.with_settings(&args.set);
-    let cfg = match args.algos.first() {
-        Some(&first) => for_algorithm(first)?,
-        None => base.with_settings(&args.set)?,
+    let for_algorithm = |algorithm: Algorithm| {
+        let cfg = Config { algorithm, ..base.clone() };
+        cfg.with_settings(&args.set).with_context(|| format!("for {}", algorithm.label()))
     };
+    let cfg = for_algorithm(args.algos.first().copied().unwrap_or(base.algorithm))?;
     for &algorithm in args.algos.iter().skip(1) {
-        for_algorithm(algorithm).with_context(|| format!("for {}", algorithm.label()))?;
+        for_algorithm(algorithm)?;
     }
     anyhow::ensure!(args.seeds >= 1, "--seeds must be at least 1 (got {})", args.seeds);
     anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes must be at least 1");
