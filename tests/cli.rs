@@ -648,9 +648,13 @@ fn an_imitation_hands_over_through_the_anchor_and_says_so() {
     let log = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     assert_eq!(log.lines().count(), 4, "a header and three rows: {log}");
     // Without imitation the anchor has nothing to keep.
-    let res = uav_marl(&["train", "--config", cfg, "--set", "train.imitation_anchor_episodes=100"]);
+    let other = dir.path().join("other");
+    let refused =
+        ["train", "--config", cfg, "--out", other.to_str().unwrap(), "--set", "train.imitation_anchor_episodes=100"];
+    let res = uav_marl(&refused);
     assert!(!res.status.success());
     assert!(String::from_utf8_lossy(&res.stderr).contains("it needs train.imitation_episodes > 0"));
+    assert!(!other.exists(), "a refused config writes no run folder");
 }
 
 #[test]
