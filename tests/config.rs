@@ -85,6 +85,30 @@ fn bad_values_name_their_key() {
     }
 }
 
+/// A QMIX run written before `qmix.lr` existed stepped its mixer at `vdn.lr`: it resumes with
+/// `qmix.lr = 0` (that rate), while a user's config takes today's tenth of it.
+#[test]
+fn a_qmix_run_written_before_the_mixer_rate_resumes_at_vdn_rate() {
+    let mut qmix = Config::paper();
+    qmix.algorithm = uav_marl::algo::Algorithm::Qmix;
+    let mut section = String::new();
+    let old: String = qmix
+        .to_toml()
+        .lines()
+        .filter(|l| {
+            if l.starts_with('[') {
+                section = l.to_string();
+            }
+            !(section == "[qmix]" && l.starts_with("lr ="))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_ne!(old, qmix.to_toml());
+    assert_eq!(Config::from_run_toml(&old, "runs/old_qmix/config.toml").unwrap().qmix.lr, 0.0);
+    assert_eq!(Config::from_toml_str(&old, "mine.toml").unwrap().qmix.lr, 5e-5);
+    assert_eq!(Config::from_run_toml(&qmix.to_toml(), "runs/new/config.toml").unwrap(), qmix);
+}
+
 #[test]
 fn absurd_hyper_parameters_are_refused_with_their_reason() {
     for (toml, key, reason) in [
@@ -98,6 +122,8 @@ fn absurd_hyper_parameters_are_refused_with_their_reason() {
         ("[coma]\nentropy_coef = 1e30", "coma.entropy_coef", "must be in [0, 10]: the entropy bonus"),
         ("[coma]\ncritic_passes = 1000", "coma.critic_passes", "must be in 1..=100"),
         ("[vdn]\nlr = 2.0", "vdn.lr", "must be in (0, 1]"),
+        ("[qmix]\nlr = 2.0", "qmix.lr", "must be in [0, 1]: the mixer's learning rate, 0 = vdn.lr"),
+        ("[qmix]\nlr = -1e-4", "qmix.lr", "must be in [0, 1]"),
         ("[vdn]\nepsilon_decay_transitions = 0", "vdn.epsilon_decay_transitions", "a schedule length"),
         ("[vdn]\nhidden = 100000", "vdn.hidden", "must be in 1..=4096"),
         ("[masac]\ntau = 0.0", "masac.tau", "the share of the online weights"),

@@ -12,7 +12,8 @@
 //! The target `y = sum_i r_i + gamma (1 - term) mix'(Q'_i(o'_i, argmax_a Q_i(o'_i, a)); s')` uses
 //! the target Q networks and the target mixer (both soft-updated with `vdn.tau`); the loss is
 //! `(Q_tot - y)^2` averaged over the batch. The update runs as tensor ops differentiated by
-//! burn's autodiff on every backend.
+//! burn's autodiff on every backend; the mixer takes its Adam steps at its own rate
+//! (`qmix.lr`), the Q networks at `vdn.lr`.
 
 use std::path::Path;
 
@@ -28,8 +29,9 @@ use super::critic_state::StateView;
 use super::nets::{descend_along, load_module, load_optimizer, save_part};
 use crate::algo::kernels::cpu_optim::adam;
 
-/// QMIX's mixer sizes (`[qmix]`; the rest of QMIX's settings are VDN's `[vdn]`). Defaults:
-/// EPyMARL's `qmix.yaml` (mixing embedding 32, hypernetwork width 64).
+/// QMIX's mixer settings (`[qmix]`; the rest of QMIX's settings are VDN's `[vdn]`). Defaults:
+/// EPyMARL's `qmix.yaml` (mixing embedding 32, hypernetwork width 64) and a mixer rate a tenth
+/// of VDN's (docs/baselines.md, "QMIX").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct QmixConfig {
@@ -37,11 +39,13 @@ pub struct QmixConfig {
     pub mixing_embed: usize,
     /// Hidden units of the hypernetworks that give the mixing weights (H).
     pub hypernet_embed: usize,
+    /// The mixer's Adam learning rate, 0 = `vdn.lr` (the Q networks' rate).
+    pub lr: f64,
 }
 
 impl Default for QmixConfig {
     fn default() -> Self {
-        Self { mixing_embed: 32, hypernet_embed: 64 }
+        Self { mixing_embed: 32, hypernet_embed: 64, lr: 5e-5 }
     }
 }
 
@@ -143,18 +147,20 @@ pub struct Mixing {
     /// Its soft target (no autodiff).
     pub target: Mixer,
     opt: ModuleOptimizer,
+    lr: f64,
 }
 
 impl Mixing {
-    /// A fresh mixer for the scenario of `view`.
+    /// A fresh mixer for the scenario of `view`, learning at `cfg.lr` (which must be positive).
     pub fn new(cfg: &QmixConfig, view: StateView, device: &Device) -> Self {
         let mixer = Mixer::new(cfg, view.n, view.shared_dim(), &device.clone().autodiff());
-        Self { view, target: mixer.valid(), mixer, opt: adam() }
+        Self { view, target: mixer.valid(), mixer, opt: adam(), lr: cfg.lr }
     }
 
-    /// One optimizer step of the mixer along the gradients `grads` (the loss's backward), its
-    /// joint gradient norm clipped to `clip` when given, then its soft target update by `tau`.
-    pub fn step(&mut self, grads: &mut burn::tensor::Gradients, lr: f64, clip: Option<f32>, tau: f32) {
+    /// One optimizer step of the mixer at its learning rate along the gradients `grads` (the
+    /// loss's backward), its joint gradient norm clipped to `clip` when given, then its soft
+    /// target update by `tau`.
+    pub fn step(&mut self, grads: &mut burn::tensor::Gradients, clip: Option<f32>, tau: f32) {
         let mut params = GradientsParams::from_module(grads, &self.mixer);
         if let Some(max_norm) = clip {
             let (weights, biases) = self.mixer.take_grads(&mut params);
@@ -173,7 +179,7 @@ impl Mixing {
                 }
             }
         }
-        descend_along(&mut self.opt, lr, &mut self.mixer, params);
+        descend_along(&mut self.opt, self.lr, &mut self.mixer, params);
         let online = self.mixer.valid();
         self.target = soft_mixer(std::mem::replace(&mut self.target, online.clone()), &online, tau);
     }

@@ -115,10 +115,11 @@ impl Vdn {
     }
 
     /// QMIX: fresh Q networks as [`Vdn::new`] for the scenario of `view`, mixed by a fresh
-    /// monotonic mixer of `view`'s global state.
+    /// monotonic mixer of `view`'s global state (at `cfg.lr` where `mixer.lr` is 0).
     pub fn qmix(cfg: VdnConfig, mixer: &QmixConfig, view: StateView, share: bool, seed: u64, device: &Device) -> Self {
+        let mixer = QmixConfig { lr: if mixer.lr > 0.0 { mixer.lr } else { cfg.lr }, ..mixer.clone() };
         let vdn = Self::new(cfg, view.n, view.d, share, seed, device);
-        Self { mixing: Some(Mixing::new(mixer, view, device)), ..vdn }
+        Self { mixing: Some(Mixing::new(&mixer, view, device)), ..vdn }
     }
 
     /// Restores into this (fresh) learner what [`Learner::save`] wrote (Q networks only when
@@ -320,7 +321,7 @@ impl Vdn {
         let mut grads = loss.backward();
         let q_grads = GradientsParams::from_module(&mut grads, &self.q);
         let clip = self.stabilizers.clip;
-        mixing.step(&mut grads, self.cfg.lr, clip, self.cfg.tau);
+        mixing.step(&mut grads, clip, self.cfg.tau);
         descend_clipped_along(&mut self.opt, self.cfg.lr, &mut self.q, q_grads, clip);
         soft_update_toward(&mut self.target_q, &self.q, self.cfg.tau);
         self.tensor_stats(loss, greedy_tot)

@@ -274,6 +274,10 @@ impl Config {
             I::open_closed(0.0, 1.0),
             "a learning rate; above 1 Adam moves every weight by more than its scale per step",
         );
+        const MIXER_LR: (I, &str) = (
+            I::closed(0.0, 1.0),
+            "the mixer's learning rate, 0 = vdn.lr; above 1 Adam moves every weight by more than its scale per step",
+        );
         const GAMMA: (I, &str) = (I::closed(0.0, 1.0), "a discount factor");
         const TAU: (I, &str) = (I::open_closed(0.0, 1.0), "the share of the online weights a target takes per update");
         const PROB: (I, &str) = (I::closed(0.0, 1.0), "a probability");
@@ -336,6 +340,7 @@ impl Config {
             ("coma.epsilon_end", f(c.epsilon_end), PROB),
             ("coma.grad_clip_norm", f(c.grad_clip_norm), CLIP),
             ("vdn.lr", g(v.lr), LR),
+            ("qmix.lr", g(self.qmix.lr), MIXER_LR),
             ("vdn.gamma", f(v.gamma), GAMMA),
             ("vdn.tau", f(v.tau), TAU),
             ("vdn.epsilon_start", f(v.epsilon_start), PROB),

@@ -10,6 +10,7 @@ pub const LEGACY_VALUES: &[(&str, &str, &str)] = &[
     ("vdn", "batch_size", "0"),
     ("vdn", "updates_per_step", "0"),
     ("vdn", "buffer_capacity", "0"),
+    ("qmix", "lr", "0"),
 ];
 
 /// Fills into the parsed run config `doc` every key of [`LEGACY_VALUES`] that its section
