@@ -175,8 +175,9 @@ fn mlp_graph(g: &mut Graph, mlp: &StackedMlp, n: usize, d: usize) -> Result<()> 
 /// The entity-attention actor of [`EntityAttention::attend`] on the observation layout
 /// `layout`, from `observations` to `logits`: every UAV's observation a row `[batch N, D]`,
 /// its own values ([`OWN_HEAD`] first, [`OWN_TAIL`] last) and its entity sets sliced out, each set's
-/// summary the masked softmax of the query-key scores over its entities (zero for a set
-/// without entities), the head over the own embedding and the summaries.
+/// summary the values of its entities weighted by the masked softmax of the query-key scores,
+/// with the key and value layers off the entities as [`EntityAttention::attend`] computes them
+/// (zero for a set without entities), the head over the own embedding and the summaries.
 fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> Result<()> {
     let (n, d) = (layout.n, layout.dim());
     let l = net.layers();
@@ -189,10 +190,24 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
     let me = g.node("Relu", &[&own], "me", vec![]);
     let width = l.query.weight.val().dims()[1];
     let query = g.linear(&me, "query", l.query)?;
+    // The query against the keys' weight (the scores' shared key bias cancels in the softmax).
+    let (key_t, key_t_dims) = values(l.key.weight.val().transpose())?;
+    let key_t = g.constant("key.weight.transposed", &key_t_dims, key_t);
+    let q_keys = g.node("MatMul", &[&query, &key_t], "query.keys", vec![]);
+    let scale = g.constant("scale", &[], vec![(width as f32).sqrt()]);
+    let q_keys = g.node("Div", &[&q_keys, &scale], "query.keys.scaled", vec![]);
     let axis1 = g.ints_constant("axis1", &[1]);
     let axis2 = g.ints_constant("axis2", &[2]);
-    let q = g.node("Unsqueeze", &[&query, &axis1], "query.row", vec![]);
-    let scale = g.constant("scale", &[], vec![(width as f32).sqrt()]);
+    let q = g.node("Unsqueeze", &[&q_keys, &axis1], "query.row", vec![]);
+    let (value_w, value_w_dims) = values(l.value.weight.val())?;
+    let value_w = g.constant("value.weight", &value_w_dims, value_w);
+    let value_b = match &l.value.bias {
+        Some(b) => {
+            let (b, dims) = values(b.val())?;
+            Some(g.constant("value.bias", &dims, b))
+        }
+        None => None,
+    };
     let masked = g.constant("masked", &[], vec![MASKED]);
     let zero = g.constant("zero", &[], vec![0.0]);
     let mut summaries = vec![me.clone()];
@@ -207,18 +222,23 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
         let mask = g.slice(&feats, &format!("{set}.mask"), 2, span.dim - 1, span.dim);
         let e = g.linear(&feats, &format!("{set}.embed"), embed)?;
         let e = g.node("Relu", &[&e], &format!("{set}.embedding"), vec![]);
-        let keys = g.linear(&e, &format!("{set}.keys"), l.key)?;
-        let qk = g.node("Mul", &[&q, &keys], &format!("{set}.qk"), vec![]);
-        let dot = g.node("ReduceSum", &[&qk, &axis2], &format!("{set}.dot"), vec![int("keepdims", 1)]);
-        let scores = g.node("Div", &[&dot, &scale], &format!("{set}.scores"), vec![]);
+        let qe = g.node("Mul", &[&q, &e], &format!("{set}.qe"), vec![]);
+        let scores = g.node("ReduceSum", &[&qe, &axis2], &format!("{set}.scores"), vec![int("keepdims", 1)]);
         let off = g.node("Equal", &[&mask, &zero], &format!("{set}.off"), vec![]);
         let scores = g.node("Where", &[&off, &masked, &scores], &format!("{set}.masked"), vec![]);
         let soft = g.node("Softmax", &[&scores], &format!("{set}.softmax"), vec![int("axis", 1)]);
         let weights = g.node("Mul", &[&soft, &mask], &format!("{set}.weights"), vec![]);
-        let vals = g.linear(&e, &format!("{set}.values"), l.value)?;
-        let weighted = g.node("Mul", &[&weights, &vals], &format!("{set}.weighted"), vec![]);
-        let summary = format!("{set}.summary");
-        summaries.push(g.node("ReduceSum", &[&weighted, &axis1], &summary, vec![int("keepdims", 0)]));
+        let weighted = g.node("Mul", &[&weights, &e], &format!("{set}.weighted"), vec![]);
+        let pooled = g.node("ReduceSum", &[&weighted, &axis1], &format!("{set}.pooled"), vec![int("keepdims", 0)]);
+        let product = g.node("MatMul", &[&pooled, &value_w], &format!("{set}.values"), vec![]);
+        summaries.push(match &value_b {
+            Some(b) => {
+                let total = g.node("ReduceSum", &[&weights, &axis1], &format!("{set}.total"), vec![int("keepdims", 0)]);
+                let bias = g.node("Mul", &[&total, b], &format!("{set}.value_bias"), vec![]);
+                g.node("Add", &[&product, &bias], &format!("{set}.summary"), vec![])
+            }
+            None => product,
+        });
     }
     let refs: Vec<&str> = summaries.iter().map(String::as_str).collect();
     let joined = g.node("Concat", &refs, "summaries", vec![int("axis", 1)]);

@@ -357,6 +357,58 @@ fn the_attention_actor_ignores_slot_order_and_masked_entities() {
     }
 }
 
+/// `EntityAttention::attend` moves the key and value layers off the entities; the head it
+/// computes is the textbook one: every entity's key `e K + b_K` and value `e V + b_V`, the
+/// masked softmax of the scaled query-key scores, the weighted sum of the values (zero for a set
+/// whose entities are all masked out).
+#[test]
+fn the_attention_head_is_the_textbook_one() {
+    use burn::tensor::activation::{relu, softmax};
+    use uav_marl::algo::attention::{EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout};
+    let dev = cpu();
+    dev.seed(11);
+    let layout = ObsLayout { n: 4, m: 3, k: 2 };
+    let (rows, d, width) = (48, layout.dim(), 16);
+    let net = EntityAttention::actor(width, &dev);
+    let mut obs = entity_obs(layout, rows, 3);
+    // Row 0: every task closed, every UAV and obstacle unsensed.
+    for (start, count, dim) in [(6, 3, 3), (15, 3, 3), (24, 2, 4)] {
+        for j in 0..count {
+            obs[start + j * dim + dim - 1] = 0.0;
+        }
+    }
+    let x = Tensor::<2>::from_data(TensorData::new(obs, [rows, d]), &dev);
+    let l = net.layers();
+    let key_bias = values(l.key.bias.as_ref().unwrap().val());
+    assert!(key_bias.iter().any(|b| b.abs() > 1e-3), "the key bias is not zero: the test sees it cancel");
+    let own = Tensor::cat(vec![x.clone().narrow(1, 0, OWN_HEAD), x.clone().narrow(1, d - OWN_TAIL, OWN_TAIL)], 1);
+    let me = relu(l.own.forward(own));
+    let q = l.query.forward(me.clone()).reshape([rows, 1, width]);
+    let mut parts = vec![me.clone()];
+    for (span, embed) in layout.spans().into_iter().zip(l.sets) {
+        let feats = x.clone().narrow(1, span.start, span.count * span.dim).reshape([rows * span.count, span.dim]);
+        let mask = feats.clone().narrow(1, span.dim - 1, 1).reshape([rows, span.count, 1]);
+        let e = relu(embed.forward(feats));
+        let keys = l.key.forward(e.clone()).reshape([rows, span.count, width]);
+        let vals = l.value.forward(e).reshape([rows, span.count, width]);
+        let scores = (q.clone() * keys).sum_dim(2) / (width as f32).sqrt();
+        let scores = scores.mask_fill(mask.clone().equal_elem(0.0), MASKED);
+        let w = softmax(scores, 1) * mask;
+        parts.push((w * vals).sum_dim(1).reshape([rows, width]));
+    }
+    let textbook = values(l.out.forward(relu(l.hidden.forward(Tensor::cat(parts, 1)))));
+    let got = values(net.logits(x, layout));
+    for (i, (a, b)) in got.iter().zip(&textbook).enumerate() {
+        assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "logit {i}: {a} against the textbook head's {b}");
+    }
+    // The fully masked row's summaries are zero: its logits are the head on its own embedding.
+    let alone = Tensor::cat(vec![me.narrow(0, 0, 1), Tensor::zeros([1, 3 * width], &dev)], 1);
+    let alone = values(l.out.forward(relu(l.hidden.forward(alone))));
+    for (a, b) in got[..5].iter().zip(alone) {
+        assert!((a - b).abs() < 1e-5, "a row with nothing to attend to: {a} against {b}");
+    }
+}
+
 /// A scenario of `n` UAVs, `m` tasks and `k` obstacles on the paper's constants.
 fn scene(n: usize, m: usize, k: usize) -> uav_marl::env::EnvParams {
     let mut cfg = uav_marl::config::Config::paper();

@@ -260,29 +260,47 @@ impl EntityAttention {
     }
 
     /// The outputs `[R, 5]` (or `[R, 1]` of a state value) for the entity sets `sets` of R rows.
+    ///
+    /// Each set's summary is `sum_j w_j (e_j V + b_V)`, its weights `w` the masked softmax of
+    /// the scores `q . (e_j K + b_K) / sqrt(W)` over the set's entities `e_j`, computed with the
+    /// key and value layers moved off the entities: the score is `(q K^T) . e_j / sqrt(W)` plus
+    /// `q . b_K / sqrt(W)`, the same for every entity of a row, which the softmax cancels, and
+    /// the summary is `(sum_j w_j e_j) V + (sum_j w_j) b_V`. So one `[R, W] x [W, W]` product
+    /// per row replaces the keys and the values of every entity (`[R count, W] x [W, W]`
+    /// each): the same function with about 4x fewer multiplications at N = 10 (24 entities per
+    /// row). `b_K` gets no gradient.
     pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
         let me = relu(self.own.forward(sets.own)); // [R, W]
         let [r, width] = me.dims();
-        let q = self.query.forward(me.clone()).reshape([r, 1, width]);
+        let q = self.query.forward(me.clone());
+        // The query against the keys' weight: the score of entity j is this row's dot e_j.
+        let q_keys = q.matmul(self.key.weight.val().transpose()).reshape([r, 1, width]) / (width as f32).sqrt();
         // The dot products and the weighted sums are element-wise products and sums: as
         // batched matmuls they would be R tiny [1, W] x [W, count] products, forward and back.
-        let summary = |embedding: &SetEmbedding, feats: Option<Tensor<3>>| {
-            // No entity in the set: the summary is zero.
-            let Some(feats) = feats else { return me.zeros_like() };
+        // Per set: the softmax-weighted sum of the entity embeddings [R, W] and its weights' sum
+        // [R, 1] (1, or 0 when every entity is masked out); zeros for a set without entities.
+        let pool = |embedding: &SetEmbedding, feats: Option<Tensor<3>>| {
+            let Some(feats) = feats else { return (me.zeros_like(), me.zeros_like().narrow(1, 0, 1)) };
             let dim = feats.dims()[2];
             let mask = feats.clone().narrow(2, dim - 1, 1); // [R, count, 1]
             let e = relu(per_entity(&embedding.embed, feats)); // [R, count, W]
-            let keys = per_entity(&self.key, e.clone());
-            let scores = (q.clone() * keys).sum_dim(2) / (width as f32).sqrt(); // [R, count, 1]
+            let scores = (q_keys.clone() * e.clone()).sum_dim(2); // [R, count, 1]
             let scores = scores.mask_fill(mask.clone().equal_elem(0.0), MASKED);
-            // A set whose entities are all masked out sums to zero too.
             let weights = softmax(scores, 1) * mask;
-            (weights * per_entity(&self.value, e)).sum_dim(1).reshape([r, width])
+            let total = weights.clone().sum_dim(1).reshape([r, 1]);
+            ((weights * e).sum_dim(1).reshape([r, width]), total)
         };
-        let tasks = summary(&self.tasks, sets.tasks);
-        let uavs = summary(&self.uavs, sets.uavs);
-        let obstacles = summary(&self.obstacles, sets.obstacles);
-        let h = relu(self.hidden.forward(Tensor::cat(vec![me, tasks, uavs, obstacles], 1)));
+        let pooled =
+            [pool(&self.tasks, sets.tasks), pool(&self.uavs, sets.uavs), pool(&self.obstacles, sets.obstacles)];
+        let (sums, totals): (Vec<_>, Vec<_>) = pooled.into_iter().unzip();
+        // The three sets' values in one product [3 R, W] x [W, W].
+        let values = Tensor::cat(sums, 0).matmul(self.value.weight.val());
+        let values = match &self.value.bias {
+            Some(b) => values + Tensor::cat(totals, 0) * b.val().unsqueeze_dim::<2>(0),
+            None => values,
+        };
+        let summaries = values.reshape([3, r, width]).swap_dims(0, 1).reshape([r, 3 * width]);
+        let h = relu(self.hidden.forward(Tensor::cat(vec![me, summaries], 1)));
         self.out.forward(h)
     }
 
