@@ -547,6 +547,42 @@ fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
     }
 }
 
+/// `train.stop_test_episodes`: the stop judges the greedy completion on the held-out test
+/// episodes at every row, the rate printed there being what `eval` gives the stopped checkpoint.
+#[test]
+fn a_training_stops_on_its_test_completion() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let out = dir.path().join("run");
+    let (cfg_s, out_s) = (cfg_path.to_str().unwrap(), out.to_str().unwrap());
+    // At 0.2 the training completion (sampled actions) reaches the rate at rows whose test
+    // completion does not: a stop on the wrong one ends at a row printed below 0.2.
+    let set = ["train.stop_at_completion=0.2", "train.stop_test_episodes=20", "train.log_every_episodes=32"];
+    let set: Vec<&str> = set.iter().flat_map(|s| ["--set", *s]).collect();
+    let quick = ["--episodes", "600", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", out_s][..], &set, &quick].concat());
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success(), "{err}");
+    let judged: Vec<f64> = err
+        .lines()
+        .filter_map(|l| l.split_once("greedy completion on 20 held-out test episodes "))
+        .map(|(_, rest)| rest.split_whitespace().next().unwrap().parse().unwrap())
+        .collect();
+    let rows = uav_marl::log::metrics::read_csv(&out.join("metrics.csv")).unwrap();
+    // Every row's rate is printed, then the stop's once more.
+    assert_eq!(judged.len(), rows.len() + 1, "{err}");
+    let (last, before) = judged.split_last().unwrap();
+    let (stop_row, earlier) = before.split_last().unwrap();
+    assert!(*last >= 0.2 && stop_row == last && earlier.iter().all(|&r| r < 0.2), "{judged:?}");
+    assert!(!earlier.is_empty(), "the first row did not already stop it: {judged:?}");
+    assert!(err.contains("reaches train.stop_at_completion = 0.2; the training ends"), "{err}");
+    assert!(rows.last().unwrap().episodes < 600, "it stopped early");
+    let res = uav_marl(&["eval", "--checkpoint", out_s, "--episodes", "20", "--json", "--backend", "ndarray"]);
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    let scored = v["completion_rate"].as_f64().unwrap();
+    assert!((scored - last).abs() < 5e-4, "eval gives the stopped policy {scored}, the stop judged {last}");
+}
+
 #[test]
 fn curves_draws_run_folders_side_by_side_and_refuses_bad_input() {
     let dir = tempfile::tempdir().unwrap();

@@ -187,6 +187,12 @@ impl Config {
             "is a completion rate: between 0 (off) and 1",
         );
         check(
+            t.stop_test_episodes <= 100_000,
+            "train.stop_test_episodes",
+            t.stop_test_episodes.to_string(),
+            "is a count of test episodes evaluated at every log row: between 0 (judge the training episodes) and 100,000",
+        );
+        check(
             t.max_seconds.is_finite() && t.max_seconds >= 0.0,
             "train.max_seconds",
             t.max_seconds.to_string(),

@@ -126,7 +126,7 @@ pub struct Curriculum {
     /// curriculum.
     pub uavs: Vec<usize>,
     /// A stage ends at its first log row (after any imitation) whose training completion rate
-    /// reaches this value...
+    /// (its greedy test completion with `train.stop_test_episodes`) reaches this value...
     pub advance_at: f64,
     /// ...or after this many episodes.
     pub stage_episodes: usize,
@@ -185,6 +185,12 @@ pub struct Train {
     /// rate reaches this value, before `--episodes`; 0 (the default) trains to the end. A
     /// curriculum's stages end this way at `curriculum.advance_at`.
     pub stop_at_completion: f64,
+    /// When more than 0, `stop_at_completion` judges the greedy policy's completion on this many
+    /// held-out test episodes (the first of those `eval` scores), evaluated at every log row
+    /// after any imitation, instead of the training episodes' completion (sampled actions); so
+    /// a curriculum stage advances on its test completion, as VACL's curriculum does. 0 (the
+    /// default): the training completion.
+    pub stop_test_episodes: usize,
     /// Ends the training once its training time (over every part of a resumed run) reaches
     /// this many seconds, before `--episodes`: the run ends as at its last episode (the final
     /// checkpoint, the test evaluation). Checked at every lockstep step (one past it reads the
@@ -223,6 +229,7 @@ impl Default for Train {
             imitation_anchor_episodes: 0,
             imitation_anchor_weight: 10.0,
             stop_at_completion: 0.0,
+            stop_test_episodes: 0,
             max_seconds: 0.0,
             step_limit: StepLimit::Bootstrap,
             exact_checkpoints: false,

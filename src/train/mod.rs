@@ -389,6 +389,20 @@ impl<'a> Training<'a> {
         limit > 0.0 && self.seconds() >= limit
     }
 
+    /// The completion rate of seed number `k`'s greedy policy on the first `episodes` of its
+    /// held-out test layouts, as `eval --checkpoint RUN --episodes EPISODES` scores it.
+    fn test_completion(&self, k: usize, episodes: usize) -> Result<f64> {
+        let spec = &self.spec;
+        let seed = crate::eval::test_seed(spec.seeds[k]);
+        let mut env = BatchedEnv::new(&spec.cfg.env_params()?, episodes.min(256), seed, spec.device, spec.engine)?;
+        let part = match spec.seeds.len() {
+            1 => None,
+            _ => Some(self.learner.seed_slice(k)?),
+        };
+        let policy = part.as_deref().unwrap_or(self.learner.as_ref());
+        Ok(crate::eval::evaluate(&mut env, &mut Greedy(policy), episodes, false)?.metrics.completion_rate)
+    }
+
     /// The counts of seed number `k` at `finished` episodes.
     fn counts(&self, finished: u64) -> Counts {
         let c = &self.counters;
@@ -464,19 +478,32 @@ impl<'a> Training<'a> {
             }
             sink.row(k, &row, self.learner.as_ref())?;
             // `train.stop_at_completion`: the seed ends at its first row past imitation that
-            // reaches the rate (the oracle's share of the actions would inflate earlier rows).
-            let reached = t.stop_at_completion > 0.0 && row.completion_rate >= t.stop_at_completion;
-            if reached && due.finished[k] >= imitation && !stops[k] {
-                if progress {
-                    say(
-                        &self.bar,
-                        format!(
-                            "episode {}: training completion {:.3} reaches train.stop_at_completion = {}; the training ends",
-                            due.finished[k], row.completion_rate, t.stop_at_completion
-                        ),
-                    );
+            // reaches the rate (the oracle's share of the actions would inflate earlier rows),
+            // on its training episodes or, with `train.stop_test_episodes`, on held-out ones.
+            let judged = t.stop_at_completion > 0.0 && due.finished[k] >= imitation && !stops[k];
+            if judged {
+                let (rate, on) = match t.stop_test_episodes {
+                    0 => (row.completion_rate, "training completion".to_string()),
+                    n => {
+                        let rate = self.test_completion(k, n)?;
+                        (rate, format!("greedy completion on {n} held-out test episodes"))
+                    }
+                };
+                if t.stop_test_episodes > 0 && progress {
+                    say(&self.bar, format!("episode {}: {on} {rate:.3}", due.finished[k]));
                 }
-                stops[k] = true;
+                if rate >= t.stop_at_completion {
+                    if progress {
+                        say(
+                            &self.bar,
+                            format!(
+                                "episode {}: {on} {rate:.3} reaches train.stop_at_completion = {}; the training ends",
+                                due.finished[k], t.stop_at_completion
+                            ),
+                        );
+                    }
+                    stops[k] = true;
+                }
             }
             let log = &mut self.logs[k];
             log.last_row.clone_from(&log.now);
