@@ -267,7 +267,7 @@ impl EntityAttention {
     /// `q . b_K / sqrt(W)`, the same for every entity of a row, which the softmax cancels, and
     /// the summary is `(sum_j w_j e_j) V + (sum_j w_j) b_V`. So one `[R, W] x [W, W]` product
     /// per row replaces the keys and the values of every entity (`[R count, W] x [W, W]`
-    /// each): the same function with about 4x fewer multiplications at N = 10 (24 entities per
+    /// each): the same function with about 6x fewer multiplications at N = 10 (23 entities per
     /// row). `b_K` gets no gradient.
     pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
         let me = relu(self.own.forward(sets.own)); // [R, W]
