@@ -17,8 +17,8 @@ use serde_json::{Value, json};
 
 use crate::algo::Algorithm;
 use crate::config::Config;
-use crate::env::{BatchedEnv, Engine, NUM_INFO, info};
-use crate::eval::{EvalMetrics, evaluate, mean_ci95, read_episodes, test_seed};
+use crate::env::{Engine, NUM_INFO, info};
+use crate::eval::{EvalMetrics, mean_ci95, on_test_layouts, read_episodes};
 use crate::log::metrics::{LogRow, read_csv};
 use crate::log::plot::{Panel, Series, save_panels};
 use crate::oracle::{OraclePolicy, Policy, RandomPolicy};
@@ -122,16 +122,14 @@ pub fn compare(o: &CompareOptions, device: &Device) -> Result<Vec<TableRow>> {
         let mut seeds = Vec::new();
         for &seed in &o.seeds {
             device.seed(seed);
-            let mut env =
-                BatchedEnv::new(&o.cfg.env_params()?, o.eval_episodes.min(256), test_seed(seed), device, o.engine)?;
-            let r = evaluate(&mut env, policy, o.eval_episodes, false)?;
+            let r = on_test_layouts(&o.cfg, seed, o.eval_episodes, (device, o.engine), policy, false)?;
             seeds.push(SeedResult {
                 seed,
                 metrics: r.metrics,
                 episodes: r.episodes,
                 rows: Vec::new(),
                 train_seconds: 0.0,
-                n_tasks: env.params().n_tasks,
+                n_tasks: o.cfg.scenario.tasks,
             });
         }
         table.push(TableRow { name: name.to_string(), seeds });

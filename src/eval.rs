@@ -71,6 +71,21 @@ pub struct EvalRun {
     pub seconds: f64,
 }
 
+/// Runs `policy` on the first `episodes` held-out test layouts of `seed` ([`test_seed`]) of the
+/// scenario of `cfg`, in at most 256 environments: what `eval`, a run's final evaluation and
+/// `train.stop_test_episodes` score.
+pub fn on_test_layouts(
+    cfg: &crate::config::Config,
+    seed: u64,
+    episodes: usize,
+    (device, engine): (&burn::tensor::Device, crate::env::Engine),
+    policy: &mut dyn Policy,
+    progress: bool,
+) -> Result<EvalRun> {
+    let mut env = BatchedEnv::new(&cfg.env_params()?, episodes.min(256), test_seed(seed), device, engine)?;
+    evaluate(&mut env, policy, episodes, progress)
+}
+
 /// Runs `episodes` test episodes of `policy` on `env`.
 ///
 /// Each environment contributes a fixed share of episodes (its first ones), so that short

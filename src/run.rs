@@ -12,7 +12,7 @@ use crate::checkpoint::{Counts, Resume, load_learner};
 use crate::checkpoint::{read_checkpoint, write_checkpoint};
 use crate::config::Config;
 use crate::env::{BatchedEnv, Engine};
-use crate::eval::{EvalRun, evaluate, test_seed, write_episodes};
+use crate::eval::{EvalRun, on_test_layouts, test_seed, write_episodes};
 use crate::log::mcap::{self as mcap_log, RunInfo};
 use crate::log::metrics::{LogRow, read_csv, read_csv_for_resume};
 use crate::log::render::{self, title};
@@ -429,9 +429,8 @@ pub fn run_seeds(opts: &[RunOptions], batch_dir: Option<&Path>, device: &Device)
             (_, None) => Some(load_learner(&o.cfg, &seeds[s..=s], device, &o.out.join("checkpoint"), true)?),
         };
         let policy = policy.as_deref().unwrap_or(learner.as_ref());
-        let mut env =
-            BatchedEnv::new(&o.cfg.env_params()?, o.eval_episodes.min(256), test_seed(o.seed), device, o.engine)?;
-        let run = evaluate(&mut env, &mut Greedy(policy), o.eval_episodes, o.progress)?;
+        let run =
+            on_test_layouts(&o.cfg, o.seed, o.eval_episodes, (device, o.engine), &mut Greedy(policy), o.progress)?;
         let eval_json = o.out.join("eval.json");
         std::fs::write(&eval_json, serde_json::to_string(&run.metrics)?)
             .with_context(|| format!("cannot write {}", eval_json.display()))?;

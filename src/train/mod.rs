@@ -393,14 +393,14 @@ impl<'a> Training<'a> {
     /// held-out test layouts, as `eval --checkpoint RUN --episodes EPISODES` scores it.
     fn test_completion(&self, k: usize, episodes: usize) -> Result<f64> {
         let spec = &self.spec;
-        let seed = crate::eval::test_seed(spec.seeds[k]);
-        let mut env = BatchedEnv::new(&spec.cfg.env_params()?, episodes.min(256), seed, spec.device, spec.engine)?;
         let part = match spec.seeds.len() {
             1 => None,
             _ => Some(self.learner.seed_slice(k)?),
         };
         let policy = part.as_deref().unwrap_or(self.learner.as_ref());
-        Ok(crate::eval::evaluate(&mut env, &mut Greedy(policy), episodes, false)?.metrics.completion_rate)
+        let on = (spec.device, spec.engine);
+        let run = crate::eval::on_test_layouts(spec.cfg, spec.seeds[k], episodes, on, &mut Greedy(policy), false)?;
+        Ok(run.metrics.completion_rate)
     }
 
     /// The counts of seed number `k` at `finished` episodes.
