@@ -46,10 +46,46 @@ pub struct Resume {
     pub exact: Option<StateFile>,
 }
 
-/// The config keys that set the shapes of a learner's networks (besides `<algorithm>.hidden`):
-/// a checkpoint loads only into networks of the same values.
+/// The config keys that set the team's share of a learner's network shapes (besides the
+/// algorithm's own, [`net_keys`]): a checkpoint loads only into networks of the same values.
 const SHAPE_KEYS: [&str; 6] =
     ["algorithm", "scenario.uavs", "scenario.tasks", "scenario.obstacles", "train.share_params", "train.critic_state"];
+
+/// The differences between `cfg` and `source` in `keys`, as `key = cfg's value (source's)`.
+fn differences_in(cfg: &Config, source: &Config, keys: &[&str]) -> Vec<String> {
+    cfg.differences(source).into_iter().filter(|d| keys.contains(&d.split(" = ").next().unwrap_or_default())).collect()
+}
+
+/// The keys of the algorithm's own section that set its networks' shapes: the width, the
+/// network kinds, QMIX's mixer; with `acting`, only the actors'.
+fn net_keys(algorithm: Algorithm, acting: bool) -> &'static [&'static str] {
+    match (algorithm, acting) {
+        (Algorithm::Masac, false) => &["masac.hidden", "masac.actor", "masac.critic"],
+        (Algorithm::Masac, true) => &["masac.hidden", "masac.actor"],
+        (Algorithm::Mappo | Algorithm::Ippo, false) => &["ppo.hidden", "ppo.actor", "ppo.critic"],
+        (Algorithm::Mappo | Algorithm::Ippo, true) => &["ppo.hidden", "ppo.actor"],
+        (Algorithm::Maddpg, _) => &["maddpg.hidden"],
+        (Algorithm::Coma, _) => &["coma.hidden"],
+        (Algorithm::Vdn, _) | (Algorithm::Qmix, true) => &["vdn.hidden"],
+        (Algorithm::Qmix, false) => &["vdn.hidden", "qmix.mixing_embed", "qmix.hypernet_embed"],
+    }
+}
+
+/// Where `cfg` builds networks of other shapes than `source` (a run's stored config) does, as
+/// `key = cfg's value (source's)`: empty when a checkpoint of `source` loads under `cfg`, all of
+/// it, or with `acting` only what acting needs (its actors). The attention networks' weights fit
+/// any team, so with attention actors on both sides the team's keys set only MLP critics, which
+/// `--init-from` leaves fresh and acting does not use.
+fn shape_differences(cfg: &Config, source: &Config, acting: bool) -> Vec<String> {
+    use mlp_or_attention::NetKind::Attention;
+    let attention = cfg.net_kinds().0 == Attention && source.net_kinds().0 == Attention;
+    let team: &[&str] = match (attention, acting) {
+        (true, _) => &["algorithm"],
+        (false, false) => &SHAPE_KEYS,
+        (false, true) => &SHAPE_KEYS[..5],
+    };
+    differences_in(cfg, source, &[team, net_keys(cfg.algorithm, acting)].concat())
+}
 
 impl Resume {
     /// A fresh learner of `cfg.algorithm` for `seeds` at zero.
@@ -77,40 +113,20 @@ impl Resume {
         let stored = run.join("config.toml");
         anyhow::ensure!(stored.is_file(), "{} is not a run folder (no config.toml)", run.display());
         let source = Config::from_run_file(&stored)?;
-        let hidden = format!("{}.hidden", cfg.algorithm.name());
-        let differing = |keys: &[&str]| -> Vec<String> {
-            cfg.differences(&source)
-                .into_iter()
-                .filter(|d| {
-                    let key = d.split(" = ").next().unwrap_or_default();
-                    keys.contains(&key) || key == hidden
-                })
-                .collect()
-        };
-        // The attention networks' weights fit any team: only the MLP critics' sizes follow it.
-        use mlp_or_attention::NetKind::Attention;
-        let (actor, critic) = cfg.net_kinds();
-        let attention = actor == Attention && source.net_kinds().0 == Attention;
-        let shape = if attention { differing(&["algorithm"]) } else { differing(&SHAPE_KEYS) };
-        let kinds = (actor, critic) == source.net_kinds();
-        let section = match cfg.algorithm {
-            Algorithm::Mappo | Algorithm::Ippo => "ppo",
-            _ => "masac",
-        };
+        let shape = shape_differences(cfg, &source, false);
         anyhow::ensure!(
-            shape.is_empty() && kinds,
+            shape.is_empty(),
             "--init-from {}: its networks have other shapes: {} (this run's value, then that run's); \
-             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width, \
-             {section}.actor and {section}.critic",
+             these networks' sizes follow the team, the tasks, the obstacles, sharing, the critic state, the width \
+             and the network kinds ({})",
             run.display(),
-            if shape.is_empty() {
-                differing(&[&format!("{section}.actor"), &format!("{section}.critic")])
-            } else {
-                shape
-            }
-            .join(", ")
+            shape.join(", "),
+            net_keys(cfg.algorithm, false).join(", ")
         );
-        let critics_differ = attention && !differing(&SHAPE_KEYS).is_empty();
+        use mlp_or_attention::NetKind::Attention;
+        let critic = cfg.net_kinds().1;
+        let team = differences_in(cfg, &source, &SHAPE_KEYS);
+        let critics_differ = cfg.net_kinds().0 == Attention && !team.is_empty();
         if critics_differ {
             let loaded = match (cfg.algorithm == Algorithm::Masac, critic == Attention) {
                 (true, true) => "its attention actor and critics are loaded; the temperature starts afresh",
@@ -122,7 +138,7 @@ impl Resume {
                     "only its attention actor is loaded; the critics, the value statistics and the optimizers start afresh"
                 }
             };
-            eprintln!("note: {} has another scenario ({}): {loaded}", run.display(), differing(&SHAPE_KEYS).join(", "));
+            eprintln!("note: {} has another scenario ({}): {loaded}", run.display(), team.join(", "));
         }
         recover_checkpoint(run)?;
         let ckpt = run.join("checkpoint");
@@ -217,6 +233,17 @@ pub fn policy_folders(path: &Path) -> (PathBuf, PathBuf, bool) {
 /// not fit `cfg` (the error names the file).
 pub fn load_policy(cfg: &Config, path: &Path, device: &Device, seed: Option<u64>) -> Result<Box<dyn Learner>> {
     let (dir, checkpoint, itself) = policy_folders(path);
+    let stored = dir.join("config.toml");
+    if stored.is_file() {
+        let shape = shape_differences(cfg, &Config::from_run_file(&stored)?, true);
+        anyhow::ensure!(
+            shape.is_empty(),
+            "{} holds other networks than this config builds: {} (this config's value, then the run's config.toml's); \
+             without --config, eval and render use the run's own config.toml (--set still applies)",
+            dir.display(),
+            shape.join(", ")
+        );
+    }
     // The seed only steers exploration, which evaluation does not use; without readable
     // metadata the learner files themselves tell what is missing.
     let seeds = if itself { seeds_in(&checkpoint) } else { checkpoint_seeds(&dir) }.unwrap_or_else(|_| vec![0]);

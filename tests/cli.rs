@@ -317,6 +317,21 @@ fn init_from_starts_a_new_run_from_another_runs_learner() {
         assert!(!res.status.success() && err.contains(want), "{extra:?}: {err}");
     }
     assert!(!c.exists(), "a refused run writes nothing");
+    // The width is checked in the section that holds it: MAPPO's in [ppo], QMIX's in [vdn]
+    // (the shapes are compared before any checkpoint is read).
+    for (algo, key) in
+        [(uav_marl::algo::Algorithm::Mappo, "ppo.hidden"), (uav_marl::algo::Algorithm::Qmix, "vdn.hidden")]
+    {
+        let run = dir.path().join(format!("{}_run", algo.name()));
+        std::fs::create_dir_all(&run).unwrap();
+        let mut source = cfg.clone();
+        source.algorithm = algo;
+        std::fs::write(run.join("config.toml"), source.to_toml()).unwrap();
+        let mut narrower = source.clone();
+        (narrower.ppo.hidden, narrower.vdn.hidden) = (64, 64);
+        let err = Resume::init_from(&narrower, &[0], &device, &run).err().expect("refused").to_string();
+        assert!(err.contains(&format!("{key} = 64 (128)")), "{err}");
+    }
 }
 
 #[test]
@@ -347,6 +362,19 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
         assert!(res.status.success(), "N = {n}: {}", String::from_utf8_lossy(&res.stderr));
         let v: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
         assert_eq!(v["episodes"], 20, "N = {n}: {v}");
+    }
+    // Under a config that builds other networks the checkpoint is refused by the key that
+    // differs, not as missing tensors: the tiny config's MLP actors, another width.
+    let hidden = uav_marl::config::Config::from_file(&cfg_path).unwrap().masac.hidden;
+    let narrower = format!("masac.hidden={}", hidden / 2);
+    let refusals: [(&[&str], String); 2] = [
+        (&["--config", cfg_s], "masac.actor = \"mlp\" (\"attention\")".into()),
+        (&["--set", &narrower], format!("masac.hidden = {} ({hidden})", hidden / 2)),
+    ];
+    for (extra, want) in refusals {
+        let res = uav_marl(&[&["eval", "--checkpoint", a_s, "--episodes", "5"][..], extra].concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(&want) && err.contains("without --config"), "{extra:?}: {err}");
     }
     // A new run at N = 5 starts from that actor; its critics (sized by the team) start afresh.
     let set = team("5", "4", "2", "1000");
