@@ -230,7 +230,8 @@ pub fn policy_folders(path: &Path) -> (PathBuf, PathBuf, bool) {
 ///
 /// # Errors
 /// If `path` holds a batch of several seeds, or its checkpoint is missing, damaged or does
-/// not fit `cfg` (the error names the file).
+/// not fit `cfg` (the error names the file, or the config keys whose values build other actors
+/// than the run's `config.toml`).
 pub fn load_policy(cfg: &Config, path: &Path, device: &Device, seed: Option<u64>) -> Result<Box<dyn Learner>> {
     let (dir, checkpoint, itself) = policy_folders(path);
     let stored = dir.join("config.toml");
