@@ -183,23 +183,7 @@ impl Sink for FolderSink<'_> {
             .with_context(|| format!("cannot draw {}", curve.display()))?;
         if o.progress {
             let who = if self.seeds.len() > 1 { format!("seed {:>3}  ", o.seed) } else { String::new() };
-            // A last row can come with no episode finished since the one before (a stop between
-            // two rows): its episode means are NaN in metrics.csv, and said in words here.
-            let outcome = if row.row_episodes == 0 {
-                "no episode finished since the last row".to_string()
-            } else {
-                format!(
-                    "return {:>8.2}  completion {:.3}  crash {:.3}",
-                    row.mean_return, row.completion_rate, row.crash_rate
-                )
-            };
-            eprintln!(
-                "{who}episodes {:>7}  {outcome}{}  critic {:.4}  {:.0} s",
-                row.episodes,
-                row.signals(),
-                row.critic_loss,
-                row.seconds
-            );
+            eprintln!("{who}{}", row.progress_line());
         }
         let last = row.episodes >= o.episodes as u64;
         let render = last || r.render_at.first().is_some_and(|&k| row.episodes >= k);

@@ -276,32 +276,3 @@ fn a_time_budget_ends_the_run_and_compare_reads_it_back() {
     assert!(res.status.success() && err.contains("done, read back"), "{err}");
     assert_eq!(std::fs::read(seed.join("eval_episodes.csv")).unwrap(), evaluated, "not trained again");
 }
-
-/// A budget spent before any episode finishes leaves a last row without episodes: its means are
-/// NaN in metrics.csv and the progress line says so in words instead of printing them.
-#[test]
-fn a_row_without_episodes_says_so() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run");
-    let res = run(&[
-        "train",
-        "--config",
-        SMOKE,
-        "--set",
-        "train.max_seconds=0.001",
-        "--episodes",
-        "100",
-        "--eval-episodes",
-        "5",
-        "--render-at",
-        "0",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&res.stderr);
-    assert!(res.status.success(), "{err}");
-    let last = err.lines().find(|l| l.starts_with("episodes ")).expect("a progress line");
-    assert!(last.contains("no episode finished since the last row") && !last.contains("return"), "{last}");
-    let rows = uav_marl::log::metrics::read_csv(&out.join("metrics.csv")).unwrap();
-    assert_eq!(rows.last().map(|r| (r.row_episodes, r.mean_return.is_nan())), Some((0, true)));
-}

@@ -220,6 +220,14 @@ fn pictures_decode_at_their_size() {
     assert_eq!((img.width(), img.height()), (900, 840));
     std::fs::write(&csv, "episodes,oops\n1,2\n").unwrap();
     assert!(format!("{:#}", read_csv(&csv).unwrap_err()).contains("not a training log"));
+    // Progress lines: a row's means, or for a last row with no episode since the one before
+    // (its means NaN, as a stop between rows writes it) words instead of NaN.
+    let line = rows[2].progress_line();
+    assert!(line.contains("episodes    3000  return    30.00  completion 0.300  crash 0.100"), "{line}");
+    let empty =
+        LogRow::parse_csv_line("5000,0,NaN,NaN,NaN,NaN,NaN,NaN,NaN,NaN,0.5,NaN,NaN,600,7.2,NaN,NaN,9000").unwrap();
+    let line = empty.progress_line();
+    assert!(line.contains("no episode finished since the last row") && !line.contains("NaN"), "{line}");
 }
 
 #[test]

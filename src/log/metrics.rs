@@ -71,6 +71,27 @@ impl LogRow {
             .collect()
     }
 
+    /// The row as a training's progress line (`"episodes  1000  return ... 12 s"`). A last row
+    /// can come with no episode finished since the one before (a stop between rows): its
+    /// episode means are NaN, and the line says so in words instead.
+    pub fn progress_line(&self) -> String {
+        let outcome = if self.row_episodes == 0 {
+            "no episode finished since the last row".to_string()
+        } else {
+            format!(
+                "return {:>8.2}  completion {:.3}  crash {:.3}",
+                self.mean_return, self.completion_rate, self.crash_rate
+            )
+        };
+        format!(
+            "episodes {:>7}  {outcome}{}  critic {:.4}  {:.0} s",
+            self.episodes,
+            self.signals(),
+            self.critic_loss,
+            self.seconds
+        )
+    }
+
     /// The row as one CSV line.
     pub fn csv_line(&self) -> String {
         format!(
