@@ -1,14 +1,15 @@
 //! The stabilizers of the reference implementations: per-network gradient clipping over a stack
-//! of networks, and running reward standardisation per seed, checked against direct
-//! computations.
+//! of networks and over one attention network, and running reward standardisation per seed,
+//! checked against direct computations.
 
 mod common;
 
 use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use common::*;
+use uav_marl::algo::attention::{EntityAttention, ObsLayout};
 use uav_marl::algo::nets::StackedMlp;
-use uav_marl::algo::nets::clip_grad_norm;
+use uav_marl::algo::nets::{clip_grad_norm, clip_module_grad_norm};
 use uav_marl::algo::stabilize::RewardStats;
 
 /// Per-group gradients of `net` in `grads`, flattened per group: `[G][values]`.
@@ -63,6 +64,58 @@ fn clipping_scales_one_network_down_to_the_limit_and_leaves_the_others_alone() {
     // UAVs 1 and 2, below the limit: untouched.
     assert_eq!(after[1], before[1]);
     assert_eq!(after[2], before[2]);
+}
+
+/// Every gradient of `module`'s parameters in `grads`, flattened in the order burn visits them
+/// (parameters the loss does not reach have none).
+fn module_grads<M: burn::module::Module>(grads: &GradientsParams, module: &M) -> Vec<f32> {
+    struct Flatten<'a>(&'a GradientsParams, Vec<f32>);
+    impl burn::module::ModuleVisitor for Flatten<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if let Some(g) = self.0.get::<D>(param.id) {
+                self.1.extend(g.try_into_vec_as::<f32>().unwrap());
+            }
+        }
+    }
+    let mut flat = Flatten(grads, Vec::new());
+    module.visit(&mut flat);
+    flat.1
+}
+
+#[test]
+fn clipping_scales_the_attention_network_as_one_network() {
+    let dev = cpu().autodiff();
+    dev.seed(5);
+    let layout = ObsLayout { n: 3, m: 2, k: 1 };
+    let (rows, d) = (8, layout.dim());
+    let net = EntityAttention::actor(16, &dev);
+    let obs = (0..rows * d).map(|x| ((x * 7) % 11) as f32 * 0.2 - 1.0).collect::<Vec<_>>();
+    let gradients = |weight: f32| {
+        let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [rows, d]), &dev);
+        let loss = net.logits(x, layout).powi_scalar(2).sum().mul_scalar(weight);
+        GradientsParams::from_grads(loss.backward(), &net)
+    };
+    // A large loss: clipped to the limit over all of the network's parameters, the direction kept.
+    let mut grads = gradients(1000.0);
+    let before = module_grads(&grads, &net);
+    let norm_before = norm(&before);
+    assert!(norm_before > 10.0, "{norm_before}");
+    let reported: f32 = clip_module_grad_norm(&mut grads, &net, 2.0).unwrap().into_scalar();
+    assert!((f64::from(reported) - norm_before).abs() <= 1e-4 * norm_before, "{reported} vs {norm_before}");
+    let after = module_grads(&grads, &net);
+    assert!((norm(&after) - 2.0).abs() < 1e-4, "clipped norm {}", norm(&after));
+    let scale = 2.0 / norm_before;
+    for (a, b) in after.iter().zip(&before) {
+        assert!(
+            (f64::from(*a) - f64::from(*b) * scale).abs() < 1e-5 * (1.0 + f64::from(b.abs())),
+            "{a} vs {b} * {scale}"
+        );
+    }
+    // Under the limit: untouched.
+    let mut grads = gradients(1.0);
+    let before = module_grads(&grads, &net);
+    clip_module_grad_norm(&mut grads, &net, 2.0 * norm(&before) as f32).unwrap();
+    assert_eq!(module_grads(&grads, &net), before);
 }
 
 /// The statistics of a stream with a start of weight 1e-4 at mean 0, variance 1 (EPyMARL's

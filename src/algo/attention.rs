@@ -22,9 +22,11 @@
 
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
+use burn::optim::GradientsParams;
 use burn::tensor::activation::{relu, softmax};
 use burn::tensor::{Device, Tensor};
 
+use crate::algo::nets::clip_module_grad_norm;
 use crate::env::NUM_ACTIONS;
 
 /// Values of a UAV's own part before the entity sets (position, velocity, working, crashed).
@@ -157,6 +159,13 @@ impl EntitySets {
 pub trait SoftUpdate {
     /// `tau * online + (1 - tau) * self` for every parameter (paper eqs. 16-17).
     fn soft_update(self, online: &Self, tau: f32) -> Self;
+}
+
+/// A network whose gradients are norm-clipped before its optimizer step (`grad_clip_norm`).
+pub trait ClipGradNorm {
+    /// Scales this network's gradients in `grads` to a joint L2 norm of at most `max_norm`
+    /// (a twin pair: each twin on its own, as the MLP critics).
+    fn clip_grad_norm(&self, grads: &mut GradientsParams, max_norm: f32);
 }
 
 /// One entity set's embedding layer.
@@ -327,6 +336,12 @@ impl EntityAttention {
     }
 }
 
+impl ClipGradNorm for EntityAttention {
+    fn clip_grad_norm(&self, grads: &mut GradientsParams, max_norm: f32) {
+        clip_module_grad_norm(grads, self, max_norm);
+    }
+}
+
 impl SoftUpdate for EntityAttention {
     fn soft_update(self, online: &Self, tau: f32) -> Self {
         let mix = |t: Linear, o: &Linear| {
@@ -372,6 +387,13 @@ impl AttentionCritics {
         let q2 = self.second.attend(sets);
         let rows = q1.dims()[0];
         Tensor::cat(vec![q1, q2], 0).reshape([2 * groups, rows / groups, NUM_ACTIONS])
+    }
+}
+
+impl ClipGradNorm for AttentionCritics {
+    fn clip_grad_norm(&self, grads: &mut GradientsParams, max_norm: f32) {
+        self.first.clip_grad_norm(grads, max_norm);
+        self.second.clip_grad_norm(grads, max_norm);
     }
 }
 

@@ -10,7 +10,7 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
-use super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
+use super::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout, SoftUpdate};
 use super::nets::{StackedMlp, descend_along, descend_clipped_along, load_module, soft_update_toward};
 
 /// Which network the actors (`masac.actor`, `ppo.actor`) or MA-SAC's critics (`masac.critic`)
@@ -38,7 +38,7 @@ impl NetKind {
 /// Actors or twin critics as one module: the stacked MLPs, or the attention network
 /// `A` that serves every group (UAV) alike.
 #[derive(Module, Debug)]
-pub enum Nets<A: Module + SoftUpdate> {
+pub enum Nets<A: Module + SoftUpdate + ClipGradNorm> {
     /// Stacked MLPs, one per group (twin k of group i at `k N + i` per seed for the critics) or
     /// shared ([`StackedMlp`]).
     Mlp(StackedMlp),
@@ -52,7 +52,7 @@ pub type Actors = Nets<EntityAttention>;
 /// MA-SAC's twin critics: stacked MLPs or the [`AttentionCritics`].
 pub type Critics = Nets<AttentionCritics>;
 
-impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
+impl<A: Module + ModuleDisplay + SoftUpdate + ClipGradNorm> Nets<A> {
     /// The stacked MLPs (what the host and kernel engines and seed stacking serve).
     ///
     /// # Panics
@@ -83,12 +83,18 @@ impl<A: Module + ModuleDisplay + SoftUpdate> Nets<A> {
         GradientsParams::from_grads(loss.backward(), self)
     }
 
-    /// One optimizer step along `grads` (in place); the MLPs' per-network norms clipped to
-    /// `clip` when given (the attention networks are not clipped).
-    pub(crate) fn step(&mut self, opt: &mut ModuleOptimizer, lr: f64, grads: GradientsParams, clip: Option<f32>) {
+    /// One optimizer step along `grads` (in place), each network's gradient norm clipped to
+    /// `clip` first when given: each MLP of the stack on its own, the attention network (or
+    /// twin pair) as one.
+    pub(crate) fn step(&mut self, opt: &mut ModuleOptimizer, lr: f64, mut grads: GradientsParams, clip: Option<f32>) {
         match self {
             Self::Mlp(m) => descend_clipped_along(opt, lr, m, grads, clip),
-            Self::Attention(a) => descend_along(opt, lr, a, grads),
+            Self::Attention(a) => {
+                if let Some(max_norm) = clip {
+                    a.clip_grad_norm(&mut grads, max_norm);
+                }
+                descend_along(opt, lr, a, grads)
+            }
         }
     }
 

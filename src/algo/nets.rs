@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use burn::module::{Module, Param};
+use burn::module::{Module, ModuleVisitor, Param};
 use burn::nn::Initializer;
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::store::{ModuleRecord, RecordError};
@@ -433,6 +433,46 @@ pub fn clip_grad_norm(grads: &mut GradientsParams, net: &StackedMlp, max_norm: f
         grads.register(id, g * scale.clone());
     }
     norm.reshape([groups])
+}
+
+/// Scales the gradients in `grads` of every float parameter of `module`, one network (such as
+/// the entity-attention actor that serves every UAV), so that their joint L2 norm is at most
+/// `max_norm`, as `torch.nn.utils.clip_grad_norm_` does; below the limit they are kept. Returns
+/// that norm before clipping (`[1]`), or `None` when `grads` holds none of `module`'s parameters.
+pub fn clip_module_grad_norm<M: Module>(grads: &mut GradientsParams, module: &M, max_norm: f32) -> Option<Tensor<1>> {
+    struct SumOfSquares<'a> {
+        grads: &'a GradientsParams,
+        sum: Option<Tensor<1>>,
+    }
+    impl ModuleVisitor for SumOfSquares<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.get::<D>(param.id) {
+                let squares = g.powi_scalar(2).sum();
+                self.sum = Some(match self.sum.take() {
+                    Some(sum) => sum + squares,
+                    None => squares,
+                });
+            }
+        }
+    }
+    struct Scale<'a> {
+        grads: &'a mut GradientsParams,
+        scale: Tensor<1>,
+    }
+    impl ModuleVisitor for Scale<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = self.grads.remove::<D>(param.id) {
+                let scale: Tensor<D> = self.scale.clone().reshape([1; D]);
+                self.grads.register(param.id, g * scale);
+            }
+        }
+    }
+    let mut squares = SumOfSquares { grads, sum: None };
+    module.visit(&mut squares);
+    let norm = squares.sum?.sqrt();
+    let scale = (norm.clone() + 1e-6).recip().mul_scalar(max_norm).clamp_max(1.0);
+    module.visit(&mut Scale { grads, scale });
+    Some(norm)
 }
 
 /// Applies `grads` to `module` with `opt` (in place), `placeholder` standing in meanwhile.

@@ -29,7 +29,7 @@ use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 pub use self::engines::{GradientEngine, Gradients};
-use super::attention::{AttentionCritics, EntityAttention, ObsLayout, SoftUpdate};
+use super::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout, SoftUpdate};
 use super::critic_state::StateView;
 use super::mlp_or_attention::{Actors, Critics, NetKind, Nets};
 use super::nets::{
@@ -237,7 +237,7 @@ impl Masac {
     /// trains each seed exactly as its part would alone.
     pub fn stack(parts: Vec<Masac>) -> Self {
         let seeds: Vec<u64> = parts.iter().flat_map(|p| p.rng.seeds().to_vec()).collect();
-        fn cat<A: Module + ModuleDisplay + SoftUpdate>(nets: Vec<&Nets<A>>) -> Nets<A> {
+        fn cat<A: Module + ModuleDisplay + SoftUpdate + ClipGradNorm>(nets: Vec<&Nets<A>>) -> Nets<A> {
             Nets::Mlp(StackedMlp::cat(&nets.into_iter().map(|net| net.mlp().clone()).collect::<Vec<_>>()))
         }
         let log_alpha = Tensor::cat(parts.iter().map(|p| p.temperature.log_alpha.val()).collect(), 0).detach();

@@ -92,7 +92,8 @@ pub struct PpoConfig {
     pub envs: usize,
     /// Hidden units per layer (two hidden layers).
     pub hidden: usize,
-    /// Per-network gradient-norm limit of actors and critics; 0 = off.
+    /// Per-network gradient-norm limit of actors and critics (each MLP of a stack on its own, an
+    /// attention network as one); 0 = off.
     pub grad_clip_norm: f32,
     /// Normalise the value targets with running statistics (MAPPO's `ValueNorm`).
     pub value_norm: bool,
@@ -101,11 +102,11 @@ pub struct PpoConfig {
     pub common_reward: bool,
     /// The actors' network: `mlp` (one per UAV, or one shared with `train.share_params`) or
     /// `attention` (one entity-attention network for every UAV and every team size; its
-    /// gradients by autodiff, its norm not clipped).
+    /// gradients by autodiff).
     pub actor: NetKind,
     /// The critics' network: `mlp` (on `train.critic_state` for MAPPO) or `attention` (one
     /// entity-attention value network for every UAV and team size; MAPPO's reads every other
-    /// UAV and obstacle of the scene, whatever `train.critic_state`; by autodiff, not clipped).
+    /// UAV and obstacle of the scene, whatever `train.critic_state`; by autodiff).
     pub critic: NetKind,
 }
 
