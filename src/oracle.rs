@@ -1,5 +1,6 @@
 //! Policies without learning: the oracle (Hungarian assignment plus an obstacle-aware planner,
-//! the non-learning reference of the paper's section 2.2) and the uniform random policy.
+//! the non-learning reference of the paper's section 2.2), the same planner on each UAV's own
+//! view (the local oracle) and the uniform random policy.
 
 use burn::tensor::{Distribution, Int, Tensor, TensorData};
 use pathfinding::kuhn_munkres::kuhn_munkres_min;
@@ -43,22 +44,69 @@ pub struct OraclePolicy;
 
 impl Policy for OraclePolicy {
     fn act(&mut self, env: &BatchedEnv, _obs: &Tensor<3>) -> Tensor<2, Int> {
-        let actions = match env.fused_state() {
-            Some(s) => oracle_actions(env.params(), s),
-            None => oracle_actions(env.params(), &env.snapshot()),
-        };
-        Tensor::from_data(TensorData::new(actions, [env.n_envs(), env.params().n_uavs]), env.device())
+        planned_on_host(env, oracle_actions)
     }
+}
+
+/// The oracle's planner on each UAV's own view: UAV i assigns by the Hungarian algorithm only
+/// itself and the working UAVs it senses (within the sensing radius) to the open tasks, with
+/// path lengths around the obstacles that i senses, and steers toward its own task as the
+/// oracle does. Every task's position and open flag is in a UAV's observation, and the
+/// collision check in steering only weighs UAVs a few metres off, well inside the sensing
+/// radius; the one thing it reads beyond the observation is whether a sensed UAV still works.
+/// So it is a reference for decentralized execution: what the oracle's plan achieves on the
+/// information a UAV's actor gets, without its team-wide view.
+#[derive(Debug, Default, Clone)]
+pub struct LocalOraclePolicy;
+
+impl Policy for LocalOraclePolicy {
+    fn act(&mut self, env: &BatchedEnv, _obs: &Tensor<3>) -> Tensor<2, Int> {
+        planned_on_host(env, local_oracle_actions)
+    }
+}
+
+/// The actions `[E, N]` that the host planner `plan` gives `env`'s state, on `env`'s device.
+fn planned_on_host(env: &BatchedEnv, plan: fn(&EnvParams, &HostState) -> Vec<i64>) -> Tensor<2, Int> {
+    let actions = match env.fused_state() {
+        Some(s) => plan(env.params(), s),
+        None => plan(env.params(), &env.snapshot()),
+    };
+    Tensor::from_data(TensorData::new(actions, [env.n_envs(), env.params().n_uavs]), env.device())
 }
 
 /// The oracle's actions `[E, N]` for the host state `s` (see [`OraclePolicy`]).
 pub fn oracle_actions(p: &EnvParams, s: &HostState) -> Vec<i64> {
+    planned_actions(p, s, |e| {
+        let working: Vec<usize> = (0..p.n_uavs).filter(|&i| s.free[e * p.n_uavs + i] != 0.0).collect();
+        assign(p, s, e, &working, |i| keep_outs(p, s, e, i))
+    })
+}
+
+/// The local oracle's actions `[E, N]` for the host state `s` (see [`LocalOraclePolicy`]).
+pub fn local_oracle_actions(p: &EnvParams, s: &HostState) -> Vec<i64> {
+    let n = p.n_uavs;
+    planned_actions(p, s, |e| {
+        let mut targets = vec![None; n];
+        for i in (0..n).filter(|&i| s.free[e * n + i] != 0.0) {
+            let me = point(&s.pos, e * n + i);
+            let view: Vec<usize> = (0..n)
+                .filter(|&o| s.free[e * n + o] != 0.0 && len(sub(point(&s.pos, e * n + o), me)) <= p.sensing)
+                .collect();
+            let mine = keep_outs(p, s, e, i);
+            targets[i] = assign(p, s, e, &view, |_| mine.clone())[i];
+        }
+        targets
+    })
+}
+
+/// Actions `[E, N]` steering each UAV toward the task `targets(e)` gives it in env e (hover
+/// without one).
+fn planned_actions(p: &EnvParams, s: &HostState, targets: impl Fn(usize) -> Vec<Option<usize>>) -> Vec<i64> {
     let n = p.n_uavs;
     let mut actions = vec![HOVER as i64; s.n_envs * n];
     for e in 0..s.n_envs {
-        let targets = assign(p, s, e);
-        for i in 0..n {
-            if let Some(j) = targets[i] {
+        for (i, target) in targets(e).into_iter().enumerate() {
+            if let Some(j) = target {
                 actions[e * n + i] = steer(p, s, e, i, j) as i64;
             }
         }
@@ -125,10 +173,16 @@ fn waypoint(from: [f32; 2], to: [f32; 2], discs: &[([f32; 2], f32)]) -> ([f32; 2
         .expect("two candidates")
 }
 
-/// Hungarian assignment of working UAVs to open tasks in env `e`: `targets[i]` is UAV i's task.
-fn assign(p: &EnvParams, s: &HostState, e: usize) -> Vec<Option<usize>> {
+/// Hungarian assignment of the UAVs `uavs` to the open tasks of env `e`, on path lengths around
+/// the keep-out discs `discs(i)` for UAV i: `targets[i]` is UAV i's task (`None` outside `uavs`).
+fn assign(
+    p: &EnvParams,
+    s: &HostState,
+    e: usize,
+    uavs: &[usize],
+    discs: impl Fn(usize) -> Vec<([f32; 2], f32)>,
+) -> Vec<Option<usize>> {
     let (n, m) = (p.n_uavs, p.n_tasks);
-    let uavs: Vec<usize> = (0..n).filter(|&i| s.free[e * n + i] != 0.0).collect();
     let tasks: Vec<usize> = (0..m).filter(|&j| s.task_open[e * m + j] != 0.0).collect();
     let mut targets = vec![None; n];
     if uavs.is_empty() || tasks.is_empty() {
@@ -138,7 +192,7 @@ fn assign(p: &EnvParams, s: &HostState, e: usize) -> Vec<Option<usize>> {
     let cost = |i: usize, j: usize| {
         let from = point(&s.pos, e * n + i);
         let to = point(&s.task_pos, e * m + j);
-        (waypoint(from, to, &keep_outs(p, s, e, i)).1 * 100.0) as i64
+        (waypoint(from, to, &discs(i)).1 * 100.0) as i64
     };
     if uavs.len() <= tasks.len() {
         let w = Matrix::from_fn(uavs.len(), tasks.len(), |(a, b)| cost(uavs[a], tasks[b]));

@@ -29,7 +29,7 @@ use uav_marl::backend::BackendKind;
 use uav_marl::checkpoint::{load_policy, policy_folders};
 use uav_marl::config::{Config, Setting};
 use uav_marl::env::Engine;
-use uav_marl::oracle::{OraclePolicy, Policy, RandomPolicy};
+use uav_marl::oracle::{LocalOraclePolicy, OraclePolicy, Policy, RandomPolicy};
 use uav_marl::train::Greedy;
 
 /// Batched multi-UAV cooperative task assignment with multi-agent RL (MA-SAC and baselines).
@@ -69,6 +69,9 @@ enum PolicyKind {
     Oracle,
     /// Uniformly random actions: the lower reference.
     Random,
+    /// The oracle's planner on each UAV's own view (itself and the UAVs it senses): a
+    /// reference for decentralized execution.
+    LocalOracle,
 }
 
 /// Options that `eval` and `train` share.
@@ -138,7 +141,7 @@ impl PolicyArgs {
     fn name(&self, cfg: &Config) -> String {
         match &self.checkpoint {
             Some(dir) => format!("{} ({})", cfg.algorithm.name(), dir.display()),
-            None => format!("{:?}", self.policy).to_lowercase(),
+            None => self.policy.to_possible_value().expect("no variant is skipped").get_name().to_owned(),
         }
     }
 }
@@ -149,6 +152,7 @@ fn policy_of<'a>(learner: &'a Option<Box<dyn Learner>>, kind: PolicyKind) -> Box
         (Some(l), _) => Box::new(Greedy(l.as_ref())),
         (None, PolicyKind::Oracle) => Box::new(OraclePolicy),
         (None, PolicyKind::Random) => Box::new(RandomPolicy),
+        (None, PolicyKind::LocalOracle) => Box::new(LocalOraclePolicy),
     }
 }
 
