@@ -53,9 +53,10 @@ impl Policy for OraclePolicy {
 /// path lengths around the obstacles that i senses, and steers toward its own task as the
 /// oracle does. Every task's position and open flag is in a UAV's observation, and the
 /// collision check in steering only weighs UAVs a few metres off, well inside the sensing
-/// radius; the one thing it reads beyond the observation is whether a sensed UAV still works.
-/// So it is a reference for decentralized execution: what the oracle's plan achieves on the
-/// information a UAV's actor gets, without its team-wide view.
+/// radius. It reads two things the observation lacks: whether a sensed UAV still works, and
+/// (in that collision check) the velocities of UAVs about to meet it. So it is a reference for
+/// decentralized execution: what the oracle's plan achieves on about the information a UAV's
+/// actor gets, without the team-wide view.
 #[derive(Debug, Default, Clone)]
 pub struct LocalOraclePolicy;
 
