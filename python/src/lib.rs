@@ -29,7 +29,7 @@ use uav_marl::env::{BatchedEnv, Engine, EnvParams, NUM_ACTIONS, NUM_INFO, NUM_TE
 use uav_marl::eval::{EvalMetrics, evaluate, test_seed};
 use uav_marl::log::render::{render_rgb, title};
 use uav_marl::log::rollout::{EpisodeTrace, StepSlices};
-use uav_marl::oracle::{OraclePolicy, oracle_actions};
+use uav_marl::oracle::{LocalOraclePolicy, OraclePolicy, local_oracle_actions, oracle_actions};
 
 mod inputs;
 mod lending;

@@ -86,9 +86,10 @@ pub(crate) fn reference_rollout<'py>(
 }
 
 /// The Rust reference of a test evaluation, for the parity tests: `eval --policy oracle --seed
-/// SEED --episodes EPISODES --envs NUM_ENVS` as the CLI computes it; returns its metrics.
+/// SEED --episodes EPISODES --envs NUM_ENVS` as the CLI computes it (`--policy local-oracle`
+/// with `local`); returns its metrics.
 #[pyfunction]
-#[pyo3(signature = (seed=0, episodes=500, num_envs=None, config=None, set=None))]
+#[pyo3(signature = (seed=0, episodes=500, num_envs=None, config=None, set=None, local=false))]
 pub(crate) fn reference_eval_oracle<'py>(
     py: Python<'py>,
     seed: u64,
@@ -96,11 +97,17 @@ pub(crate) fn reference_eval_oracle<'py>(
     num_envs: Option<usize>,
     config: Option<&Bound<'py, PyAny>>,
     set: Option<&Bound<'py, PyDict>>,
+    local: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let cfg = resolve_config(py, config, set)?;
     let n = num_envs.unwrap_or(episodes.min(256)).min(episodes.max(1));
     let mut env = build_env(&cfg, n, test_seed(seed), Engine::Fused).map_err(value_error)?;
-    let run = py.detach(|| evaluate(&mut env, &mut OraclePolicy, episodes, false)).map_err(value_error)?;
+    let run = py
+        .detach(|| match local {
+            true => evaluate(&mut env, &mut LocalOraclePolicy, episodes, false),
+            false => evaluate(&mut env, &mut OraclePolicy, episodes, false),
+        })
+        .map_err(value_error)?;
     metrics_dict(py, &run.metrics)
 }
 

@@ -265,6 +265,16 @@ impl VecEnv {
         Array2::from_shape_vec((e, n), actions).expect("sized").into_pyarray(py)
     }
 
+    /// The local oracle's actions `[E, N]` int64 for the current states (the oracle's planner on
+    /// each UAV's own view: `eval --policy local-oracle`).
+    fn local_oracle_actions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
+        let (e, n) = (self.env.n_envs(), self.params().n_uavs);
+        let state = self.state_ref();
+        let p = self.params();
+        let actions = py.detach(|| local_oracle_actions(p, state));
+        Array2::from_shape_vec((e, n), actions).expect("sized").into_pyarray(py)
+    }
+
     /// Environment 0's current episode drawn as `render` draws it: `[size, size, 3]` uint8 RGB
     /// (needs `render_mode="rgb_array"`).
     #[pyo3(signature = (size=600))]

@@ -116,6 +116,15 @@ def test_test_split_reproduces_eval_oracle():
     assert ours["episodes"] == 120 and ours["completion_rate"] >= 0.97
 
 
+def test_test_split_reproduces_eval_local_oracle():
+    large = {"scenario": {"uavs": 10, "tasks": 10, "obstacles": 4}, "arena": {"size_m": 2000.0}}
+    ours = uav_marl.evaluate(uav_marl.local_oracle_policy, seed=0, episodes=60, config=large)
+    cli = _core.reference_eval_oracle(seed=0, episodes=60, config=large, local=True)
+    assert ours == cli
+    oracle = _core.reference_eval_oracle(seed=0, episodes=60, config=large)
+    assert ours["completion_rate"] < oracle["completion_rate"], (ours, oracle)
+
+
 def test_state_oracle_and_render():
     env = uav_marl.VecEnv(num_envs=3, seed=0, render_mode="rgb_array")
     obs = env.reset()

@@ -28,7 +28,7 @@ Adapters: :mod:`uav_marl.pettingzoo` (``ParallelEnv``), :mod:`uav_marl.gymnasium
 """
 
 from ._core import PAPER_CONFIG_TOML, Policy, VecEnv, eval_metrics, train
-from .evaluate import evaluate, oracle_policy, random_policy
+from .evaluate import evaluate, local_oracle_policy, oracle_policy, random_policy
 from .runs import load_metrics
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "load_metrics",
     "train",
     "oracle_policy",
+    "local_oracle_policy",
     "random_policy",
     "eval_metrics",
     "PAPER_CONFIG_TOML",

@@ -19,6 +19,12 @@ def oracle_policy(obs: np.ndarray, env: VecEnv) -> np.ndarray:
     return env.oracle_actions()
 
 
+def local_oracle_policy(obs: np.ndarray, env: VecEnv) -> np.ndarray:
+    """The oracle's planner on each UAV's own view (itself and the UAVs it senses), a reference
+    for decentralized execution: ``eval --policy local-oracle``."""
+    return env.local_oracle_actions()
+
+
 _RANDOM = np.random.default_rng(0)
 
 
