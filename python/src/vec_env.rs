@@ -32,6 +32,18 @@ impl VecEnv {
         self.env.fused_state().expect("VecEnv runs the fused engine")
     }
 
+    /// The actions `[E, N]` that the host planner `plan` gives the current states, outside the GIL.
+    fn planned<'py>(
+        &self,
+        py: Python<'py>,
+        plan: fn(&EnvParams, &uav_marl::env::HostState) -> Vec<i64>,
+    ) -> Bound<'py, PyArray2<i64>> {
+        let (e, n) = (self.env.n_envs(), self.params().n_uavs);
+        let (p, state) = (self.params(), self.state_ref());
+        let actions = py.detach(|| plan(p, state));
+        Array2::from_shape_vec((e, n), actions).expect("sized").into_pyarray(py)
+    }
+
     /// Observations of the current state `[E, N, D]`, fresh memory.
     fn obs_array<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
         let p = self.params();
@@ -258,21 +270,13 @@ impl VecEnv {
     /// The oracle's actions `[E, N]` int64 for the current states (Hungarian assignment and an
     /// obstacle-aware planner: `eval --policy oracle`).
     fn oracle_actions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let (e, n) = (self.env.n_envs(), self.params().n_uavs);
-        let state = self.state_ref();
-        let p = self.params();
-        let actions = py.detach(|| oracle_actions(p, state));
-        Array2::from_shape_vec((e, n), actions).expect("sized").into_pyarray(py)
+        self.planned(py, oracle_actions)
     }
 
     /// The local oracle's actions `[E, N]` int64 for the current states (the oracle's planner on
     /// each UAV's own view: `eval --policy local-oracle`).
     fn local_oracle_actions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<i64>> {
-        let (e, n) = (self.env.n_envs(), self.params().n_uavs);
-        let state = self.state_ref();
-        let p = self.params();
-        let actions = py.detach(|| local_oracle_actions(p, state));
-        Array2::from_shape_vec((e, n), actions).expect("sized").into_pyarray(py)
+        self.planned(py, local_oracle_actions)
     }
 
     /// Environment 0's current episode drawn as `render` draws it: `[size, size, 3]` uint8 RGB
