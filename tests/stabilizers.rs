@@ -1,13 +1,14 @@
 //! The stabilizers of the reference implementations: per-network gradient clipping over a stack
-//! of networks and over one attention network, and running reward standardisation per seed,
-//! checked against direct computations.
+//! of networks, over one attention network and over each of a twin pair, and running reward
+//! standardisation per seed, checked against direct computations.
 
 mod common;
 
+use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use common::*;
-use uav_marl::algo::attention::{EntityAttention, ObsLayout};
+use uav_marl::algo::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout};
 use uav_marl::algo::nets::StackedMlp;
 use uav_marl::algo::nets::{clip_grad_norm, clip_module_grad_norm};
 use uav_marl::algo::stabilize::RewardStats;
@@ -116,6 +117,45 @@ fn clipping_scales_the_attention_network_as_one_network() {
     let before = module_grads(&grads, &net);
     clip_module_grad_norm(&mut grads, &net, 2.0 * norm(&before) as f32).unwrap();
     assert_eq!(module_grads(&grads, &net), before);
+}
+
+#[test]
+fn clipping_scales_each_attention_twin_on_its_own() {
+    let dev = cpu().autodiff();
+    dev.seed(7);
+    let critics = AttentionCritics::new(16, &dev);
+    // A loss over every parameter, the first twin's weighted 1,000 and the second's 0.001: each
+    // parameter's square (burn visits the first twin's parameters, then the second's).
+    struct Squares(Vec<Tensor<1>>);
+    impl burn::module::ModuleVisitor for Squares {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            self.0.push(param.val().powi_scalar(2).sum());
+        }
+    }
+    let mut squares = Squares(Vec::new());
+    critics.visit(&mut squares);
+    let half = squares.0.len() / 2;
+    let weighted = squares.0.into_iter().enumerate().map(|(i, s)| s.mul_scalar(if i < half { 1000.0 } else { 0.001 }));
+    let loss = weighted.reduce(|a, b| a + b).unwrap();
+    let mut grads = GradientsParams::from_grads(loss.backward(), &critics);
+    let before = module_grads(&grads, &critics);
+    let (first, second) = before.split_at(before.len() / 2);
+    let (norm_first, norm_second) = (norm(first), norm(second));
+    assert!(norm_first > 10.0 && norm_second < 2.0, "{norm_first} {norm_second}");
+    critics.clip_grad_norm(&mut grads, 2.0);
+    let after = module_grads(&grads, &critics);
+    let (first_after, second_after) = after.split_at(after.len() / 2);
+    // The first twin clipped to the limit on its own norm, its direction kept; the second,
+    // under the limit, untouched (a joint clip of the pair would have scaled it too).
+    assert!((norm(first_after) - 2.0).abs() < 1e-4, "clipped norm {}", norm(first_after));
+    let scale = 2.0 / norm_first;
+    for (a, b) in first_after.iter().zip(first) {
+        assert!(
+            (f64::from(*a) - f64::from(*b) * scale).abs() < 1e-5 * (1.0 + f64::from(b.abs())),
+            "{a} vs {b} * {scale}"
+        );
+    }
+    assert_eq!(second_after, second);
 }
 
 /// The statistics of a stream with a start of weight 1e-4 at mean 0, variance 1 (EPyMARL's
