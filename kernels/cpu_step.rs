@@ -155,6 +155,12 @@ pub fn observe(p: &EnvParams, s: &HostState, e: usize, out: &mut [f32]) {
             let sensed = (1.0 - crashed[j]) * f32::from((dx * dx + dy * dy).sqrt() <= p.sensing);
             o[c] = dx * inv_l * sensed;
             o[c + 1] = dy * inv_l * sensed;
+            if p.neighbour_state {
+                o[c + 2] = vel[2 * j] * inv_v * sensed;
+                o[c + 3] = vel[2 * j + 1] * inv_v * sensed;
+                o[c + 4] = s.free[e * n + j] * sensed;
+                c += 3;
+            }
             o[c + 2] = sensed;
             c += 3;
         }

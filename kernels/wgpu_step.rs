@@ -343,6 +343,13 @@ fn observe(
                 let sensed = (1.0f32 - s[o.crashed + e * n + j]) * near;
                 out[c] = dx * inv_l * sensed;
                 out[c + 1] = dy * inv_l * sensed;
+                // `sensing.neighbour_state`: 6 values per other UAV, which `d` tells.
+                if comptime!(d > 8 + 3 * m + 3 * (n - 1) + 4 * k) {
+                    out[c + 2] = s[o.vel + (e * n + j) * 2] * inv_v * sensed;
+                    out[c + 3] = s[o.vel + (e * n + j) * 2 + 1] * inv_v * sensed;
+                    out[c + 4] = s[o.free + e * n + j] * sensed;
+                    c += 3;
+                }
                 out[c + 2] = sensed;
                 c += 3;
             }

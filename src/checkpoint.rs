@@ -46,6 +46,10 @@ pub struct Resume {
     pub exact: Option<StateFile>,
 }
 
+/// The key that sets what each observation holds per other UAV, and so every network's input
+/// shape at every team size.
+const OBS_KEY: &str = "sensing.neighbour_state";
+
 /// The config keys that set the team's share of a learner's network shapes (besides the
 /// algorithm's own, [`net_keys`]): a checkpoint loads only into networks of the same values.
 const SHAPE_KEYS: [&str; 6] =
@@ -84,7 +88,7 @@ fn shape_differences(cfg: &Config, source: &Config, acting: bool) -> Vec<String>
         (false, false) => &SHAPE_KEYS,
         (false, true) => &SHAPE_KEYS[..5],
     };
-    differences_in(cfg, source, &[team, net_keys(cfg.algorithm, acting)].concat())
+    differences_in(cfg, source, &[team, &[OBS_KEY], net_keys(cfg.algorithm, acting)].concat())
 }
 
 impl Resume {

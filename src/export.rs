@@ -43,9 +43,11 @@ pub fn metadata(cfg: &Config, net: &PolicyNet<'_>, episodes: Option<u64>) -> Res
     let p = cfg.env_params()?;
     let toml = cfg.to_toml();
     let (n, m, k) = (p.n_uavs, p.n_tasks, p.n_obstacles);
+    let other =
+        if p.neighbour_state { "offset/L (2), velocity/v_max (2), working, sensed" } else { "offset/L (2), sensed" };
     let layout = format!(
         "own position/L (2), velocity/v_max (2), working, crashed; per task x{m}: offset/L (2), open; \
-         per other UAV x{}: offset/L (2), sensed; per obstacle x{k}: offset/L (2), (radius+buffer)/L, sensed; \
+         per other UAV x{}: {other}; per obstacle x{k}: offset/L (2), (radius+buffer)/L, sensed; \
          base distance/L; step/T",
         n - 1
     );

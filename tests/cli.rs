@@ -367,9 +367,10 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     // differs, not as missing tensors: the tiny config's MLP actors, another width.
     let hidden = uav_marl::config::Config::from_file(&cfg_path).unwrap().masac.hidden;
     let narrower = format!("masac.hidden={}", hidden / 2);
-    let refusals: [(&[&str], String); 2] = [
+    let refusals: [(&[&str], String); 3] = [
         (&["--config", cfg_s], "masac.actor = \"mlp\" (\"attention\")".into()),
         (&["--set", &narrower], format!("masac.hidden = {} ({hidden})", hidden / 2)),
+        (&["--set", "sensing.neighbour_state=true"], "sensing.neighbour_state = true (false)".into()),
     ];
     for (extra, want) in refusals {
         let res = uav_marl(&[&["eval", "--checkpoint", a_s, "--episodes", "5"][..], extra].concat());

@@ -101,6 +101,61 @@ fn move_distance_reward_and_friis_energy() {
     }
 }
 
+/// With `sensing.neighbour_state` each sensed UAV shows its velocity / v_max and working flag
+/// between its offset and its sensed flag; an unsensed one stays all zeros.
+#[test]
+fn neighbour_state_shows_sensed_uavs_velocity_and_working_flag() {
+    let mut cfg = hand_config(3, 2);
+    cfg.sensing.neighbour_state = true;
+    for engine in ENGINES {
+        let mut env = batch(&cfg, 1, 7, engine);
+        // Everyone hovers. UAV 0 rests at (100, 100); UAV 1 at (200, 100) flies north at
+        // 20 m/s: 20 * 0.9 * 0.5 = 9 m/s after the brake, at (200, 109). UAV 2 holds task 0
+        // at (100, 250) (no longer working); task 1 at (700, 200) is open.
+        let mut s = hand_state(
+            &env,
+            &[[100.0, 100.0, 0.0, 0.0], [200.0, 100.0, 0.0, 20.0], [100.0, 250.0, 0.0, 0.0]],
+            &[[100.0, 250.0], [700.0, 200.0]],
+            [600.0, 500.0, 80.0],
+        );
+        (s.free[2], s.bound_task[2], s.task_open[0]) = (0.0, 0.0, 0.0);
+        env.load(s);
+        let out = env.step(actions(&cpu(), 1, 3, &[4, 4, 4]));
+        let obs = v(&out.obs);
+        let d = 8 + 3 * 2 + 6 * 2 + 4;
+        assert_eq!(obs.len(), 3 * d, "{engine:?}: D = 8 + 3 M + 6 (N - 1) + 4 K");
+        #[rustfmt::skip]
+        let uav0 = [
+            0.1, 0.1, 0.0, 0.0, 1.0, 0.0, // own position, velocity, working, crashed
+            0.0, 0.15, 0.0, 0.6, 0.1, 1.0, // tasks: offset, open
+            0.1, 0.009, 0.0, 0.15, 1.0, 1.0, // UAV 1, 101 m off: offset, velocity / 60, working, sensed
+            0.0, 0.15, 0.0, 0.0, 0.0, 1.0, // UAV 2, 150 m off, holding its task
+            0.0, 0.0, 0.0, 0.0, // the obstacle: its buffer edge 510 m off, unsensed
+        ];
+        for (k, e) in uav0.iter().enumerate() {
+            near(obs[k], *e, &format!("{engine:?} obs[0][{k}]"));
+        }
+        near(obs[28], 3.0f64.sqrt() * 100.0 / 1000.0, "distance to base / L");
+        near(obs[29], 1.0 / 35.0, "step / T");
+        // UAV 2 sees UAV 1 173 m off, moving and working.
+        let others2 = &obs[2 * d + 12..2 * d + 24];
+        for (k, e) in [0.0, -0.15, 0.0, 0.0, 1.0, 1.0, 0.1, -0.141, 0.0, 0.15, 1.0, 1.0].iter().enumerate() {
+            near(others2[k], *e, &format!("{engine:?} UAV 2's view of the others [{k}]"));
+        }
+        // Out of range, a UAV is zeros: UAV 1 moved 700 m east in another state.
+        let mut far = hand_state(
+            &env,
+            &[[100.0, 100.0, 0.0, 0.0], [800.0, 100.0, 0.0, 20.0], [100.0, 250.0, 0.0, 0.0]],
+            &[[400.0, 400.0], [700.0, 200.0]],
+            [600.0, 500.0, 80.0],
+        );
+        far.steps[0] = 0.0;
+        env.load(far);
+        let obs = v(&env.observe());
+        assert_eq!(&obs[12..18], &[0.0; 6], "{engine:?}: UAV 1 is 700 m from UAV 0");
+    }
+}
+
 #[test]
 fn speed_limit_drag_and_hover_brake() {
     for engine in ENGINES {

@@ -289,7 +289,7 @@ fn entity_obs(layout: uav_marl::algo::attention::ObsLayout, rows: usize, seed: u
     let d = layout.dim();
     let mut flags = vec![false; d];
     let mut at = 6;
-    for (count, dim) in [(layout.m, 3), (layout.n - 1, 3), (layout.k, 4)] {
+    for (count, dim) in [(layout.m, 3), (layout.n - 1, layout.uav_dim()), (layout.k, 4)] {
         for _ in 0..count {
             flags[at + dim - 1] = true;
             at += dim;
@@ -298,32 +298,45 @@ fn entity_obs(layout: uav_marl::algo::attention::ObsLayout, rows: usize, seed: u
     (0..rows * d).map(|x| if flags[x % d] { f32::from(rng.below(3) > 0) } else { 2.0 * rng.uniform() - 1.0 }).collect()
 }
 
+/// The attention actor's logits of observations `v` of `layout` (`[rows, D]`, flat).
+fn actor_logits(
+    net: &uav_marl::algo::attention::EntityAttention,
+    layout: uav_marl::algo::attention::ObsLayout,
+    v: &[f32],
+    dev: &burn::tensor::Device,
+) -> Vec<f32> {
+    let d = layout.dim();
+    let x = Tensor::from_data(TensorData::new(v.to_vec(), [v.len() / d, d]), dev);
+    net.logits(x, layout).try_into_vec_as::<f32>().unwrap()
+}
+
+/// `obs` (rows of `d` values) with the 3 blocks of `dim` values from `start` of every row
+/// reordered: block `to` gets block `order[to]`.
+fn permute_blocks(obs: &[f32], d: usize, start: usize, dim: usize, order: [usize; 3]) -> Vec<f32> {
+    let mut out = obs.to_vec();
+    for (row, orig) in out.chunks_exact_mut(d).zip(obs.chunks_exact(d)) {
+        for (to, from) in order.into_iter().enumerate() {
+            row[start + dim * to..start + dim * (to + 1)]
+                .copy_from_slice(&orig[start + dim * from..start + dim * (from + 1)]);
+        }
+    }
+    out
+}
+
 #[test]
 fn the_attention_actor_ignores_slot_order_and_masked_entities() {
     use uav_marl::algo::attention::{EntityAttention, ObsLayout};
     let dev = cpu();
     dev.seed(9);
-    let layout = ObsLayout { n: 4, m: 3, k: 2 };
+    let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d) = (64, layout.dim());
     assert_eq!(d, 8 + 9 + 9 + 8);
-    let net = EntityAttention::actor(32, &dev);
+    let net = EntityAttention::actor(layout, 32, &dev);
     let obs = entity_obs(layout, rows, 1);
-    let logits = |v: &[f32]| {
-        net.logits(Tensor::from_data(TensorData::new(v.to_vec(), [rows, d]), &dev), layout)
-            .try_into_vec_as::<f32>()
-            .unwrap()
-    };
+    let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
     // Reorder the tasks (blocks of 3 from 6) and the other UAVs (blocks of 3 from 15) of every row.
-    let mut permuted = obs.clone();
-    for row in permuted.chunks_exact_mut(d) {
-        let orig = row.to_vec();
-        for (start, order) in [(6, [2, 0, 1]), (15, [1, 2, 0])] {
-            for (to, &from) in order.iter().enumerate() {
-                row[start + 3 * to..start + 3 * to + 3].copy_from_slice(&orig[start + 3 * from..start + 3 * from + 3]);
-            }
-        }
-    }
+    let permuted = permute_blocks(&permute_blocks(&obs, d, 6, 3, [2, 0, 1]), d, 15, 3, [1, 2, 0]);
     assert_ne!(permuted, obs);
     for (a, b) in base.iter().zip(logits(&permuted)) {
         assert!((a - b).abs() < 1e-5, "permuting slots changed a logit: {a} vs {b}");
@@ -349,12 +362,49 @@ fn the_attention_actor_ignores_slot_order_and_masked_entities() {
     }
     assert!(base.iter().zip(logits(&open)).any(|(a, b)| (a - b).abs() > 1e-4), "open tasks matter");
     // The same weights serve any team: 1 UAV, no obstacle, and 10 UAVs, 10 tasks, 4 obstacles.
-    for other in [ObsLayout { n: 1, m: 2, k: 0 }, ObsLayout { n: 10, m: 10, k: 4 }] {
+    for other in [
+        ObsLayout { n: 1, m: 2, k: 0, neighbour_state: false },
+        ObsLayout { n: 10, m: 10, k: 4, neighbour_state: false },
+    ] {
         let v = entity_obs(other, 8, 2);
         let out = net.logits(Tensor::from_data(TensorData::new(v, [8, other.dim()]), &dev), other);
         assert_eq!(out.dims(), [8, 5]);
         assert!(out.try_into_vec_as::<f32>().unwrap().iter().all(|x| x.is_finite()));
     }
+}
+
+/// With `sensing.neighbour_state` the actor's UAV entities have 6 values: a sensed UAV's
+/// velocity and working flag move the logits, an unsensed one's do not, and the UAVs' order
+/// still does not matter.
+#[test]
+fn the_neighbour_state_actor_reads_the_sensed_uavs_velocity_and_working_flag() {
+    use uav_marl::algo::attention::{EntityAttention, ObsLayout};
+    let dev = cpu();
+    dev.seed(13);
+    let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: true };
+    let (rows, d) = (64, layout.dim());
+    assert_eq!((layout.uav_dim(), d), (6, 8 + 9 + 18 + 8));
+    let net = EntityAttention::actor(layout, 32, &dev);
+    let obs = entity_obs(layout, rows, 4);
+    let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
+    let base = logits(&obs);
+    let permuted = permute_blocks(&obs, d, 15, 6, [2, 0, 1]);
+    assert_ne!(permuted, obs);
+    assert!(base.iter().zip(logits(&permuted)).all(|(a, b)| (a - b).abs() < 1e-5), "the UAVs' order changed a logit");
+    // The velocity (values 2, 3) and the working flag (4) of each other UAV.
+    let (mut unsensed, mut sensed) = (obs.clone(), obs.clone());
+    for (row_u, row_s) in unsensed.chunks_exact_mut(d).zip(sensed.chunks_exact_mut(d)) {
+        for uav in 0..3 {
+            let at = 15 + 6 * uav;
+            let row = if row_u[at + 5] == 0.0 { &mut *row_u } else { &mut *row_s };
+            row[at + 2] += 0.5;
+            row[at + 3] -= 0.5;
+            row[at + 4] = 1.0 - row[at + 4];
+        }
+    }
+    assert_ne!(unsensed, obs);
+    assert!(base.iter().zip(logits(&unsensed)).all(|(a, b)| (a - b).abs() < 1e-5), "an unsensed UAV's state mattered");
+    assert!(base.iter().zip(logits(&sensed)).any(|(a, b)| (a - b).abs() > 1e-4), "a sensed UAV's state did not matter");
 }
 
 /// `EntityAttention::attend` moves the key and value layers off the entities; the head it
@@ -367,9 +417,9 @@ fn the_attention_head_is_the_textbook_one() {
     use uav_marl::algo::attention::{EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout};
     let dev = cpu();
     dev.seed(11);
-    let layout = ObsLayout { n: 4, m: 3, k: 2 };
+    let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d, width) = (48, layout.dim(), 16);
-    let net = EntityAttention::actor(width, &dev);
+    let net = EntityAttention::actor(layout, width, &dev);
     let mut obs = entity_obs(layout, rows, 3);
     // Row 0: every task closed, every UAV and obstacle unsensed.
     for (start, count, dim) in [(6, 3, 3), (15, 3, 3), (24, 2, 4)] {

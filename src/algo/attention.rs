@@ -16,7 +16,8 @@
 //!   UAV's own observation, as the actor.
 //!
 //! The observation's order is [`crate::env`]'s: own position (2), velocity (2), working and
-//! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag,
+//! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag
+//! (with `sensing.neighbour_state` also its velocity (2) and working flag before the flag),
 //! per obstacle offset (2), keep-out radius and sensed flag, the distance to the base station
 //! and the step. The own part (8 values) is the first 6 and the last 2.
 
@@ -35,9 +36,11 @@ pub const OWN_HEAD: usize = 6;
 pub const OWN_TAIL: usize = 2;
 /// Values of a UAV's own part of the observation.
 const SELF_DIM: usize = OWN_HEAD + OWN_TAIL;
-/// Values per task, per other UAV and per obstacle in the observation.
+/// Values per task, per other UAV (without and with `sensing.neighbour_state`) and per
+/// obstacle in the observation.
 const TASK_DIM: usize = 3;
 const UAV_DIM: usize = 3;
+const NEIGHBOUR_UAV_DIM: usize = 6;
 const OBSTACLE_DIM: usize = 4;
 /// Values per other UAV in a critic's input: offset (2), velocity (2), working flag, one-hot
 /// action (5) and alive flag.
@@ -58,18 +61,26 @@ pub struct ObsLayout {
     pub m: usize,
     /// Obstacles K.
     pub k: usize,
+    /// Whether each other UAV shows its velocity and working flag (`sensing.neighbour_state`).
+    pub neighbour_state: bool,
 }
 
 impl ObsLayout {
-    /// Observation values per UAV: `8 + 3 M + 3 (N - 1) + 4 K`.
+    /// Observation values per UAV: `8 + 3 M + U (N - 1) + 4 K`, `U` = [`ObsLayout::uav_dim`].
     pub fn dim(&self) -> usize {
-        SELF_DIM + TASK_DIM * self.m + UAV_DIM * (self.n - 1) + OBSTACLE_DIM * self.k
+        SELF_DIM + TASK_DIM * self.m + self.uav_dim() * (self.n - 1) + OBSTACLE_DIM * self.k
+    }
+
+    /// Values per other UAV: 3 (offset, sensed flag), or 6 with `neighbour_state` (offset,
+    /// velocity, working flag, sensed flag).
+    pub fn uav_dim(&self) -> usize {
+        if self.neighbour_state { NEIGHBOUR_UAV_DIM } else { UAV_DIM }
     }
 
     /// Where the tasks, the other UAVs and the obstacles lie in one observation, in that order.
     pub fn spans(&self) -> [Span; 3] {
         let tasks = Span { start: OWN_HEAD, count: self.m, dim: TASK_DIM };
-        let uavs = Span { start: tasks.end(), count: self.n - 1, dim: UAV_DIM };
+        let uavs = Span { start: tasks.end(), count: self.n - 1, dim: self.uav_dim() };
         let obstacles = Span { start: uavs.end(), count: self.k, dim: OBSTACLE_DIM };
         [tasks, uavs, obstacles]
     }
@@ -220,9 +231,10 @@ fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
 }
 
 impl EntityAttention {
-    /// A fresh actor of width `width` on `device` (burn's default initialization).
-    pub fn actor(width: usize, device: &Device) -> Self {
-        Self::new(UAV_DIM, width, NUM_ACTIONS, device)
+    /// A fresh actor of width `width` on `device` (burn's default initialization), for
+    /// observations of `layout`'s kind (its sizes N, M and K do not matter).
+    pub fn actor(layout: ObsLayout, width: usize, device: &Device) -> Self {
+        Self::new(layout.uav_dim(), width, NUM_ACTIONS, device)
     }
 
     /// A fresh critic (one twin) of width `width` on `device`.
@@ -231,9 +243,10 @@ impl EntityAttention {
     }
 
     /// A fresh state-value critic of width `width` on `device`: on the centralized sets of
-    /// [`EntitySets::of_value_inputs`] when `central`, else on the UAV's own observation.
-    pub fn state_value(central: bool, width: usize, device: &Device) -> Self {
-        Self::new(if central { VALUE_UAV_DIM } else { UAV_DIM }, width, 1, device)
+    /// [`EntitySets::of_value_inputs`] when `central`, else on the UAV's own observation (of
+    /// `layout`'s kind).
+    pub fn state_value(central: bool, layout: ObsLayout, width: usize, device: &Device) -> Self {
+        Self::new(if central { VALUE_UAV_DIM } else { layout.uav_dim() }, width, 1, device)
     }
 
     /// A fresh network whose other-UAV entities have `uav_dim` values, with `outputs` outputs.

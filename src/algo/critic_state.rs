@@ -43,6 +43,7 @@ pub struct StateView {
     pub d: usize,
     m: usize,
     k: usize,
+    neighbour_state: bool,
     inv_arena: f32,
     buffer: f32,
 }
@@ -56,6 +57,7 @@ impl StateView {
             d: p.obs_dim(),
             m: p.n_tasks,
             k: p.n_obstacles,
+            neighbour_state: p.neighbour_state,
             inv_arena: 1.0 / p.arena,
             buffer: p.buffer,
         }
@@ -63,13 +65,13 @@ impl StateView {
 
     /// The concatenated observations of `n` UAVs with `d` values each (needs no scenario).
     pub fn observations(n: usize, d: usize) -> Self {
-        Self { kind: CriticState::Observations, n, d, m: 0, k: 0, inv_arena: 1.0, buffer: 0.0 }
+        Self { kind: CriticState::Observations, n, d, m: 0, k: 0, neighbour_state: false, inv_arena: 1.0, buffer: 0.0 }
     }
 
     /// Where the entity sets lie in one UAV's observation (for a view built with
     /// [`StateView::new`]; [`StateView::observations`] knows no task or obstacle count).
     pub fn obs_layout(&self) -> ObsLayout {
-        ObsLayout { n: self.n, m: self.m, k: self.k }
+        ObsLayout { n: self.n, m: self.m, k: self.k, neighbour_state: self.neighbour_state }
     }
 
     /// Values of the state each UAV's critic sees.

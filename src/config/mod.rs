@@ -501,6 +501,7 @@ impl Config {
             keep,
             keep_hover: keep * (1.0 - self.dynamics.hover_brake),
             sensing: self.sensing.radius_m,
+            neighbour_state: self.sensing.neighbour_state,
             task_radius: self.task.radius_m,
             task_separation: self.task.min_separation_m,
             obstacle_radius_min: self.obstacle.radius_min_m,

@@ -55,6 +55,9 @@ pub struct Dynamics {
 pub struct Sensing {
     /// Range within which obstacles (their buffer edge) and other UAVs are sensed, m.
     pub radius_m: f32,
+    /// Each sensed UAV also shows its velocity and working flag in the observation (6 values
+    /// per other UAV instead of 3); off, the paper's observation (offset and sensed flag).
+    pub neighbour_state: bool,
 }
 
 /// Task points.
@@ -164,7 +167,7 @@ impl Default for Dynamics {
 
 impl Default for Sensing {
     fn default() -> Self {
-        Self { radius_m: 200.0 }
+        Self { radius_m: 200.0, neighbour_state: false }
     }
 }
 

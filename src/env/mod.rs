@@ -17,7 +17,8 @@
 //! Observation of UAV i (`D = 8 + 3M + 3(N-1) + 4K` values, lengths over the arena size L):
 //! own position / L (2), velocity / v_max (2), working flag, crashed flag; per task: offset / L (2)
 //! and open flag; per other UAV (ascending index): offset / L (2) and sensed flag, zeros when out
-//! of sensing range or crashed; per obstacle: offset / L (2), (radius + buffer) / L and sensed
+//! of sensing range or crashed (with `sensing.neighbour_state`, 6 values: offset / L (2),
+//! velocity / v_max (2), working flag and sensed flag, so `D = 8 + 3M + 6(N-1) + 4K`); per obstacle: offset / L (2), (radius + buffer) / L and sensed
 //! flag, zeros when its buffer edge is out of sensing range; 3D distance to the base station / L;
 //! step / T. The global state for centralized critics is all N observations, `[E, N * D]`.
 
@@ -65,8 +66,9 @@ pub mod info {
 }
 
 /// The version of the observation layout of the module docs (the order and meaning of one
-/// UAV's observation values): raised whenever either changes, so that a policy exported with
-/// its version (`uav-marl export`) is never fed observations it was not trained on.
+/// UAV's observation values, `sensing.neighbour_state`'s variant included): raised whenever
+/// either changes, so that a policy exported with its version (`uav-marl export`) is never fed
+/// observations it was not trained on.
 pub const OBS_LAYOUT_VERSION: u32 = 1;
 
 /// Layouts kept on the device per environment by the tensor and cube engines; the host tops the bank up

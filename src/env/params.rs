@@ -73,6 +73,8 @@ pub struct EnvParams {
     pub keep_hover: f32,
     /// Sensing range, m.
     pub sensing: f32,
+    /// Whether each sensed UAV shows its velocity and working flag (`sensing.neighbour_state`).
+    pub neighbour_state: bool,
     /// Task completion radius, m.
     pub task_radius: f32,
     /// Minimum task separation in sampled layouts, m.
@@ -117,9 +119,16 @@ pub const OBS_ROUNDING: f32 = 8.0 * f32::EPSILON;
 
 impl EnvParams {
     /// Length of one UAV's observation:
-    /// `8 + 3 M + 3 (N - 1) + 4 K` (see [`crate::env`] for the order).
+    /// `8 + 3 M + U (N - 1) + 4 K` with `U` = [`EnvParams::uav_obs_dim`] (see [`crate::env`]
+    /// for the order).
     pub fn obs_dim(&self) -> usize {
-        8 + 3 * self.n_tasks + 3 * (self.n_uavs - 1) + 4 * self.n_obstacles
+        8 + 3 * self.n_tasks + self.uav_obs_dim() * (self.n_uavs - 1) + 4 * self.n_obstacles
+    }
+
+    /// Values per other UAV in an observation: 3 (offset, sensed flag), or 6 with
+    /// `neighbour_state` (offset, velocity, working flag, sensed flag).
+    pub fn uav_obs_dim(&self) -> usize {
+        if self.neighbour_state { 6 } else { 3 }
     }
 
     /// Bounds of each observation value `(low, high)`, `[D]` each (the order of [`crate::env`]'s
@@ -140,8 +149,15 @@ impl EnvParams {
         let up = 1.0 + OBS_ROUNDING;
         let mut bounds = vec![(0.0, up), (0.0, up), (-up, up), (-up, up), (0.0, 1.0), (0.0, 1.0)];
         let offset = [(-up, up), (-up, up), (0.0, 1.0)];
-        for _ in 0..self.n_tasks + self.n_uavs - 1 {
+        for _ in 0..self.n_tasks {
             bounds.extend(offset);
+        }
+        for _ in 1..self.n_uavs {
+            if self.neighbour_state {
+                bounds.extend([(-up, up), (-up, up), (-up, up), (-up, up), (0.0, 1.0), (0.0, 1.0)]);
+            } else {
+                bounds.extend(offset);
+            }
         }
         for _ in 0..self.n_obstacles {
             bounds.extend(offset[..2].iter().copied().chain([(0.0, (radius + self.buffer) * inv_l * up), (0.0, 1.0)]));

@@ -217,8 +217,16 @@ pub fn observe(p: &EnvParams, c: &StepConsts, s: &TensorState) -> Tensor<3> {
         let alive = (s.crashed.clone().neg() + 1.0).reshape([e, 1, n]);
         let sensed =
             (norm(rel_u.clone()).squeeze_dim::<3>(3).lower_equal_elem(p.sensing).float() * alive).unsqueeze_dim::<4>(3);
-        let feats = Tensor::cat(vec![rel_u * inv_l * sensed.clone(), sensed], 3).reshape([e, n * n, 3]);
-        parts.push(feats.select(1, c.others.clone()).reshape([e, n, 3 * (n - 1)]));
+        let mut values = vec![rel_u * inv_l * sensed.clone()];
+        if p.neighbour_state {
+            let of_j = |x: Tensor<3>, dim: usize| x.unsqueeze_dim::<4>(1).expand([e, n, n, dim]) * sensed.clone();
+            values.push(of_j(s.vel.clone() * (1.0 / p.max_speed), 2));
+            values.push(of_j(s.free.clone().unsqueeze_dim(2), 1));
+        }
+        values.push(sensed);
+        let u = p.uav_obs_dim();
+        let feats = Tensor::cat(values, 3).reshape([e, n * n, u]);
+        parts.push(feats.select(1, c.others.clone()).reshape([e, n, u * (n - 1)]));
     }
     if k > 0 {
         let o = s.obstacles.clone().unsqueeze_dim::<4>(1); // [E, 1, K, 3]

@@ -121,7 +121,16 @@ pub fn parity_configs() -> Vec<(&'static str, Config)> {
     let mut pair = Config::paper();
     pair.scenario.uavs = 2;
     pair.scenario.tasks = 2;
-    vec![("paper", Config::paper()), ("5x4x2", big), ("10x10x4", large()), ("2x2x1", pair), ("1x1x0", lone)]
+    let mut neighbours = big.clone();
+    neighbours.sensing.neighbour_state = true;
+    vec![
+        ("paper", Config::paper()),
+        ("5x4x2", big),
+        ("5x4x2 neighbour state", neighbours),
+        ("10x10x4", large()),
+        ("2x2x1", pair),
+        ("1x1x0", lone),
+    ]
 }
 
 /// `configs/large.toml`: 10 UAVs, 10 tasks, 4 obstacles.

@@ -275,14 +275,14 @@ impl Ppo {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(cfg.hidden, &ad))
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, &ad))
             }
         };
         let critic = match cfg.critic {
             NetKind::Mlp => Nets::Mlp(StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention critic needs the scenario's entity counts");
-                Nets::Attention(EntityAttention::state_value(view.is_some(), cfg.hidden, &ad))
+                Nets::Attention(EntityAttention::state_value(view.is_some(), layout, cfg.hidden, &ad))
             }
         };
         let host = actor.is_mlp() && critic.is_mlp() && host::serves(device, dtype_of(device));
