@@ -179,4 +179,17 @@ fn the_attention_actor_exports_as_a_graph_of_standard_operators() {
     let meta: std::collections::HashMap<_, _> =
         model.metadata_props.iter().map(|e| (e.key.as_str(), e.value.as_str())).collect();
     assert_eq!((meta["uav_marl.actor"], meta["uav_marl.episodes"]), ("attention", "unknown"));
+    assert!(meta["uav_marl.obs_layout"].contains("per other UAV x1: offset/L (2), sensed;"), "{meta:?}");
+    // With the neighbours' state each other UAV has 6 values, in the graph and the metadata.
+    cfg.sensing.neighbour_state = true;
+    let learner = new_learner(&cfg, &[0], &cpu()).unwrap();
+    let model = ModelProto::parse_from_bytes(&onnx_policy(&cfg, &learner.policy_net(), None).unwrap()).unwrap();
+    let meta: std::collections::HashMap<_, _> =
+        model.metadata_props.iter().map(|e| (e.key.as_str(), e.value.as_str())).collect();
+    let layout = "per other UAV x1: offset/L (2), velocity/v_max (2), working, sensed;";
+    assert!(meta["uav_marl.obs_layout"].contains(layout), "{meta:?}");
+    assert_eq!(meta["uav_marl.obs_dim"], cfg.env_params().unwrap().obs_dim().to_string());
+    let initializers = &model.graph.as_ref().unwrap().initializer;
+    let uavs = initializers.iter().find(|t| t.name == "uavs.shape").expect("the other UAVs' set's shape");
+    assert_eq!(uavs.int64_data, [-1, 1, 6], "the other UAVs' set of the graph");
 }
