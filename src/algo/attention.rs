@@ -28,7 +28,7 @@ use burn::tensor::activation::{relu, softmax};
 use burn::tensor::{Device, Tensor};
 
 use crate::algo::nets::clip_module_grad_norm;
-use crate::env::NUM_ACTIONS;
+use crate::env::{NUM_ACTIONS, OBS_NEIGHBOUR_DIM, OBS_UAV_DIM};
 
 /// Values of a UAV's own part before the entity sets (position, velocity, working, crashed).
 pub const OWN_HEAD: usize = 6;
@@ -36,11 +36,9 @@ pub const OWN_HEAD: usize = 6;
 pub const OWN_TAIL: usize = 2;
 /// Values of a UAV's own part of the observation.
 const SELF_DIM: usize = OWN_HEAD + OWN_TAIL;
-/// Values per task, per other UAV (without and with `sensing.neighbour_state`) and per
-/// obstacle in the observation.
+/// Values per task and per obstacle in the observation (per other UAV: the environment's
+/// [`OBS_UAV_DIM`] or [`OBS_NEIGHBOUR_DIM`]).
 const TASK_DIM: usize = 3;
-const UAV_DIM: usize = 3;
-const NEIGHBOUR_UAV_DIM: usize = 6;
 const OBSTACLE_DIM: usize = 4;
 /// Values per other UAV in a critic's input: offset (2), velocity (2), working flag, one-hot
 /// action (5) and alive flag.
@@ -74,7 +72,7 @@ impl ObsLayout {
     /// Values per other UAV: 3 (offset, sensed flag), or 6 with `neighbour_state` (offset,
     /// velocity, working flag, sensed flag).
     pub fn uav_dim(&self) -> usize {
-        if self.neighbour_state { NEIGHBOUR_UAV_DIM } else { UAV_DIM }
+        if self.neighbour_state { OBS_NEIGHBOUR_DIM } else { OBS_UAV_DIM }
     }
 
     /// Where the tasks, the other UAVs and the obstacles lie in one observation, in that order.

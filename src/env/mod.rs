@@ -18,9 +18,9 @@
 //! own position / L (2), velocity / v_max (2), working flag, crashed flag; per task: offset / L (2)
 //! and open flag; per other UAV (ascending index): offset / L (2) and sensed flag, zeros when out
 //! of sensing range or crashed (with `sensing.neighbour_state`, 6 values: offset / L (2),
-//! velocity / v_max (2), working flag and sensed flag, so `D = 8 + 3M + 6(N-1) + 4K`); per obstacle: offset / L (2), (radius + buffer) / L and sensed
-//! flag, zeros when its buffer edge is out of sensing range; 3D distance to the base station / L;
-//! step / T. The global state for centralized critics is all N observations, `[E, N * D]`.
+//! velocity / v_max (2), working flag and sensed flag, so `D = 8 + 3M + 6(N-1) + 4K`); per
+//! obstacle: offset / L (2), (radius + buffer) / L and sensed flag, zeros when its buffer edge
+//! is out of sensing range; 3D distance to the base station / L; step / T. The global state for centralized critics is all N observations, `[E, N * D]`.
 
 #[cfg(feature = "wgpu")]
 mod cube;
@@ -46,7 +46,8 @@ use crate::env::kernels::cpu_step::{self, HostStepOut, Scratch};
 use crate::memory::available_bytes;
 use bank::{LayoutBank, LayoutKeys, layout_row};
 pub use params::{
-    EnvParams, Layout, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_ROUNDING, OBS_WORKING, RewardKind,
+    EnvParams, Layout, LayoutMode, NUM_ACTIONS, NUM_INFO, NUM_TERMS, OBS_NEIGHBOUR_DIM, OBS_ROUNDING, OBS_UAV_DIM,
+    OBS_WORKING, RewardKind,
 };
 pub use state::HostState;
 use tensor_step::{StepConsts, TensorState};

@@ -13,6 +13,11 @@ pub const HOVER: usize = 4;
 pub const NUM_TERMS: usize = 4;
 /// Index of the working flag in a UAV's observation (1 while it is alive and holds no task).
 pub const OBS_WORKING: usize = 4;
+/// Values per other UAV in an observation: offset (2) and sensed flag.
+pub const OBS_UAV_DIM: usize = 3;
+/// Values per other UAV with `sensing.neighbour_state`: offset (2), velocity (2), working flag
+/// and sensed flag.
+pub const OBS_NEIGHBOUR_DIM: usize = 6;
 /// Number of per-episode info values: tasks completed, crashed UAVs, energy (J), steps, return.
 pub const NUM_INFO: usize = 5;
 
@@ -125,10 +130,10 @@ impl EnvParams {
         8 + 3 * self.n_tasks + self.uav_obs_dim() * (self.n_uavs - 1) + 4 * self.n_obstacles
     }
 
-    /// Values per other UAV in an observation: 3 (offset, sensed flag), or 6 with
-    /// `neighbour_state` (offset, velocity, working flag, sensed flag).
+    /// Values per other UAV in an observation: [`OBS_UAV_DIM`], or [`OBS_NEIGHBOUR_DIM`] with
+    /// `neighbour_state`.
     pub fn uav_obs_dim(&self) -> usize {
-        if self.neighbour_state { 6 } else { 3 }
+        if self.neighbour_state { OBS_NEIGHBOUR_DIM } else { OBS_UAV_DIM }
     }
 
     /// Bounds of each observation value `(low, high)`, `[D]` each (the order of [`crate::env`]'s
