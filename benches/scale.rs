@@ -49,7 +49,7 @@ fn masac_params(
     let mlp = |d_in: usize, d_out: usize| d_in * hidden + hidden + hidden * hidden + hidden + hidden * d_out + d_out;
     let (nets, ids) = if share && view.n > 1 { (1, view.n) } else { (view.n, 0) };
     let actors = match actor {
-        NetKind::Attention => EntityAttention::actor(view.obs_layout(), hidden, device).num_params(),
+        NetKind::Attention => EntityAttention::actor(view.obs_layout(), hidden, false, device).num_params(),
         NetKind::Mlp => nets * mlp(view.d + ids, NUM_ACTIONS),
     };
     let critics = match critic {

@@ -19,7 +19,10 @@ use onnx_ir::AttributeType;
 use onnx_ir::{AttributeProto, GraphProto, Message, ModelProto, NodeProto, TensorProto, ValueInfoProto};
 
 use crate::algo::PolicyNet;
-use crate::algo::attention::{EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout};
+use crate::algo::attention::{
+    EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout, RELATED_TASK_DIM, RELATION_FAR, RELATION_GAP_SCALE,
+    UAV_WORKING,
+};
 use crate::algo::nets::StackedMlp;
 use crate::config::Config;
 use crate::env::{NUM_ACTIONS, OBS_LAYOUT_VERSION};
@@ -212,16 +215,32 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
     };
     let masked = g.constant("masked", &[], vec![MASKED]);
     let zero = g.constant("zero", &[], vec![0.0]);
+    let names = ["tasks", "uavs", "obstacles"];
+    // Each set's entities [batch N, count, dim] (None for a set without entities).
+    let mut sets: Vec<Option<(String, usize)>> = layout
+        .spans()
+        .into_iter()
+        .zip(names)
+        .map(|(span, set)| {
+            (span.count > 0).then(|| {
+                let flat = g.slice(&rows, &format!("{set}.flat"), 1, span.start, span.end());
+                let shape = g.ints_constant(&format!("{set}.shape"), &[-1, span.count as i64, span.dim as i64]);
+                (g.node("Reshape", &[&flat, &shape], &format!("{set}.feats"), vec![]), span.dim)
+            })
+        })
+        .collect();
+    if net.relates_tasks() {
+        if let Some((tasks, _)) = &sets[0] {
+            sets[0] = Some((task_relations_graph(g, tasks, sets[1].as_ref())?, RELATED_TASK_DIM));
+        }
+    }
     let mut summaries = vec![me.clone()];
-    for ((span, embed), set) in layout.spans().into_iter().zip(l.sets).zip(["tasks", "uavs", "obstacles"]) {
-        if span.count == 0 {
+    for ((feats, embed), set) in sets.into_iter().zip(l.sets).zip(names) {
+        let Some((feats, dim)) = feats else {
             summaries.push(g.node("Mul", &[&me, &zero], &format!("{set}.summary"), vec![]));
             continue;
-        }
-        let flat = g.slice(&rows, &format!("{set}.flat"), 1, span.start, span.end());
-        let shape = g.ints_constant(&format!("{set}.shape"), &[-1, span.count as i64, span.dim as i64]);
-        let feats = g.node("Reshape", &[&flat, &shape], &format!("{set}.feats"), vec![]);
-        let mask = g.slice(&feats, &format!("{set}.mask"), 2, span.dim - 1, span.dim);
+        };
+        let mask = g.slice(&feats, &format!("{set}.mask"), 2, dim - 1, dim);
         let e = g.linear(&feats, &format!("{set}.embed"), embed)?;
         let e = g.node("Relu", &[&e], &format!("{set}.embedding"), vec![]);
         let qe = g.node("Mul", &[&q, &e], &format!("{set}.qe"), vec![]);
@@ -250,6 +269,67 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
     let shape = g.ints_constant("logits.shape", &[-1, n as i64, NUM_ACTIONS as i64]);
     g.node("Reshape", &[&out, &shape], "logits", vec![]);
     Ok(())
+}
+
+/// [`crate::algo::attention::relate_tasks`] in the graph: the task set `tasks` `[batch N, M, 3]` with each task's
+/// relations to the other UAVs' set `uavs` (`[batch N, N - 1, du]` and its `du`, or None), as
+/// `[batch N, M, 6]` named `tasks.related`.
+fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize)>) -> Result<String> {
+    let (zero, one) = (g.constant("rel.zero", &[], vec![0.0]), g.constant("rel.one", &[], vec![1.0]));
+    let far = g.constant("rel.far", &[], vec![RELATION_FAR]);
+    let offset = g.slice(tasks, "rel.offset", 2, 0, 2);
+    let open = g.slice(tasks, "rel.open", 2, 2, 3);
+    let axis2 = g.ints_constant("rel.axis2", &[2]);
+    let squares = g.node("Mul", &[&offset, &offset], "rel.own.squares", vec![]);
+    let own = g.node("ReduceSum", &[&squares, &axis2], "rel.own.sum", vec![int("keepdims", 1)]);
+    let own = g.node("Sqrt", &[&own], "rel.own", vec![]); // [batch N, M, 1]
+    let (nearer, nearest) = match uavs {
+        Some((uavs, du)) => {
+            let du = *du;
+            let flag = g.slice(uavs, "rel.flag", 2, du - 1, du);
+            let counted = if du > UAV_WORKING + 1 {
+                let working = g.slice(uavs, "rel.working", 2, UAV_WORKING, UAV_WORKING + 1);
+                g.node("Mul", &[&flag, &working], "rel.counted.column", vec![])
+            } else {
+                flag
+            };
+            let perm = vec![ints("perm", &[0, 2, 1])];
+            let counted = g.node("Transpose", &[&counted], "rel.counted", perm); // [batch N, 1, N - 1]
+            let at = g.slice(uavs, "rel.at", 2, 0, 2);
+            let axis1 = g.ints_constant("rel.axis1", &[1]);
+            let at = g.node("Unsqueeze", &[&at, &axis1], "rel.at.row", vec![]); // [batch N, 1, N - 1, 2]
+            let from = g.node("Unsqueeze", &[&offset, &axis2], "rel.offset.column", vec![]); // [batch N, M, 1, 2]
+            let between = g.node("Sub", &[&from, &at], "rel.between", vec![]);
+            let squares = g.node("Mul", &[&between, &between], "rel.between.squares", vec![]);
+            let axis3 = g.ints_constant("rel.axis3", &[3]);
+            let dist = g.node("ReduceSum", &[&squares, &axis3], "rel.dist.sum", vec![int("keepdims", 0)]);
+            let dist = g.node("Sqrt", &[&dist], "rel.dist", vec![]); // [batch N, M, N - 1]
+            let less = g.node("Less", &[&dist, &own], "rel.less", vec![]);
+            let less = g.node("Cast", &[&less], "rel.less.float", vec![int("to", FLOAT as i64)]);
+            let nearer = g.node("Mul", &[&less, &counted], "rel.nearer.each", vec![]);
+            let nearer = g.node("ReduceSum", &[&nearer, &axis2], "rel.nearer", vec![int("keepdims", 1)]);
+            let uncounted = g.node("Sub", &[&one, &counted], "rel.uncounted", vec![]);
+            let pushed = g.node("Mul", &[&uncounted, &far], "rel.pushed", vec![]);
+            let dist = g.node("Add", &[&dist, &pushed], "rel.dist.counted", vec![]);
+            let nearest = g.node("ReduceMin", &[&dist], "rel.nearest", vec![ints("axes", &[2]), int("keepdims", 1)]);
+            (nearer, nearest)
+        }
+        None => {
+            let nearer = g.node("Mul", &[&own, &zero], "rel.nearer", vec![]);
+            let nearest = g.node("Add", &[&nearer, &far], "rel.nearest", vec![]);
+            (nearer, nearest)
+        }
+    };
+    let plus = g.node("Add", &[&nearer, &one], "rel.nearer.plus", vec![]);
+    let share = g.node("Div", &[&nearer, &plus], "rel.share", vec![]);
+    let none = g.node("Equal", &[&nearer, &zero], "rel.none.bool", vec![]);
+    let none = g.node("Cast", &[&none], "rel.none", vec![int("to", FLOAT as i64)]);
+    let scale = g.constant("rel.gap.scale", &[], vec![RELATION_GAP_SCALE]);
+    let gap = g.node("Sub", &[&nearest, &own], "rel.gap.raw", vec![]);
+    let gap = g.node("Mul", &[&gap, &scale], "rel.gap.scaled", vec![]);
+    let (low, high) = (g.constant("rel.gap.low", &[], vec![-1.0]), g.constant("rel.gap.high", &[], vec![1.0]));
+    let gap = g.node("Clip", &[&gap, &low, &high], "rel.gap", vec![]);
+    Ok(g.node("Concat", &[&offset, &share, &none, &gap, &open], "tasks.related", vec![int("axis", 2)]))
 }
 
 /// A parameter's values and shape.

@@ -192,4 +192,15 @@ fn the_attention_actor_exports_as_a_graph_of_standard_operators() {
     let initializers = &model.graph.as_ref().unwrap().initializer;
     let uavs = initializers.iter().find(|t| t.name == "uavs.shape").expect("the other UAVs' set's shape");
     assert_eq!(uavs.int64_data, [-1, 1, 6], "the other UAVs' set of the graph");
+    // MAPPO's actor with the task relations: computed in the graph, from the same observation.
+    cfg.algorithm = Algorithm::Mappo;
+    (cfg.ppo.actor, cfg.ppo.task_relations) = (uav_marl::algo::mlp_or_attention::NetKind::Attention, true);
+    let learner = new_learner(&cfg, &[0], &cpu()).unwrap();
+    let model = ModelProto::parse_from_bytes(&onnx_policy(&cfg, &learner.policy_net(), None).unwrap()).unwrap();
+    let graph = model.graph.as_ref().unwrap();
+    let ops: std::collections::BTreeSet<&str> = graph.node.iter().map(|n| n.op_type.as_str()).collect();
+    let relations = ["Cast", "Clip", "Less", "ReduceMin", "Sqrt", "Sub", "Transpose"];
+    assert!(relations.iter().all(|op| ops.contains(op)), "{ops:?}");
+    let embed = graph.initializer.iter().find(|t| t.name == "tasks.embed.weight").expect("the task embedding");
+    assert_eq!(embed.dims[0], 6, "the related task entity: offset, share, none, gap, open");
 }

@@ -331,7 +331,7 @@ fn the_attention_actor_ignores_slot_order_and_masked_entities() {
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d) = (64, layout.dim());
     assert_eq!(d, 8 + 9 + 9 + 8);
-    let net = EntityAttention::actor(layout, 32, &dev);
+    let net = EntityAttention::actor(layout, 32, false, &dev);
     let obs = entity_obs(layout, rows, 1);
     let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
@@ -384,7 +384,7 @@ fn the_neighbour_state_actor_reads_the_sensed_uavs_velocity_and_working_flag() {
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: true };
     let (rows, d) = (64, layout.dim());
     assert_eq!((layout.uav_dim(), d), (6, 8 + 9 + 18 + 8));
-    let net = EntityAttention::actor(layout, 32, &dev);
+    let net = EntityAttention::actor(layout, 32, false, &dev);
     let obs = entity_obs(layout, rows, 4);
     let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
@@ -407,6 +407,68 @@ fn the_neighbour_state_actor_reads_the_sensed_uavs_velocity_and_working_flag() {
     assert!(base.iter().zip(logits(&sensed)).any(|(a, b)| (a - b).abs() > 1e-4), "a sensed UAV's state did not matter");
 }
 
+/// `relate_tasks` by hand: UAV i sees task 0 at (0.3, 0.4) L (0.5 away) and task 1 at (0, -0.1)
+/// (0.1 away); teammate A at (0.3, 0) is 0.4 from task 0 and 0.316 from task 1, B at (0, 0.5)
+/// 0.316 and 0.6, and C on task 0 is not sensed. With the neighbours' state A holds its task
+/// (working flag 0), so only B counts.
+#[test]
+fn the_task_relations_are_what_a_greedy_matching_reads_by_hand() {
+    use uav_marl::algo::attention::relate_tasks;
+    let dev = cpu();
+    let tasks = Tensor::<3>::from_data(TensorData::new(vec![0.3f32, 0.4, 1.0, 0.0, -0.1, 1.0], [1, 2, 3]), &dev);
+    let near = |got: Vec<f32>, want: &[f32], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{what}: {got:?} against {want:?}");
+        }
+    };
+    let (gap0, gap1) = ((0.1f32.sqrt() - 0.5) * 4.0, (0.1f32.sqrt() - 0.1) * 4.0);
+    // Offset, share of nearer teammates c / (1 + c), none nearer, gap, open flag.
+    let plain = vec![0.3f32, 0.0, 1.0, 0.0, 0.5, 1.0, 0.3, 0.4, 0.0];
+    let plain = Tensor::<3>::from_data(TensorData::new(plain, [1, 3, 3]), &dev);
+    let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0];
+    near(values(relate_tasks(tasks.clone(), Some(&plain))), &want, "the paper's observation");
+    // Offset, velocity, working flag, sensed flag.
+    let state = vec![0.3f32, 0.0, 0.2, 0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 1.0, 0.3, 0.4, 0.0, 0.0, 1.0, 0.0];
+    let state = Tensor::<3>::from_data(TensorData::new(state, [1, 3, 6]), &dev);
+    let want = [0.3, 0.4, 0.5, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0]; // B 0.5 farther: the cap
+    near(values(relate_tasks(tasks.clone(), Some(&state))), &want, "the neighbours' state");
+    // No teammate: none nearer, the gap at its cap.
+    near(values(relate_tasks(tasks, None)), &[0.3, 0.4, 0.0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0], "alone");
+}
+
+/// With task relations the actor still ignores the order of tasks and other UAVs and an
+/// unsensed UAV, and a sensed teammate's position moves the logits; the kind is read off the
+/// weights.
+#[test]
+fn the_relational_actor_ignores_slot_order_and_unsensed_uavs() {
+    use uav_marl::algo::attention::{EntityAttention, ObsLayout};
+    let dev = cpu();
+    dev.seed(17);
+    let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
+    let d = layout.dim();
+    let net = EntityAttention::actor(layout, 32, true, &dev);
+    assert!(net.relates_tasks() && !EntityAttention::actor(layout, 32, false, &dev).relates_tasks());
+    let obs = entity_obs(layout, 64, 5);
+    let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
+    let base = logits(&obs);
+    let permuted = permute_blocks(&permute_blocks(&obs, d, 6, 3, [1, 2, 0]), d, 15, 3, [2, 0, 1]);
+    assert_ne!(permuted, obs);
+    assert!(base.iter().zip(logits(&permuted)).all(|(a, b)| (a - b).abs() < 1e-5), "the slots' order changed a logit");
+    let (mut unsensed, mut sensed) = (obs.clone(), obs.clone());
+    for (row_u, row_s) in unsensed.chunks_exact_mut(d).zip(sensed.chunks_exact_mut(d)) {
+        for uav in 0..3 {
+            let at = 15 + 3 * uav;
+            let row = if row_u[at + 2] == 0.0 { &mut *row_u } else { &mut *row_s };
+            row[at] *= -0.5;
+            row[at + 1] += 0.3;
+        }
+    }
+    assert_ne!(unsensed, obs);
+    assert!(base.iter().zip(logits(&unsensed)).all(|(a, b)| (a - b).abs() < 1e-5), "an unsensed UAV mattered");
+    assert!(base.iter().zip(logits(&sensed)).any(|(a, b)| (a - b).abs() > 1e-4), "a sensed UAV did not matter");
+}
+
 /// `EntityAttention::attend` moves the key and value layers off the entities; the head it
 /// computes is the textbook one: every entity's key `e K + b_K` and value `e V + b_V`, the
 /// masked softmax of the scaled query-key scores, the weighted sum of the values (zero for a set
@@ -419,7 +481,7 @@ fn the_attention_head_is_the_textbook_one() {
     dev.seed(11);
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d, width) = (48, layout.dim(), 16);
-    let net = EntityAttention::actor(layout, width, &dev);
+    let net = EntityAttention::actor(layout, width, false, &dev);
     let mut obs = entity_obs(layout, rows, 3);
     // Row 0: every task closed, every UAV and obstacle unsensed.
     for (start, count, dim) in [(6, 3, 3), (15, 3, 3), (24, 2, 4)] {

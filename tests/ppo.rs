@@ -422,3 +422,46 @@ fn the_attention_critic_trains_on_the_working_rows_and_fits_any_team() {
         );
     }
 }
+
+/// `ppo.task_relations`: both attention networks relate the tasks to the teammates; one step
+/// moves MAPPO's logits and values, a checkpoint restores both, and its networks load into a
+/// learner of another team size with their kind (read off the weights).
+#[test]
+fn the_task_relations_train_and_carry_to_another_team() {
+    use uav_marl::algo::PolicyNet;
+    let dev = cpu();
+    dev.seed(21);
+    let p = hand_config(3, 3).env_params().unwrap();
+    let view = StateView::new(CriticState::Observations, &p);
+    let (n, d, k, b) = (3, p.obs_dim(), p.n_obstacles, 48);
+    let cfg = PpoConfig {
+        actor: NetKind::Attention,
+        critic: NetKind::Attention,
+        task_relations: true,
+        epochs: 1,
+        minibatches: 1,
+        ..PpoConfig::default()
+    };
+    let build = |view: StateView| Ppo::new(cfg.clone(), Algorithm::Mappo, view, false, 0, &dev);
+    let ppo = build(view);
+    let relates = |l: &Ppo| matches!(l.policy_net(), PolicyNet::Attention(net, _) if net.relates_tasks());
+    assert!(relates(&ppo));
+    let mut mb = rows_of(view, Algorithm::Mappo, b, &dev);
+    let normal = |shape: [usize; 3]| Tensor::<3>::random(shape, Distribution::Normal(0.0, 1.0), &dev);
+    mb.critic_in = normal([n, b, d + 6 * (n - 1) + 4 * k]);
+    let (obs, probe) = (normal([16, n, d]), mb.critic_in.clone().narrow(1, 0, 16));
+    let logits = |l: &Ppo| values(l.policy_net().scores(obs.clone()));
+    let vals = |l: &Ppo| values(l.critic_values(probe.clone()));
+    let dir = tempfile::tempdir().unwrap();
+    ppo.save(dir.path()).unwrap();
+    let mut restored = build(view).load(dir.path(), false).unwrap();
+    assert_near(&logits(&restored), &logits(&ppo), 1e-6, "the restored logits");
+    assert_near(&vals(&restored), &vals(&ppo), 1e-6, "the restored values");
+    restored.train_on(&mb);
+    let moved = |a: Vec<f32>, b: Vec<f32>| a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(moved(logits(&restored), logits(&ppo)) > 1e-4, "one step moves the logits");
+    assert!(moved(vals(&restored), vals(&ppo)) > 1e-4, "one step moves the values");
+    let five = StateView::new(CriticState::Observations, &hand_config(5, 3).env_params().unwrap());
+    let larger = build(five).load(dir.path(), true).expect("the relational networks fit 5 UAVs");
+    assert!(relates(&larger));
+}

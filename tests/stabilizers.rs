@@ -89,7 +89,7 @@ fn clipping_scales_the_attention_network_as_one_network() {
     dev.seed(5);
     let layout = ObsLayout { n: 3, m: 2, k: 1, neighbour_state: false };
     let (rows, d) = (8, layout.dim());
-    let net = EntityAttention::actor(layout, 16, &dev);
+    let net = EntityAttention::actor(layout, 16, false, &dev);
     let obs = (0..rows * d).map(|x| ((x * 7) % 11) as f32 * 0.2 - 1.0).collect::<Vec<_>>();
     let gradients = |weight: f32| {
         let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [rows, d]), &dev);

@@ -40,6 +40,17 @@ const SELF_DIM: usize = OWN_HEAD + OWN_TAIL;
 /// [`OBS_UAV_DIM`] or [`OBS_NEIGHBOUR_DIM`]).
 const TASK_DIM: usize = 3;
 const OBSTACLE_DIM: usize = 4;
+/// Values per task entity of a network with task relations ([`relate_tasks`]): offset (2), the
+/// share of counted teammates nearer to it, whether none is, the gap to the nearest one, and
+/// the open flag.
+pub const RELATED_TASK_DIM: usize = 6;
+/// The gap feature's scale: a gap of a quarter of the arena or more reads as +-1.
+pub const RELATION_GAP_SCALE: f32 = 4.0;
+/// A distance beyond any in the arena (lengths over its size), for teammates not counted.
+pub const RELATION_FAR: f32 = 10.0;
+/// Where an other-UAV entity of 6 or more values holds its working flag (after the offset and
+/// the velocity: the observation's neighbour state and both critics' sets).
+pub const UAV_WORKING: usize = 4;
 /// Values per other UAV in a critic's input: offset (2), velocity (2), working flag, one-hot
 /// action (5) and alive flag.
 const CRITIC_UAV_DIM: usize = 6 + NUM_ACTIONS;
@@ -228,32 +239,70 @@ fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
     y.reshape([r, count, out])
 }
 
+/// The task set `tasks` `[R, M, 3]` with each task's relation to the teammates of `uavs`
+/// `[R, N - 1, du]` (offset first, flag last), as `[R, M, 6]`: the task's offset; of the
+/// counted teammates (flagged, and working where the set shows it: 6 or more values), the
+/// share `c / (1 + c)` of the `c` nearer to the task than this UAV, whether none is, and the
+/// gap from this UAV's distance to the nearest one's (`(d_nearest - d_own) * 4`, clamped to
+/// +-1; 1 with none counted); the open flag. What a greedy matching reads: whether a teammate
+/// is nearer to the task, and by how much. Derived from the set's own values, so an actor's
+/// relations stay within what its UAV observes.
+pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>) -> Tensor<3> {
+    let [r, m, _] = tasks.dims();
+    let offset = tasks.clone().narrow(2, 0, 2);
+    let open = tasks.narrow(2, TASK_DIM - 1, 1);
+    let own = offset.clone().powi_scalar(2).sum_dim(2).sqrt(); // [R, M, 1]
+    let (nearer, nearest) = match uavs {
+        Some(uavs) => {
+            let [_, l, du] = uavs.dims();
+            let flag = uavs.clone().narrow(2, du - 1, 1);
+            let counted = if du > UAV_WORKING + 1 { flag * uavs.clone().narrow(2, UAV_WORKING, 1) } else { flag };
+            let counted = counted.reshape([r, 1, l]).expand([r, m, l]);
+            let at = uavs.clone().narrow(2, 0, 2).reshape([r, 1, l, 2]).expand([r, m, l, 2]);
+            let between = offset.clone().reshape([r, m, 1, 2]).expand([r, m, l, 2]) - at;
+            let dist = between.powi_scalar(2).sum_dim(3).sqrt().reshape([r, m, l]);
+            let nearer = dist.clone().lower(own.clone().expand([r, m, l])).float() * counted.clone();
+            let nearest = (dist + (counted.neg() + 1.0) * RELATION_FAR).min_dim(2);
+            (nearer.sum_dim(2), nearest)
+        }
+        None => (own.zeros_like(), own.ones_like() * RELATION_FAR),
+    };
+    let share = nearer.clone() / (nearer.clone() + 1.0);
+    let none = nearer.equal_elem(0.0).float();
+    let gap = ((nearest - own) * RELATION_GAP_SCALE).clamp(-1.0, 1.0);
+    Tensor::cat(vec![offset, share, none, gap, open], 2)
+}
+
 impl EntityAttention {
     /// A fresh actor of width `width` on `device` (burn's default initialization), for
     /// observations of `layout`'s kind (its sizes N, M and K do not matter).
-    pub fn actor(layout: ObsLayout, width: usize, device: &Device) -> Self {
-        Self::new(layout.uav_dim(), width, NUM_ACTIONS, device)
+    /// With `task_relations` its task entities carry their relations to the sensed
+    /// teammates ([`relate_tasks`]).
+    pub fn actor(layout: ObsLayout, width: usize, task_relations: bool, device: &Device) -> Self {
+        Self::new(layout.uav_dim(), task_relations, width, NUM_ACTIONS, device)
     }
 
     /// A fresh critic (one twin) of width `width` on `device`.
     pub fn critic(width: usize, device: &Device) -> Self {
-        Self::new(CRITIC_UAV_DIM, width, NUM_ACTIONS, device)
+        Self::new(CRITIC_UAV_DIM, false, width, NUM_ACTIONS, device)
     }
 
     /// A fresh state-value critic of width `width` on `device`: on the centralized sets of
     /// [`EntitySets::of_value_inputs`] when `central`, else on the UAV's own observation (of
-    /// `layout`'s kind).
-    pub fn state_value(central: bool, layout: ObsLayout, width: usize, device: &Device) -> Self {
-        Self::new(if central { VALUE_UAV_DIM } else { layout.uav_dim() }, width, 1, device)
+    /// `layout`'s kind); with `task_relations` as [`EntityAttention::actor`]'s, on its own
+    /// sets' UAVs.
+    pub fn state_value(central: bool, layout: ObsLayout, width: usize, task_relations: bool, device: &Device) -> Self {
+        Self::new(if central { VALUE_UAV_DIM } else { layout.uav_dim() }, task_relations, width, 1, device)
     }
 
-    /// A fresh network whose other-UAV entities have `uav_dim` values, with `outputs` outputs.
-    fn new(uav_dim: usize, width: usize, outputs: usize, device: &Device) -> Self {
+    /// A fresh network whose other-UAV entities have `uav_dim` values, with task relations
+    /// when `task_relations`, with `outputs` outputs.
+    fn new(uav_dim: usize, task_relations: bool, width: usize, outputs: usize, device: &Device) -> Self {
         let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         let set = |i: usize| SetEmbedding { embed: linear(i, width) };
         Self {
             own: linear(SELF_DIM, width),
-            tasks: set(TASK_DIM),
+            tasks: set(if task_relations { RELATED_TASK_DIM } else { TASK_DIM }),
             uavs: set(uav_dim),
             obstacles: set(OBSTACLE_DIM),
             query: linear(width, width),
@@ -262,6 +311,12 @@ impl EntityAttention {
             hidden: linear(4 * width, width),
             out: linear(width, outputs),
         }
+    }
+
+    /// Whether the task entities carry their relations to the teammates ([`relate_tasks`]):
+    /// read off the task embedding's input size, so a loaded network keeps its kind.
+    pub fn relates_tasks(&self) -> bool {
+        self.tasks.embed.weight.dims()[0] == RELATED_TASK_DIM
     }
 
     /// The layers, as [`EntityAttention::attend`] applies them: the own embedding; the task,
@@ -288,8 +343,13 @@ impl EntityAttention {
     /// the summary is `(sum_j w_j e_j) V + (sum_j w_j) b_V`. So one `[R, W] x [W, W]` product
     /// per row replaces the keys and the values of every entity (`[R count, W] x [W, W]`
     /// each): the same function with about 6x fewer multiplications at N = 10 (23 entities per
-    /// row). `b_K` gets no gradient.
+    /// row). `b_K` gets no gradient. A network with task relations first replaces the task set
+    /// by [`relate_tasks`] of it and the UAV set.
     pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
+        let tasks = match sets.tasks {
+            Some(tasks) if self.relates_tasks() => Some(relate_tasks(tasks, sets.uavs.as_ref())),
+            tasks => tasks,
+        };
         let me = relu(self.own.forward(sets.own)); // [R, W]
         let [r, width] = me.dims();
         let q = self.query.forward(me.clone());
@@ -310,8 +370,7 @@ impl EntityAttention {
             let total = weights.clone().sum_dim(1).reshape([r, 1]);
             ((weights * e).sum_dim(1).reshape([r, width]), total)
         };
-        let pooled =
-            [pool(&self.tasks, sets.tasks), pool(&self.uavs, sets.uavs), pool(&self.obstacles, sets.obstacles)];
+        let pooled = [pool(&self.tasks, tasks), pool(&self.uavs, sets.uavs), pool(&self.obstacles, sets.obstacles)];
         let (sums, totals): (Vec<_>, Vec<_>) = pooled.into_iter().unzip();
         // The three sets' values in one product [3 R, W] x [W, W].
         let values = Tensor::cat(sums, 0).matmul(self.value.weight.val());

@@ -198,6 +198,15 @@ impl Config {
             t.max_seconds.to_string(),
             "is a training time in seconds: 0 (no limit) or more",
         );
+        let ppo = matches!(self.algorithm, crate::algo::Algorithm::Mappo | crate::algo::Algorithm::Ippo);
+        let attention = self.net_kinds()
+            != (crate::algo::mlp_or_attention::NetKind::Mlp, crate::algo::mlp_or_attention::NetKind::Mlp);
+        check(
+            !self.ppo.task_relations || (ppo && attention),
+            "ppo.task_relations",
+            self.ppo.task_relations.to_string(),
+            "relates the attention networks' tasks to the teammates: it needs algorithm = \"mappo\" or \"ippo\" with ppo.actor or ppo.critic = \"attention\"",
+        );
         let c = &self.curriculum;
         check(
             c.advance_at > 0.0 && c.advance_at <= 1.0,

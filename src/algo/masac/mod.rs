@@ -180,7 +180,7 @@ impl Masac {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), obs_dim, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, &ad))
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, false, &ad))
             }
         };
         let critic = match cfg.critic {

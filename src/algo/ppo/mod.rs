@@ -108,6 +108,10 @@ pub struct PpoConfig {
     /// entity-attention value network for every UAV and team size; MAPPO's reads every other
     /// UAV and obstacle of the scene, whatever `train.critic_state`; by autodiff).
     pub critic: NetKind,
+    /// The attention networks' task entities also carry their relations to the teammates:
+    /// whether one is nearer to the task and by how much (see
+    /// [`crate::algo::attention::relate_tasks`]; not the paper's). Off: the tasks as observed.
+    pub task_relations: bool,
 }
 
 impl Default for PpoConfig {
@@ -133,6 +137,7 @@ impl Default for PpoConfig {
             common_reward: false,
             actor: NetKind::Mlp,
             critic: NetKind::Mlp,
+            task_relations: false,
         }
     }
 }
@@ -275,14 +280,20 @@ impl Ppo {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, &ad))
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, cfg.task_relations, &ad))
             }
         };
         let critic = match cfg.critic {
             NetKind::Mlp => Nets::Mlp(StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention critic needs the scenario's entity counts");
-                Nets::Attention(EntityAttention::state_value(view.is_some(), layout, cfg.hidden, &ad))
+                Nets::Attention(EntityAttention::state_value(
+                    view.is_some(),
+                    layout,
+                    cfg.hidden,
+                    cfg.task_relations,
+                    &ad,
+                ))
             }
         };
         let host = actor.is_mlp() && critic.is_mlp() && host::serves(device, dtype_of(device));
