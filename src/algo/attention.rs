@@ -14,6 +14,8 @@
 //! - PPO's state-value critic (`ppo.critic = "attention"`) gives one value: MAPPO's reads the
 //!   same centralized sets without the actions ([`EntitySets::of_value_inputs`]), IPPO's the
 //!   UAV's own observation, as the actor.
+//! - With `ppo.task_relations` PPO's actor and value critic relate each task to the other UAVs
+//!   of their own sets before embedding it ([`relate_tasks`]).
 //!
 //! The observation's order is [`crate::env`]'s: own position (2), velocity (2), working and
 //! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag
