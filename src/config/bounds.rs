@@ -6,6 +6,8 @@ use std::fmt::Write as _;
 use anyhow::{Result, bail};
 
 use super::Config;
+use crate::algo::Algorithm;
+use crate::algo::mlp_or_attention::NetKind;
 use crate::env::LayoutMode;
 
 impl Config {
@@ -163,7 +165,7 @@ impl Config {
             "must be at least 1: with 0 the replay learners (MA-SAC, MADDPG, VDN) train nothing (COMA ignores it)",
         );
         check(
-            t.imitation_episodes == 0 || self.algorithm == crate::algo::Algorithm::Masac,
+            t.imitation_episodes == 0 || self.algorithm == Algorithm::Masac,
             "train.imitation_episodes",
             t.imitation_episodes.to_string(),
             "only MA-SAC imitates the oracle: set it to 0 for the other algorithms",
@@ -198,9 +200,8 @@ impl Config {
             t.max_seconds.to_string(),
             "is a training time in seconds: 0 (no limit) or more",
         );
-        let ppo = matches!(self.algorithm, crate::algo::Algorithm::Mappo | crate::algo::Algorithm::Ippo);
-        let attention = self.net_kinds()
-            != (crate::algo::mlp_or_attention::NetKind::Mlp, crate::algo::mlp_or_attention::NetKind::Mlp);
+        let ppo = matches!(self.algorithm, Algorithm::Mappo | Algorithm::Ippo);
+        let attention = self.net_kinds() != (NetKind::Mlp, NetKind::Mlp);
         check(
             !self.ppo.task_relations || (ppo && attention),
             "ppo.task_relations",
@@ -217,7 +218,7 @@ impl Config {
         if !c.uavs.is_empty() {
             let uavs = format!("{:?}", c.uavs);
             check(
-                self.net_kinds().0 == crate::algo::mlp_or_attention::NetKind::Attention,
+                self.net_kinds().0 == NetKind::Attention,
                 "curriculum.uavs",
                 uavs.clone(),
                 "a curriculum over team size needs an attention actor, the one network that runs at every team size: algorithm = \"masac\" with masac.actor = \"attention\", or \"mappo\" or \"ippo\" with ppo.actor = \"attention\"",
