@@ -182,7 +182,9 @@ fn mlp_graph(g: &mut Graph, mlp: &StackedMlp, n: usize, d: usize) -> Result<()> 
 /// its own values ([`OWN_HEAD`] first, [`OWN_TAIL`] last) and its entity sets sliced out, each set's
 /// summary the values of its entities weighted by the masked softmax of the query-key scores,
 /// with the key and value layers off the entities as [`EntityAttention::attend`] computes them
-/// (zero for a set without entities), the head over the own embedding and the summaries.
+/// (zero for a set without entities), the head over the own embedding and the summaries; a
+/// network with task relations relates the task set to the other UAVs' first
+/// ([`task_relations_graph`]).
 fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> Result<()> {
     let (n, d) = (layout.n, layout.dim());
     let l = net.layers();
