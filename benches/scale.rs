@@ -8,7 +8,7 @@
 
 use burn::module::Module;
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use uav_marl::algo::attention::EntityAttention;
+use uav_marl::algo::attention::{EntityAttention, TaskRelations};
 use uav_marl::algo::critic_state::{CriticState, StateView};
 use uav_marl::algo::mlp_or_attention::NetKind;
 use uav_marl::backend::BackendKind;
@@ -49,7 +49,9 @@ fn masac_params(
     let mlp = |d_in: usize, d_out: usize| d_in * hidden + hidden + hidden * hidden + hidden + hidden * d_out + d_out;
     let (nets, ids) = if share && view.n > 1 { (1, view.n) } else { (view.n, 0) };
     let actors = match actor {
-        NetKind::Attention => EntityAttention::actor(view.obs_layout(), hidden, false, device).num_params(),
+        NetKind::Attention => {
+            EntityAttention::actor(view.obs_layout(), hidden, TaskRelations::Off, device).num_params()
+        }
         NetKind::Mlp => nets * mlp(view.d + ids, NUM_ACTIONS),
     };
     let critics = match critic {

@@ -20,7 +20,7 @@ use onnx_ir::{AttributeProto, GraphProto, Message, ModelProto, NodeProto, Tensor
 
 use crate::algo::PolicyNet;
 use crate::algo::attention::{
-    EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout, RELATED_TASK_DIM, RELATION_FAR, RELATION_GAP_SCALE,
+    EntityAttention, MASKED, OWN_HEAD, OWN_TAIL, ObsLayout, RELATION_FAR, RELATION_GAP_SCALE, TaskRelations,
     UAV_WORKING,
 };
 use crate::algo::nets::StackedMlp;
@@ -231,9 +231,11 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
             })
         })
         .collect();
-    if net.relates_tasks() {
+    let relations = net.task_relations();
+    if relations != TaskRelations::Off {
         if let Some((tasks, _)) = &sets[0] {
-            sets[0] = Some((task_relations_graph(g, tasks, sets[1].as_ref())?, RELATED_TASK_DIM));
+            let claims = relations == TaskRelations::Claims;
+            sets[0] = Some((task_relations_graph(g, tasks, sets[1].as_ref(), claims)?, relations.task_dim()));
         }
     }
     let mut summaries = vec![me.clone()];
@@ -275,17 +277,20 @@ fn attention_graph(g: &mut Graph, net: &EntityAttention, layout: ObsLayout) -> R
 
 /// [`crate::algo::attention::relate_tasks`] in the graph: the task set `tasks` `[batch N, M, 3]` with each task's
 /// relations to the other UAVs' set `uavs` (`[batch N, N - 1, du]` and its `du`, or None), as
-/// `[batch N, M, 6]` named `tasks.related`.
-fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize)>) -> Result<String> {
+/// `[batch N, M, 6]` (`[batch N, M, 8]` with `claims`) named `tasks.related`.
+fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize)>, claims: bool) -> Result<String> {
     let (zero, one) = (g.constant("rel.zero", &[], vec![0.0]), g.constant("rel.one", &[], vec![1.0]));
     let far = g.constant("rel.far", &[], vec![RELATION_FAR]);
     let offset = g.slice(tasks, "rel.offset", 2, 0, 2);
     let open = g.slice(tasks, "rel.open", 2, 2, 3);
     let axis2 = g.ints_constant("rel.axis2", &[2]);
+    // Distances to closed tasks pushed beyond the arena, for the nearest open task.
+    let closed = g.node("Sub", &[&one, &open], "rel.closed", vec![]);
+    let closed_far = g.node("Mul", &[&closed, &far], "rel.closed.far", vec![]); // [batch N, M, 1]
     let squares = g.node("Mul", &[&offset, &offset], "rel.own.squares", vec![]);
     let own = g.node("ReduceSum", &[&squares, &axis2], "rel.own.sum", vec![int("keepdims", 1)]);
     let own = g.node("Sqrt", &[&own], "rel.own", vec![]); // [batch N, M, 1]
-    let (nearer, nearest) = match uavs {
+    let (nearer, nearest, claimed) = match uavs {
         Some((uavs, du)) => {
             let du = *du;
             let flag = g.slice(uavs, "rel.flag", 2, du - 1, du);
@@ -309,17 +314,30 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
             let less = g.node("Less", &[&dist, &own], "rel.less", vec![]);
             let less = g.node("Cast", &[&less], "rel.less.float", vec![int("to", FLOAT as i64)]);
             let nearer = g.node("Mul", &[&less, &counted], "rel.nearer.each", vec![]);
+            // Each teammate's claim: the open task nearest to it.
+            let claimed = claims.then(|| {
+                let to_open = g.node("Add", &[&dist, &closed_far], "rel.claim.to_open", vec![]);
+                let first =
+                    g.node("ReduceMin", &[&to_open], "rel.claim.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
+                let claims = g.node("LessOrEqual", &[&to_open, &first], "rel.claim.bool", vec![]);
+                let claims = g.node("Cast", &[&claims], "rel.claim.float", vec![int("to", FLOAT as i64)]);
+                let claims = g.node("Mul", &[&claims, &open], "rel.claim.open", vec![]);
+                let claims = g.node("Mul", &[&claims, &nearer], "rel.claim.nearer", vec![]);
+                let claims = g.node("ReduceSum", &[&claims, &axis2], "rel.claim.count", vec![int("keepdims", 1)]);
+                let claimed = g.node("Greater", &[&claims, &zero], "rel.claimed.bool", vec![]);
+                g.node("Cast", &[&claimed], "rel.claimed", vec![int("to", FLOAT as i64)])
+            });
             let nearer = g.node("ReduceSum", &[&nearer, &axis2], "rel.nearer", vec![int("keepdims", 1)]);
             let uncounted = g.node("Sub", &[&one, &counted], "rel.uncounted", vec![]);
             let pushed = g.node("Mul", &[&uncounted, &far], "rel.pushed", vec![]);
             let dist = g.node("Add", &[&dist, &pushed], "rel.dist.counted", vec![]);
             let nearest = g.node("ReduceMin", &[&dist], "rel.nearest", vec![ints("axes", &[2]), int("keepdims", 1)]);
-            (nearer, nearest)
+            (nearer, nearest, claimed)
         }
         None => {
             let nearer = g.node("Mul", &[&own, &zero], "rel.nearer", vec![]);
             let nearest = g.node("Add", &[&nearer, &far], "rel.nearest", vec![]);
-            (nearer, nearest)
+            (nearer.clone(), nearest, claims.then(|| nearer))
         }
     };
     let plus = g.node("Add", &[&nearer, &one], "rel.nearer.plus", vec![]);
@@ -331,7 +349,18 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
     let gap = g.node("Mul", &[&gap, &scale], "rel.gap.scaled", vec![]);
     let (low, high) = (g.constant("rel.gap.low", &[], vec![-1.0]), g.constant("rel.gap.high", &[], vec![1.0]));
     let gap = g.node("Clip", &[&gap, &low, &high], "rel.gap", vec![]);
-    Ok(g.node("Concat", &[&offset, &share, &none, &gap, &open], "tasks.related", vec![int("axis", 2)]))
+    let mut values = vec![offset, share, none, gap];
+    if let Some(claimed) = claimed {
+        let to_open = g.node("Add", &[&own, &closed_far], "rel.own.to_open", vec![]);
+        let first = g.node("ReduceMin", &[&to_open], "rel.own.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
+        let mine = g.node("LessOrEqual", &[&to_open, &first], "rel.own.claim.bool", vec![]);
+        let mine = g.node("Cast", &[&mine], "rel.own.claim.float", vec![int("to", FLOAT as i64)]);
+        values.push(g.node("Mul", &[&mine, &open], "rel.own.claim", vec![]));
+        values.push(claimed);
+    }
+    values.push(open);
+    let refs: Vec<&str> = values.iter().map(String::as_str).collect();
+    Ok(g.node("Concat", &refs, "tasks.related", vec![int("axis", 2)]))
 }
 
 /// A parameter's values and shape.

@@ -562,10 +562,12 @@ fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
     assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
     assert_eq!(std::fs::read_to_string(stage.join("metrics.csv")).unwrap(), before);
     let (b, c) = (dir.path().join("b"), dir.path().join("c"));
-    let refusals: [(&[&str], &str); 5] = [
+    let refusals: [(&[&str], &str); 6] = [
         (&["--out", out_s], "holds a finished run"),
         // The task relations are PPO's (MA-SAC's attention networks have none).
         (&["--set", "ppo.task_relations=true", "--out", c.to_str().unwrap()], "ppo.task_relations"),
+        // The claims add to the relations.
+        (&["--set", "ppo.task_claims=true", "--out", c.to_str().unwrap()], "needs ppo.task_relations = true"),
         (&["--seeds", "0,1", "--out", b.to_str().unwrap()], "one seed"),
         (&["--set", "masac.actor=mlp", "--out", c.to_str().unwrap()], "curriculum.uavs"),
         // MAPPO's MLP actor (ppo.actor's default): checked against --algo.

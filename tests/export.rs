@@ -203,4 +203,13 @@ fn the_attention_actor_exports_as_a_graph_of_standard_operators() {
     assert!(relations.iter().all(|op| ops.contains(op)), "{ops:?}");
     let embed = graph.initializer.iter().find(|t| t.name == "tasks.embed.weight").expect("the task embedding");
     assert_eq!(embed.dims[0], 6, "the related task entity: offset, share, none, gap, open");
+    // With the claims too: each UAV's nearest open task, in the graph.
+    cfg.ppo.task_claims = true;
+    let learner = new_learner(&cfg, &[0], &cpu()).unwrap();
+    let model = ModelProto::parse_from_bytes(&onnx_policy(&cfg, &learner.policy_net(), None).unwrap()).unwrap();
+    let graph = model.graph.as_ref().unwrap();
+    let ops: std::collections::BTreeSet<&str> = graph.node.iter().map(|n| n.op_type.as_str()).collect();
+    assert!(["LessOrEqual", "Greater"].iter().all(|op| ops.contains(op)), "{ops:?}");
+    let embed = graph.initializer.iter().find(|t| t.name == "tasks.embed.weight").expect("the task embedding");
+    assert_eq!(embed.dims[0], 8, "the claimed task entity: offset, share, none, gap, own claim, claimed, open");
 }

@@ -331,7 +331,7 @@ fn the_attention_actor_ignores_slot_order_and_masked_entities() {
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d) = (64, layout.dim());
     assert_eq!(d, 8 + 9 + 9 + 8);
-    let net = EntityAttention::actor(layout, 32, false, &dev);
+    let net = EntityAttention::actor(layout, 32, uav_marl::algo::attention::TaskRelations::Off, &dev);
     let obs = entity_obs(layout, rows, 1);
     let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
@@ -384,7 +384,7 @@ fn the_neighbour_state_actor_reads_the_sensed_uavs_velocity_and_working_flag() {
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: true };
     let (rows, d) = (64, layout.dim());
     assert_eq!((layout.uav_dim(), d), (6, 8 + 9 + 18 + 8));
-    let net = EntityAttention::actor(layout, 32, false, &dev);
+    let net = EntityAttention::actor(layout, 32, uav_marl::algo::attention::TaskRelations::Off, &dev);
     let obs = entity_obs(layout, rows, 4);
     let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
@@ -427,28 +427,76 @@ fn the_task_relations_are_what_a_greedy_matching_reads_by_hand() {
     let plain = vec![0.3f32, 0.0, 1.0, 0.0, 0.5, 1.0, 0.3, 0.4, 0.0];
     let plain = Tensor::<3>::from_data(TensorData::new(plain, [1, 3, 3]), &dev);
     let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0];
-    near(values(relate_tasks(tasks.clone(), Some(&plain))), &want, "the paper's observation");
+    near(values(relate_tasks(tasks.clone(), Some(&plain), false)), &want, "the paper's observation");
     // Offset, velocity, working flag, sensed flag.
     let state = vec![0.3f32, 0.0, 0.2, 0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 1.0, 0.3, 0.4, 0.0, 0.0, 1.0, 0.0];
     let state = Tensor::<3>::from_data(TensorData::new(state, [1, 3, 6]), &dev);
     let want = [0.3, 0.4, 0.5, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0]; // B 0.5 farther: the cap
-    near(values(relate_tasks(tasks.clone(), Some(&state))), &want, "the neighbours' state");
+    near(values(relate_tasks(tasks.clone(), Some(&state), false)), &want, "the neighbours' state");
     // No teammate: none nearer, the gap at its cap.
-    near(values(relate_tasks(tasks, None)), &[0.3, 0.4, 0.0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0], "alone");
+    near(
+        values(relate_tasks(tasks, None, false)),
+        &[0.3, 0.4, 0.0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0],
+        "alone",
+    );
 }
 
-/// With task relations the actor still ignores the order of tasks and other UAVs and an
-/// unsensed UAV, and a sensed teammate's position moves the logits; the kind is read off the
-/// weights.
+/// `relate_tasks` with the claims by hand, on the scene above: each UAV's own nearest open
+/// task is its claim. UAV i's is task 1 (0.1 away), A's task 1 (0.316), B's task 0 (0.316).
+/// Task 0 has both A and B nearer than i, and B claims it; when B holds a task (working flag 0)
+/// only A counts, and A claims task 1, so nobody nearer claims task 0. With task 1 closed,
+/// every UAV's nearest open task is task 0.
+#[test]
+fn the_task_claims_are_a_greedy_matchings_first_round_by_hand() {
+    use uav_marl::algo::attention::relate_tasks;
+    let dev = cpu();
+    let tensor = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), &dev);
+    let tasks = tensor(vec![0.3, 0.4, 1.0, 0.0, -0.1, 1.0], [1, 2, 3]);
+    let near = |got: Vec<f32>, want: &[f32], what: &str| {
+        assert_eq!(got.len(), want.len(), "{what}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{what}: {got:?} against {want:?}");
+        }
+    };
+    let (gap0, gap1) = ((0.1f32.sqrt() - 0.5) * 4.0, (0.1f32.sqrt() - 0.1) * 4.0);
+    let plain = tensor(vec![0.3, 0.0, 1.0, 0.0, 0.5, 1.0, 0.3, 0.4, 0.0], [1, 3, 3]);
+    // Offset, share, none nearer, gap, own claim, claimed by a nearer teammate, open flag.
+    let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 0.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0, 0.0, 1.0];
+    near(values(relate_tasks(tasks.clone(), Some(&plain), true)), &want, "the paper's observation");
+    // A free, B holding its task: A is nearer to task 0 by 0.1 but claims task 1.
+    let state = vec![0.3f32, 0.0, 0.2, 0.0, 1.0, 1.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.3, 0.4, 0.0, 0.0, 1.0, 0.0];
+    let want = [0.3, 0.4, 0.5, 0.0, -0.4, 0.0, 0.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0, 0.0, 1.0];
+    near(values(relate_tasks(tasks.clone(), Some(&tensor(state, [1, 3, 6])), true)), &want, "B holding");
+    let closed = tensor(vec![0.3, 0.4, 1.0, 0.0, -0.1, 0.0], [1, 2, 3]);
+    let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 0.0, 0.0, 0.0];
+    near(values(relate_tasks(closed, Some(&plain), true)), &want, "task 1 closed");
+    near(
+        values(relate_tasks(tasks, None, true)),
+        &[0.3, 0.4, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0],
+        "alone",
+    );
+}
+
+/// With task relations (and with the claims) the actor still ignores the order of tasks and
+/// other UAVs and an unsensed UAV, and a sensed teammate's position moves the logits; the kind
+/// is read off the weights.
 #[test]
 fn the_relational_actor_ignores_slot_order_and_unsensed_uavs() {
+    use uav_marl::algo::attention::{EntityAttention, ObsLayout, TaskRelations};
+    for kind in [TaskRelations::Off, TaskRelations::Nearer, TaskRelations::Claims] {
+        relational_actor_invariances(kind);
+    }
+}
+
+/// The invariances of [`the_relational_actor_ignores_slot_order_and_unsensed_uavs`] for `kind`.
+fn relational_actor_invariances(kind: uav_marl::algo::attention::TaskRelations) {
     use uav_marl::algo::attention::{EntityAttention, ObsLayout};
     let dev = cpu();
     dev.seed(17);
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let d = layout.dim();
-    let net = EntityAttention::actor(layout, 32, true, &dev);
-    assert!(net.relates_tasks() && !EntityAttention::actor(layout, 32, false, &dev).relates_tasks());
+    let net = EntityAttention::actor(layout, 32, kind, &dev);
+    assert_eq!(net.task_relations(), kind);
     let obs = entity_obs(layout, 64, 5);
     let logits = |v: &[f32]| actor_logits(&net, layout, v, &dev);
     let base = logits(&obs);
@@ -481,7 +529,7 @@ fn the_attention_head_is_the_textbook_one() {
     dev.seed(11);
     let layout = ObsLayout { n: 4, m: 3, k: 2, neighbour_state: false };
     let (rows, d, width) = (48, layout.dim(), 16);
-    let net = EntityAttention::actor(layout, width, false, &dev);
+    let net = EntityAttention::actor(layout, width, uav_marl::algo::attention::TaskRelations::Off, &dev);
     let mut obs = entity_obs(layout, rows, 3);
     // Row 0: every task closed, every UAV and obstacle unsensed.
     for (start, count, dim) in [(6, 3, 3), (15, 3, 3), (24, 2, 4)] {

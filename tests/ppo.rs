@@ -423,11 +423,20 @@ fn the_attention_critic_trains_on_the_working_rows_and_fits_any_team() {
     }
 }
 
-/// `ppo.task_relations`: both attention networks relate the tasks to the teammates; one step
-/// moves MAPPO's logits and values, a checkpoint restores both, and its networks load into a
-/// learner of another team size with their kind (read off the weights).
+/// `ppo.task_relations` (and `ppo.task_claims`): both attention networks relate the tasks to
+/// the teammates; one step moves MAPPO's logits and values, a checkpoint restores both, and its
+/// networks load into a learner of another team size with their kind (read off the weights).
 #[test]
 fn the_task_relations_train_and_carry_to_another_team() {
+    use uav_marl::algo::attention::TaskRelations;
+    for (claims, kind) in [(false, TaskRelations::Nearer), (true, TaskRelations::Claims)] {
+        relations_train_and_carry(claims, kind);
+    }
+}
+
+/// [`the_task_relations_train_and_carry_to_another_team`] with `ppo.task_claims = claims`,
+/// networks of `kind`.
+fn relations_train_and_carry(claims: bool, kind: uav_marl::algo::attention::TaskRelations) {
     use uav_marl::algo::PolicyNet;
     let dev = cpu();
     dev.seed(21);
@@ -438,13 +447,14 @@ fn the_task_relations_train_and_carry_to_another_team() {
         actor: NetKind::Attention,
         critic: NetKind::Attention,
         task_relations: true,
+        task_claims: claims,
         epochs: 1,
         minibatches: 1,
         ..PpoConfig::default()
     };
     let build = |view: StateView| Ppo::new(cfg.clone(), Algorithm::Mappo, view, false, 0, &dev);
     let ppo = build(view);
-    let relates = |l: &Ppo| matches!(l.policy_net(), PolicyNet::Attention(net, _) if net.relates_tasks());
+    let relates = |l: &Ppo| matches!(l.policy_net(), PolicyNet::Attention(net, _) if net.task_relations() == kind);
     assert!(relates(&ppo));
     let mut mb = rows_of(view, Algorithm::Mappo, b, &dev);
     let normal = |shape: [usize; 3]| Tensor::<3>::random(shape, Distribution::Normal(0.0, 1.0), &dev);

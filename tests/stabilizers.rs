@@ -8,7 +8,7 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Tensor, TensorData};
 use common::*;
-use uav_marl::algo::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout};
+use uav_marl::algo::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout, TaskRelations};
 use uav_marl::algo::nets::StackedMlp;
 use uav_marl::algo::nets::{clip_grad_norm, clip_module_grad_norm};
 use uav_marl::algo::stabilize::RewardStats;
@@ -89,7 +89,7 @@ fn clipping_scales_the_attention_network_as_one_network() {
     dev.seed(5);
     let layout = ObsLayout { n: 3, m: 2, k: 1, neighbour_state: false };
     let (rows, d) = (8, layout.dim());
-    let net = EntityAttention::actor(layout, 16, false, &dev);
+    let net = EntityAttention::actor(layout, 16, TaskRelations::Off, &dev);
     let obs = (0..rows * d).map(|x| ((x * 7) % 11) as f32 * 0.2 - 1.0).collect::<Vec<_>>();
     let gradients = |weight: f32| {
         let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [rows, d]), &dev);

@@ -15,7 +15,8 @@
 //!   same centralized sets without the actions ([`EntitySets::of_value_inputs`]), IPPO's the
 //!   UAV's own observation, as the actor.
 //! - With `ppo.task_relations` PPO's actor and value critic relate each task to the other UAVs
-//!   of their own sets before embedding it ([`relate_tasks`]).
+//!   of their own sets before embedding it, and with `ppo.task_claims` also to the teammates'
+//!   own nearest tasks ([`relate_tasks`], [`TaskRelations`]).
 //!
 //! The observation's order is [`crate::env`]'s: own position (2), velocity (2), working and
 //! crashed flags, per task offset (2) and open flag, per other UAV offset (2) and sensed flag
@@ -42,10 +43,45 @@ const SELF_DIM: usize = OWN_HEAD + OWN_TAIL;
 /// [`OBS_UAV_DIM`] or [`OBS_NEIGHBOUR_DIM`]).
 const TASK_DIM: usize = 3;
 const OBSTACLE_DIM: usize = 4;
-/// Values per task entity of a network with task relations ([`relate_tasks`]): offset (2), the
-/// share of counted teammates nearer to it, whether none is, the gap to the nearest one, and
-/// the open flag.
-pub const RELATED_TASK_DIM: usize = 6;
+/// What a network's task entities carry besides the observed task ([`relate_tasks`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskRelations {
+    /// The task as observed: offset (2) and open flag.
+    Off,
+    /// Its relation to the counted teammates (`ppo.task_relations`): the share nearer to it,
+    /// whether none is, the gap to the nearest one.
+    Nearer,
+    /// Those and the claims of a greedy matching (`ppo.task_claims` too): whether the task is
+    /// this UAV's nearest open task, and whether it is a nearer counted teammate's.
+    Claims,
+}
+
+impl TaskRelations {
+    /// The kind the two config keys `ppo.task_relations` and `ppo.task_claims` select (claims
+    /// only with relations: the config refuses them alone).
+    pub fn of(relations: bool, claims: bool) -> Self {
+        match (relations, claims) {
+            (false, _) => Self::Off,
+            (true, false) => Self::Nearer,
+            (true, true) => Self::Claims,
+        }
+    }
+
+    /// Values per task entity: 3 as observed, 6 with the relations, 8 with the claims too
+    /// (the open flag last in each).
+    pub fn task_dim(self) -> usize {
+        match self {
+            Self::Off => TASK_DIM,
+            Self::Nearer => TASK_DIM + 3,
+            Self::Claims => TASK_DIM + 5,
+        }
+    }
+
+    /// The kind whose task entities have `dim` values (None for no kind's).
+    fn of_task_dim(dim: usize) -> Option<Self> {
+        [Self::Off, Self::Nearer, Self::Claims].into_iter().find(|k| k.task_dim() == dim)
+    }
+}
 /// The gap feature's scale: a gap of a quarter of the arena or more reads as +-1.
 pub const RELATION_GAP_SCALE: f32 = 4.0;
 /// A distance beyond any in the arena (lengths over its size), for teammates not counted.
@@ -242,19 +278,24 @@ fn per_entity(layer: &Linear, x: Tensor<3>) -> Tensor<3> {
 }
 
 /// The task set `tasks` `[R, M, 3]` with each task's relation to the teammates of `uavs`
-/// `[R, N - 1, du]` (offset first, flag last), as `[R, M, 6]`: the task's offset; of the
-/// counted teammates (flagged, and working where the set shows it: 6 or more values), the
-/// share `c / (1 + c)` of the `c` nearer to the task than this UAV, whether none is, and the
-/// gap from this UAV's distance to the nearest one's (`(d_nearest - d_own) * 4`, clamped to
-/// +-1; 1 with none counted); the open flag. What a greedy matching reads: whether a teammate
-/// is nearer to the task, and by how much. Derived from the set's own values, so an actor's
-/// relations stay within what its UAV observes.
-pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>) -> Tensor<3> {
+/// `[R, N - 1, du]` (offset first, flag last), as `[R, M, 6]` (`[R, M, 8]` with `claims`): the
+/// task's offset; of the counted teammates (flagged, and working where the set shows it: 6 or
+/// more values), the share `c / (1 + c)` of the `c` nearer to the task than this UAV, whether
+/// none is, and the gap from this UAV's distance to the nearest one's (`(d_nearest - d_own) *
+/// 4`, clamped to +-1; 1 with none counted); with `claims`, whether the task is this UAV's
+/// nearest open task and whether it is the nearest open task of a counted teammate nearer to
+/// it than this UAV (the first round of a greedy matching: that teammate will take it); the
+/// open flag. What a greedy matching reads: whether a teammate is nearer to the task, by how
+/// much, and whether it has a nearer task of its own. Derived from the set's own values, so an
+/// actor's relations stay within what its UAV observes.
+pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>, claims: bool) -> Tensor<3> {
     let [r, m, _] = tasks.dims();
     let offset = tasks.clone().narrow(2, 0, 2);
     let open = tasks.narrow(2, TASK_DIM - 1, 1);
+    // Distances to closed tasks pushed beyond the arena, for the nearest open task.
+    let closed_far = (open.clone().neg() + 1.0) * RELATION_FAR; // [R, M, 1]
     let own = offset.clone().powi_scalar(2).sum_dim(2).sqrt(); // [R, M, 1]
-    let (nearer, nearest) = match uavs {
+    let (nearer, nearest, claimed) = match uavs {
         Some(uavs) => {
             let [_, l, du] = uavs.dims();
             let flag = uavs.clone().narrow(2, du - 1, 1);
@@ -264,47 +305,67 @@ pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>) -> Tensor<3> {
             let between = offset.clone().reshape([r, m, 1, 2]).expand([r, m, l, 2]) - at;
             let dist = between.powi_scalar(2).sum_dim(3).sqrt().reshape([r, m, l]);
             let nearer = dist.clone().lower(own.clone().expand([r, m, l])).float() * counted.clone();
+            // Each teammate's claim: the open task nearest to it.
+            let claimed = claims.then(|| {
+                let to_open = dist.clone() + closed_far.clone().expand([r, m, l]);
+                let first = to_open.clone().min_dim(1).expand([r, m, l]);
+                let claims = to_open.lower_equal(first).float() * open.clone().expand([r, m, l]);
+                (nearer.clone() * claims).sum_dim(2).greater_elem(0.0).float()
+            });
             let nearest = (dist + (counted.neg() + 1.0) * RELATION_FAR).min_dim(2);
-            (nearer.sum_dim(2), nearest)
+            (nearer.sum_dim(2), nearest, claimed)
         }
-        None => (own.zeros_like(), own.ones_like() * RELATION_FAR),
+        None => (own.zeros_like(), own.ones_like() * RELATION_FAR, claims.then(|| own.zeros_like())),
     };
     let share = nearer.clone() / (nearer.clone() + 1.0);
     let none = nearer.equal_elem(0.0).float();
-    let gap = ((nearest - own) * RELATION_GAP_SCALE).clamp(-1.0, 1.0);
-    Tensor::cat(vec![offset, share, none, gap, open], 2)
+    let gap = ((nearest - own.clone()) * RELATION_GAP_SCALE).clamp(-1.0, 1.0);
+    let mut values = vec![offset, share, none, gap];
+    if let Some(claimed) = claimed {
+        let to_open = own + closed_far;
+        let first = to_open.clone().min_dim(1).expand([r, m, 1]);
+        values.push(to_open.lower_equal(first).float() * open.clone());
+        values.push(claimed);
+    }
+    values.push(open);
+    Tensor::cat(values, 2)
 }
 
 impl EntityAttention {
     /// A fresh actor of width `width` on `device` (burn's default initialization), for
     /// observations of `layout`'s kind (its sizes N, M and K do not matter).
-    /// With `task_relations` its task entities carry their relations to the sensed
-    /// teammates ([`relate_tasks`]).
-    pub fn actor(layout: ObsLayout, width: usize, task_relations: bool, device: &Device) -> Self {
+    /// Its task entities carry `task_relations` to the sensed teammates ([`relate_tasks`]).
+    pub fn actor(layout: ObsLayout, width: usize, task_relations: TaskRelations, device: &Device) -> Self {
         Self::new(layout.uav_dim(), task_relations, width, NUM_ACTIONS, device)
     }
 
     /// A fresh critic (one twin) of width `width` on `device`.
     pub fn critic(width: usize, device: &Device) -> Self {
-        Self::new(CRITIC_UAV_DIM, false, width, NUM_ACTIONS, device)
+        Self::new(CRITIC_UAV_DIM, TaskRelations::Off, width, NUM_ACTIONS, device)
     }
 
     /// A fresh state-value critic of width `width` on `device`: on the centralized sets of
     /// [`EntitySets::of_value_inputs`] when `central`, else on the UAV's own observation (of
     /// `layout`'s kind); with `task_relations` as [`EntityAttention::actor`]'s, on its own
     /// sets' UAVs.
-    pub fn state_value(central: bool, layout: ObsLayout, width: usize, task_relations: bool, device: &Device) -> Self {
+    pub fn state_value(
+        central: bool,
+        layout: ObsLayout,
+        width: usize,
+        task_relations: TaskRelations,
+        device: &Device,
+    ) -> Self {
         Self::new(if central { VALUE_UAV_DIM } else { layout.uav_dim() }, task_relations, width, 1, device)
     }
 
-    /// A fresh network whose other-UAV entities have `uav_dim` values, with task relations
-    /// when `task_relations`, with `outputs` outputs.
-    fn new(uav_dim: usize, task_relations: bool, width: usize, outputs: usize, device: &Device) -> Self {
+    /// A fresh network whose other-UAV entities have `uav_dim` values, its task entities
+    /// `task_relations`, with `outputs` outputs.
+    fn new(uav_dim: usize, task_relations: TaskRelations, width: usize, outputs: usize, device: &Device) -> Self {
         let linear = |i: usize, o: usize| LinearConfig::new(i, o).init(device);
         let set = |i: usize| SetEmbedding { embed: linear(i, width) };
         Self {
             own: linear(SELF_DIM, width),
-            tasks: set(if task_relations { RELATED_TASK_DIM } else { TASK_DIM }),
+            tasks: set(task_relations.task_dim()),
             uavs: set(uav_dim),
             obstacles: set(OBSTACLE_DIM),
             query: linear(width, width),
@@ -315,10 +376,10 @@ impl EntityAttention {
         }
     }
 
-    /// Whether the task entities carry their relations to the teammates ([`relate_tasks`]):
-    /// read off the task embedding's input size, so a loaded network keeps its kind.
-    pub fn relates_tasks(&self) -> bool {
-        self.tasks.embed.weight.dims()[0] == RELATED_TASK_DIM
+    /// What the task entities carry ([`relate_tasks`]): read off the task embedding's input
+    /// size, so a loaded network keeps its kind.
+    pub fn task_relations(&self) -> TaskRelations {
+        TaskRelations::of_task_dim(self.tasks.embed.weight.dims()[0]).expect("built with a kind's task size")
     }
 
     /// The layers, as [`EntityAttention::attend`] applies them: the own embedding; the task,
@@ -348,9 +409,10 @@ impl EntityAttention {
     /// row). `b_K` gets no gradient. A network with task relations first replaces the task set
     /// by [`relate_tasks`] of it and the UAV set.
     pub fn attend(&self, sets: EntitySets) -> Tensor<2> {
-        let tasks = match sets.tasks {
-            Some(tasks) if self.relates_tasks() => Some(relate_tasks(tasks, sets.uavs.as_ref())),
-            tasks => tasks,
+        let tasks = match (sets.tasks, self.task_relations()) {
+            (Some(tasks), TaskRelations::Nearer) => Some(relate_tasks(tasks, sets.uavs.as_ref(), false)),
+            (Some(tasks), TaskRelations::Claims) => Some(relate_tasks(tasks, sets.uavs.as_ref(), true)),
+            (tasks, _) => tasks,
         };
         let me = relu(self.own.forward(sets.own)); // [R, W]
         let [r, width] = me.dims();

@@ -208,6 +208,12 @@ impl Config {
             self.ppo.task_relations.to_string(),
             "relates the attention networks' tasks to the teammates: it needs algorithm = \"mappo\" or \"ippo\" with ppo.actor or ppo.critic = \"attention\"",
         );
+        check(
+            !self.ppo.task_claims || self.ppo.task_relations,
+            "ppo.task_claims",
+            self.ppo.task_claims.to_string(),
+            "adds a greedy matching's claims to the task relations: it needs ppo.task_relations = true",
+        );
         let c = &self.curriculum;
         check(
             c.advance_at > 0.0 && c.advance_at <= 1.0,

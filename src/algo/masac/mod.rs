@@ -29,7 +29,7 @@ use burn::tensor::{Device, Int, Tensor};
 use serde::{Deserialize, Serialize};
 
 pub use self::engines::{GradientEngine, Gradients};
-use super::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout, SoftUpdate};
+use super::attention::{AttentionCritics, ClipGradNorm, EntityAttention, ObsLayout, SoftUpdate, TaskRelations};
 use super::critic_state::StateView;
 use super::mlp_or_attention::{Actors, Critics, NetKind, Nets};
 use super::nets::{
@@ -180,7 +180,7 @@ impl Masac {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), obs_dim, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, false, &ad))
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, TaskRelations::Off, &ad))
             }
         };
         let critic = match cfg.critic {

@@ -35,7 +35,7 @@ use burn::tensor::activation::{log_softmax, softmax};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use super::attention::{EntityAttention, ObsLayout};
+use super::attention::{EntityAttention, ObsLayout, TaskRelations};
 use super::critic_state::StateView;
 use super::mlp_or_attention::{Actors, NetKind, Nets};
 use super::nets::{StackedMlp, load_optimizer, others_index, policy_actions, save_part};
@@ -112,6 +112,10 @@ pub struct PpoConfig {
     /// whether one is nearer to the task and by how much (see
     /// [`crate::algo::attention::relate_tasks`]; not the paper's). Off: the tasks as observed.
     pub task_relations: bool,
+    /// With `task_relations`, the task entities also carry a greedy matching's claims: whether
+    /// the task is the UAV's own nearest open task, and whether it is a nearer teammate's
+    /// ([`crate::algo::attention::TaskRelations::Claims`]; not the paper's). Off: the relations alone.
+    pub task_claims: bool,
 }
 
 impl Default for PpoConfig {
@@ -138,6 +142,7 @@ impl Default for PpoConfig {
             actor: NetKind::Mlp,
             critic: NetKind::Mlp,
             task_relations: false,
+            task_claims: false,
         }
     }
 }
@@ -276,24 +281,19 @@ impl Ppo {
         let (n, d, layout) = (view.n, view.d, view.obs_layout());
         let view = (algorithm == Algorithm::Mappo).then_some(view);
         let critic_dim = view.map_or(d, |v| v.dim());
+        let relations = TaskRelations::of(cfg.task_relations, cfg.task_claims);
         let actor = match cfg.actor {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, d, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, cfg.task_relations, &ad))
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, relations, &ad))
             }
         };
         let critic = match cfg.critic {
             NetKind::Mlp => Nets::Mlp(StackedMlp::per_agent(n, n, share, critic_dim, cfg.hidden, 1, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), d, "the attention critic needs the scenario's entity counts");
-                Nets::Attention(EntityAttention::state_value(
-                    view.is_some(),
-                    layout,
-                    cfg.hidden,
-                    cfg.task_relations,
-                    &ad,
-                ))
+                Nets::Attention(EntityAttention::state_value(view.is_some(), layout, cfg.hidden, relations, &ad))
             }
         };
         let host = actor.is_mlp() && critic.is_mlp() && host::serves(device, dtype_of(device));
