@@ -82,6 +82,7 @@ impl TaskRelations {
         [Self::Off, Self::Nearer, Self::Claims].into_iter().find(|k| k.task_dim() == dim)
     }
 }
+
 /// The gap feature's scale: a gap of a quarter of the arena or more reads as +-1.
 pub const RELATION_GAP_SCALE: f32 = 4.0;
 /// A distance beyond any in the arena (lengths over its size), for teammates not counted.
