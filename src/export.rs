@@ -284,9 +284,11 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
     let offset = g.slice(tasks, "rel.offset", 2, 0, 2);
     let open = g.slice(tasks, "rel.open", 2, 2, 3);
     let axis2 = g.ints_constant("rel.axis2", &[2]);
-    // Distances to closed tasks pushed beyond the arena, for the nearest open task.
-    let closed = g.node("Sub", &[&one, &open], "rel.closed", vec![]);
-    let closed_far = g.node("Mul", &[&closed, &far], "rel.closed.far", vec![]); // [batch N, M, 1]
+    // With the claims: distances to closed tasks pushed beyond the arena, for the nearest open task.
+    let closed_far = claims.then(|| {
+        let closed = g.node("Sub", &[&one, &open], "rel.closed", vec![]);
+        g.node("Mul", &[&closed, &far], "rel.closed.far", vec![]) // [batch N, M, 1]
+    });
     let squares = g.node("Mul", &[&offset, &offset], "rel.own.squares", vec![]);
     let own = g.node("ReduceSum", &[&squares, &axis2], "rel.own.sum", vec![int("keepdims", 1)]);
     let own = g.node("Sqrt", &[&own], "rel.own", vec![]); // [batch N, M, 1]
@@ -315,16 +317,16 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
             let less = g.node("Cast", &[&less], "rel.less.float", vec![int("to", FLOAT as i64)]);
             let nearer = g.node("Mul", &[&less, &counted], "rel.nearer.each", vec![]);
             // Each teammate's claim: the open task nearest to it.
-            let claimed = claims.then(|| {
-                let to_open = g.node("Add", &[&dist, &closed_far], "rel.claim.to_open", vec![]);
+            let claimed = closed_far.as_ref().map(|closed_far| {
+                let to_open = g.node("Add", &[&dist, closed_far], "rel.claim.to_open", vec![]);
                 let first =
                     g.node("ReduceMin", &[&to_open], "rel.claim.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
-                let claims = g.node("LessOrEqual", &[&to_open, &first], "rel.claim.bool", vec![]);
-                let claims = g.node("Cast", &[&claims], "rel.claim.float", vec![int("to", FLOAT as i64)]);
-                let claims = g.node("Mul", &[&claims, &open], "rel.claim.open", vec![]);
-                let claims = g.node("Mul", &[&claims, &nearer], "rel.claim.nearer", vec![]);
-                let claims = g.node("ReduceSum", &[&claims, &axis2], "rel.claim.count", vec![int("keepdims", 1)]);
-                let claimed = g.node("Greater", &[&claims, &zero], "rel.claimed.bool", vec![]);
+                let claim = g.node("LessOrEqual", &[&to_open, &first], "rel.claim.bool", vec![]);
+                let claim = g.node("Cast", &[&claim], "rel.claim.float", vec![int("to", FLOAT as i64)]);
+                let claim = g.node("Mul", &[&claim, &open], "rel.claim.open", vec![]);
+                let claim = g.node("Mul", &[&claim, &nearer], "rel.claim.nearer", vec![]);
+                let claim = g.node("ReduceSum", &[&claim, &axis2], "rel.claim.count", vec![int("keepdims", 1)]);
+                let claimed = g.node("Greater", &[&claim, &zero], "rel.claimed.bool", vec![]);
                 g.node("Cast", &[&claimed], "rel.claimed", vec![int("to", FLOAT as i64)])
             });
             let nearer = g.node("ReduceSum", &[&nearer, &axis2], "rel.nearer", vec![int("keepdims", 1)]);
@@ -337,7 +339,7 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
         None => {
             let nearer = g.node("Mul", &[&own, &zero], "rel.nearer", vec![]);
             let nearest = g.node("Add", &[&nearer, &far], "rel.nearest", vec![]);
-            (nearer.clone(), nearest, claims.then(|| nearer))
+            (nearer.clone(), nearest, closed_far.as_ref().map(|_| nearer))
         }
     };
     let plus = g.node("Add", &[&nearer, &one], "rel.nearer.plus", vec![]);
@@ -350,8 +352,8 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
     let (low, high) = (g.constant("rel.gap.low", &[], vec![-1.0]), g.constant("rel.gap.high", &[], vec![1.0]));
     let gap = g.node("Clip", &[&gap, &low, &high], "rel.gap", vec![]);
     let mut values = vec![offset, share, none, gap];
-    if let Some(claimed) = claimed {
-        let to_open = g.node("Add", &[&own, &closed_far], "rel.own.to_open", vec![]);
+    if let (Some(claimed), Some(closed_far)) = (claimed, &closed_far) {
+        let to_open = g.node("Add", &[&own, closed_far], "rel.own.to_open", vec![]);
         let first = g.node("ReduceMin", &[&to_open], "rel.own.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
         let mine = g.node("LessOrEqual", &[&to_open, &first], "rel.own.claim.bool", vec![]);
         let mine = g.node("Cast", &[&mine], "rel.own.claim.float", vec![int("to", FLOAT as i64)]);

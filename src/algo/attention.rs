@@ -293,8 +293,8 @@ pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>, claims: bool) ->
     let [r, m, _] = tasks.dims();
     let offset = tasks.clone().narrow(2, 0, 2);
     let open = tasks.narrow(2, TASK_DIM - 1, 1);
-    // Distances to closed tasks pushed beyond the arena, for the nearest open task.
-    let closed_far = (open.clone().neg() + 1.0) * RELATION_FAR; // [R, M, 1]
+    // With the claims: distances to closed tasks pushed beyond the arena, for the nearest open task.
+    let closed_far = claims.then(|| (open.clone().neg() + 1.0) * RELATION_FAR); // [R, M, 1]
     let own = offset.clone().powi_scalar(2).sum_dim(2).sqrt(); // [R, M, 1]
     let (nearer, nearest, claimed) = match uavs {
         Some(uavs) => {
@@ -307,22 +307,22 @@ pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>, claims: bool) ->
             let dist = between.powi_scalar(2).sum_dim(3).sqrt().reshape([r, m, l]);
             let nearer = dist.clone().lower(own.clone().expand([r, m, l])).float() * counted.clone();
             // Each teammate's claim: the open task nearest to it.
-            let claimed = claims.then(|| {
+            let claimed = closed_far.as_ref().map(|closed_far| {
                 let to_open = dist.clone() + closed_far.clone().expand([r, m, l]);
                 let first = to_open.clone().min_dim(1).expand([r, m, l]);
-                let claims = to_open.lower_equal(first).float() * open.clone().expand([r, m, l]);
-                (nearer.clone() * claims).sum_dim(2).greater_elem(0.0).float()
+                let claim = to_open.lower_equal(first).float() * open.clone().expand([r, m, l]);
+                (nearer.clone() * claim).sum_dim(2).greater_elem(0.0).float()
             });
             let nearest = (dist + (counted.neg() + 1.0) * RELATION_FAR).min_dim(2);
             (nearer.sum_dim(2), nearest, claimed)
         }
-        None => (own.zeros_like(), own.ones_like() * RELATION_FAR, claims.then(|| own.zeros_like())),
+        None => (own.zeros_like(), own.ones_like() * RELATION_FAR, closed_far.as_ref().map(|_| own.zeros_like())),
     };
     let share = nearer.clone() / (nearer.clone() + 1.0);
     let none = nearer.equal_elem(0.0).float();
     let gap = ((nearest - own.clone()) * RELATION_GAP_SCALE).clamp(-1.0, 1.0);
     let mut values = vec![offset, share, none, gap];
-    if let Some(claimed) = claimed {
+    if let (Some(claimed), Some(closed_far)) = (claimed, closed_far) {
         let to_open = own + closed_far;
         let first = to_open.clone().min_dim(1).expand([r, m, 1]);
         values.push(to_open.lower_equal(first).float() * open.clone());
