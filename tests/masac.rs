@@ -416,29 +416,20 @@ fn the_task_relations_are_what_a_greedy_matching_reads_by_hand() {
     use uav_marl::algo::attention::relate_tasks;
     let dev = cpu();
     let tasks = Tensor::<3>::from_data(TensorData::new(vec![0.3f32, 0.4, 1.0, 0.0, -0.1, 1.0], [1, 2, 3]), &dev);
-    let near = |got: Vec<f32>, want: &[f32], what: &str| {
-        assert_eq!(got.len(), want.len(), "{what}");
-        for (g, w) in got.iter().zip(want) {
-            assert!((g - w).abs() < 1e-5, "{what}: {got:?} against {want:?}");
-        }
-    };
+    let near = |got: Tensor<3>, want: &[f32], what: &str| common::updates::assert_near(&values(got), want, 1e-5, what);
     let (gap0, gap1) = ((0.1f32.sqrt() - 0.5) * 4.0, (0.1f32.sqrt() - 0.1) * 4.0);
     // Offset, share of nearer teammates c / (1 + c), none nearer, gap, open flag.
     let plain = vec![0.3f32, 0.0, 1.0, 0.0, 0.5, 1.0, 0.3, 0.4, 0.0];
     let plain = Tensor::<3>::from_data(TensorData::new(plain, [1, 3, 3]), &dev);
     let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0];
-    near(values(relate_tasks(tasks.clone(), Some(&plain), false)), &want, "the paper's observation");
+    near(relate_tasks(tasks.clone(), Some(&plain), false), &want, "the paper's observation");
     // Offset, velocity, working flag, sensed flag.
     let state = vec![0.3f32, 0.0, 0.2, 0.0, 0.0, 1.0, 0.0, 0.5, 0.0, 0.0, 1.0, 1.0, 0.3, 0.4, 0.0, 0.0, 1.0, 0.0];
     let state = Tensor::<3>::from_data(TensorData::new(state, [1, 3, 6]), &dev);
     let want = [0.3, 0.4, 0.5, 0.0, gap0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0]; // B 0.5 farther: the cap
-    near(values(relate_tasks(tasks.clone(), Some(&state), false)), &want, "the neighbours' state");
+    near(relate_tasks(tasks.clone(), Some(&state), false), &want, "the neighbours' state");
     // No teammate: none nearer, the gap at its cap.
-    near(
-        values(relate_tasks(tasks, None, false)),
-        &[0.3, 0.4, 0.0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0],
-        "alone",
-    );
+    near(relate_tasks(tasks, None, false), &[0.3, 0.4, 0.0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0], "alone");
 }
 
 /// `relate_tasks` with the claims by hand, on the scene above: each UAV's own nearest open
@@ -452,26 +443,21 @@ fn the_task_claims_are_a_greedy_matchings_first_round_by_hand() {
     let dev = cpu();
     let tensor = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), &dev);
     let tasks = tensor(vec![0.3, 0.4, 1.0, 0.0, -0.1, 1.0], [1, 2, 3]);
-    let near = |got: Vec<f32>, want: &[f32], what: &str| {
-        assert_eq!(got.len(), want.len(), "{what}");
-        for (g, w) in got.iter().zip(want) {
-            assert!((g - w).abs() < 1e-5, "{what}: {got:?} against {want:?}");
-        }
-    };
+    let near = |got: Tensor<3>, want: &[f32], what: &str| common::updates::assert_near(&values(got), want, 1e-5, what);
     let (gap0, gap1) = ((0.1f32.sqrt() - 0.5) * 4.0, (0.1f32.sqrt() - 0.1) * 4.0);
     let plain = tensor(vec![0.3, 0.0, 1.0, 0.0, 0.5, 1.0, 0.3, 0.4, 0.0], [1, 3, 3]);
     // Offset, share, none nearer, gap, own claim, claimed by a nearer teammate, open flag.
     let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 0.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0, 0.0, 1.0];
-    near(values(relate_tasks(tasks.clone(), Some(&plain), true)), &want, "the paper's observation");
+    near(relate_tasks(tasks.clone(), Some(&plain), true), &want, "the paper's observation");
     // A free, B holding its task: A is nearer to task 0 by 0.1 but claims task 1.
     let state = vec![0.3f32, 0.0, 0.2, 0.0, 1.0, 1.0, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, 0.3, 0.4, 0.0, 0.0, 1.0, 0.0];
     let want = [0.3, 0.4, 0.5, 0.0, -0.4, 0.0, 0.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 1.0, 0.0, 1.0];
-    near(values(relate_tasks(tasks.clone(), Some(&tensor(state, [1, 3, 6])), true)), &want, "B holding");
+    near(relate_tasks(tasks.clone(), Some(&tensor(state, [1, 3, 6])), true), &want, "B holding");
     let closed = tensor(vec![0.3, 0.4, 1.0, 0.0, -0.1, 0.0], [1, 2, 3]);
     let want = [0.3, 0.4, 2.0 / 3.0, 0.0, gap0, 1.0, 1.0, 1.0, 0.0, -0.1, 0.0, 1.0, gap1, 0.0, 0.0, 0.0];
-    near(values(relate_tasks(closed, Some(&plain), true)), &want, "task 1 closed");
+    near(relate_tasks(closed, Some(&plain), true), &want, "task 1 closed");
     near(
-        values(relate_tasks(tasks, None, true)),
+        relate_tasks(tasks, None, true),
         &[0.3, 0.4, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0, 0.0, -0.1, 0.0, 1.0, 1.0, 1.0, 0.0, 1.0],
         "alone",
     );
@@ -482,7 +468,7 @@ fn the_task_claims_are_a_greedy_matchings_first_round_by_hand() {
 /// is read off the weights.
 #[test]
 fn the_relational_actor_ignores_slot_order_and_unsensed_uavs() {
-    use uav_marl::algo::attention::{EntityAttention, ObsLayout, TaskRelations};
+    use uav_marl::algo::attention::TaskRelations;
     for kind in [TaskRelations::Off, TaskRelations::Nearer, TaskRelations::Claims] {
         relational_actor_invariances(kind);
     }
