@@ -318,12 +318,7 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
             let nearer = g.node("Mul", &[&less, &counted], "rel.nearer.each", vec![]);
             // Each teammate's claim: the open task nearest to it.
             let claimed = closed_far.as_ref().map(|closed_far| {
-                let to_open = g.node("Add", &[&dist, closed_far], "rel.claim.to_open", vec![]);
-                let first =
-                    g.node("ReduceMin", &[&to_open], "rel.claim.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
-                let claim = g.node("LessOrEqual", &[&to_open, &first], "rel.claim.bool", vec![]);
-                let claim = g.node("Cast", &[&claim], "rel.claim.float", vec![int("to", FLOAT as i64)]);
-                let claim = g.node("Mul", &[&claim, &open], "rel.claim.open", vec![]);
+                let claim = nearest_open_graph(g, &dist, closed_far, &open, "rel.claim");
                 let claim = g.node("Mul", &[&claim, &nearer], "rel.claim.nearer", vec![]);
                 let claim = g.node("ReduceSum", &[&claim, &axis2], "rel.claim.count", vec![int("keepdims", 1)]);
                 let claimed = g.node("Greater", &[&claim, &zero], "rel.claimed.bool", vec![]);
@@ -353,16 +348,24 @@ fn task_relations_graph(g: &mut Graph, tasks: &str, uavs: Option<&(String, usize
     let gap = g.node("Clip", &[&gap, &low, &high], "rel.gap", vec![]);
     let mut values = vec![offset, share, none, gap];
     if let (Some(claimed), Some(closed_far)) = (claimed, &closed_far) {
-        let to_open = g.node("Add", &[&own, closed_far], "rel.own.to_open", vec![]);
-        let first = g.node("ReduceMin", &[&to_open], "rel.own.first", vec![ints("axes", &[1]), int("keepdims", 1)]);
-        let mine = g.node("LessOrEqual", &[&to_open, &first], "rel.own.claim.bool", vec![]);
-        let mine = g.node("Cast", &[&mine], "rel.own.claim.float", vec![int("to", FLOAT as i64)]);
-        values.push(g.node("Mul", &[&mine, &open], "rel.own.claim", vec![]));
+        values.push(nearest_open_graph(g, &own, closed_far, &open, "rel.own.claim"));
         values.push(claimed);
     }
     values.push(open);
     let refs: Vec<&str> = values.iter().map(String::as_str).collect();
     Ok(g.node("Concat", &refs, "tasks.related", vec![int("axis", 2)]))
+}
+
+/// `nearest_open` of [`crate::algo::attention::relate_tasks`] in the graph: whether each task is
+/// the nearest open task of each point of `dist` (`[batch N, M, L]`), closed tasks pushed away by
+/// `closed_far` and masked by `open` (`[batch N, M, 1]`); its nodes named after `name`.
+fn nearest_open_graph(g: &mut Graph, dist: &str, closed_far: &str, open: &str, name: &str) -> String {
+    let to_open = g.node("Add", &[dist, closed_far], &format!("{name}.to_open"), vec![]);
+    let first =
+        g.node("ReduceMin", &[&to_open], &format!("{name}.first"), vec![ints("axes", &[1]), int("keepdims", 1)]);
+    let nearest = g.node("LessOrEqual", &[&to_open, &first], &format!("{name}.bool"), vec![]);
+    let nearest = g.node("Cast", &[&nearest], &format!("{name}.float"), vec![int("to", FLOAT as i64)]);
+    g.node("Mul", &[&nearest, open], name, vec![])
 }
 
 /// A parameter's values and shape.

@@ -308,9 +308,7 @@ pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>, claims: bool) ->
             let nearer = dist.clone().lower(own.clone().expand([r, m, l])).float() * counted.clone();
             // Each teammate's claim: the open task nearest to it.
             let claimed = closed_far.as_ref().map(|closed_far| {
-                let to_open = dist.clone() + closed_far.clone().expand([r, m, l]);
-                let first = to_open.clone().min_dim(1).expand([r, m, l]);
-                let claim = to_open.lower_equal(first).float() * open.clone().expand([r, m, l]);
+                let claim = nearest_open(dist.clone(), closed_far, &open);
                 (nearer.clone() * claim).sum_dim(2).greater_elem(0.0).float()
             });
             let nearest = (dist + (counted.neg() + 1.0) * RELATION_FAR).min_dim(2);
@@ -323,13 +321,22 @@ pub fn relate_tasks(tasks: Tensor<3>, uavs: Option<&Tensor<3>>, claims: bool) ->
     let gap = ((nearest - own.clone()) * RELATION_GAP_SCALE).clamp(-1.0, 1.0);
     let mut values = vec![offset, share, none, gap];
     if let (Some(claimed), Some(closed_far)) = (claimed, closed_far) {
-        let to_open = own + closed_far;
-        let first = to_open.clone().min_dim(1).expand([r, m, 1]);
-        values.push(to_open.lower_equal(first).float() * open.clone());
+        values.push(nearest_open(own, &closed_far, &open));
         values.push(claimed);
     }
     values.push(open);
     Tensor::cat(values, 2)
+}
+
+/// Whether each task is the nearest open task of each of L points, `[R, M, L]` of 0 and 1, from
+/// the points' distances `dist` `[R, M, L]` to the M tasks, with closed tasks pushed beyond the
+/// arena by `closed_far` `[R, M, 1]` and masked by `open` `[R, M, 1]` (a claim of
+/// [`relate_tasks`]).
+fn nearest_open(dist: Tensor<3>, closed_far: &Tensor<3>, open: &Tensor<3>) -> Tensor<3> {
+    let dims = dist.dims();
+    let to_open = dist + closed_far.clone().expand(dims);
+    let first = to_open.clone().min_dim(1).expand(dims);
+    to_open.lower_equal(first).float() * open.clone().expand(dims)
 }
 
 impl EntityAttention {
