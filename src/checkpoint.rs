@@ -61,11 +61,14 @@ fn differences_in(cfg: &Config, source: &Config, keys: &[&str]) -> Vec<String> {
 }
 
 /// The keys of the algorithm's own section that set its networks' shapes: the width, the
-/// network kinds, PPO's task relations and claims, QMIX's mixer; with `acting`, only the actors'.
+/// network kinds, the attention networks' task relations and claims, QMIX's mixer; with
+/// `acting`, only the actors'.
 fn net_keys(algorithm: Algorithm, acting: bool) -> &'static [&'static str] {
     match (algorithm, acting) {
-        (Algorithm::Masac, false) => &["masac.hidden", "masac.actor", "masac.critic"],
-        (Algorithm::Masac, true) => &["masac.hidden", "masac.actor"],
+        (Algorithm::Masac, false) => {
+            &["masac.hidden", "masac.actor", "masac.critic", "masac.task_relations", "masac.task_claims"]
+        }
+        (Algorithm::Masac, true) => &["masac.hidden", "masac.actor", "masac.task_relations", "masac.task_claims"],
         (Algorithm::Mappo | Algorithm::Ippo, false) => {
             &["ppo.hidden", "ppo.actor", "ppo.critic", "ppo.task_relations", "ppo.task_claims"]
         }

@@ -427,6 +427,57 @@ fn an_attention_actor_trained_on_two_uavs_acts_in_teams_of_five_and_ten() {
     assert!(!res.status.success() && err.contains("one seed at a time"), "{err}");
 }
 
+/// `masac.task_relations` and `masac.task_claims`: MA-SAC's attention actor trains with the
+/// claims, carries them to another team size, and a start without them is refused by the key.
+#[test]
+fn masacs_attention_actor_takes_the_task_claims_to_another_team() {
+    use uav_marl::algo::PolicyNet;
+    use uav_marl::algo::attention::TaskRelations;
+    use uav_marl::algo::mlp_or_attention::NetKind;
+    use uav_marl::checkpoint::Resume;
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = tiny_config(dir.path());
+    let (a, b, c) = (dir.path().join("a"), dir.path().join("b"), dir.path().join("c"));
+    let (cfg_s, a_s, b_s, c_s) =
+        (cfg_path.to_str().unwrap(), a.to_str().unwrap(), b.to_str().unwrap(), c.to_str().unwrap());
+    let quick = ["--episodes", "40", "--eval-episodes", "10", "--render-at", "0", "--backend", "ndarray"];
+    let actor = ["--set", "masac.actor=attention"];
+    let claims = ["--set", "masac.task_relations=true", "--set", "masac.task_claims=true"];
+    let res = uav_marl(&[&["train", "--config", cfg_s, "--out", a_s][..], &actor, &claims, &quick].concat());
+    assert!(res.status.success(), "{}", String::from_utf8_lossy(&res.stderr));
+    let three = ["--set", "scenario.uavs=3", "--set", "scenario.tasks=3"];
+    let res = uav_marl(
+        &[&["train", "--config", cfg_s, "--init-from", a_s, "--out", b_s][..], &actor, &claims, &three, &quick]
+            .concat(),
+    );
+    let err = String::from_utf8_lossy(&res.stderr);
+    assert!(res.status.success() && err.contains("only its attention actor is loaded"), "{err}");
+    let mut cfg = uav_marl::config::Config::from_file(&cfg_path).unwrap();
+    (cfg.masac.actor, cfg.masac.task_relations, cfg.masac.task_claims) = (NetKind::Attention, true, true);
+    (cfg.scenario.uavs, cfg.scenario.tasks) = (3, 3);
+    let init = Resume::init_from(&cfg, &[0], &common::cpu(), &a).unwrap();
+    let net = init.learner.policy_net();
+    assert!(matches!(net, PolicyNet::Attention(net, _) if net.task_relations() == TaskRelations::Claims));
+    let refusals: [(&[&str], &str); 3] = [
+        // The source's actor has the claims: a start without them is refused, naming the key.
+        (&["--init-from", a_s, "--set", "masac.actor=attention", "--out", c_s], "masac.task_claims = false (true)"),
+        (
+            &["--set", "masac.task_claims=true", "--set", "masac.actor=attention", "--out", c_s],
+            "needs masac.task_relations = true",
+        ),
+        // The relations are the attention actor's.
+        (
+            &["--set", "masac.task_relations=true", "--out", c_s],
+            "it needs algorithm = \"masac\" with masac.actor = \"attention\"",
+        ),
+    ];
+    for (extra, want) in refusals {
+        let res = uav_marl(&[&["train", "--config", cfg_s][..], extra, &quick].concat());
+        let err = String::from_utf8_lossy(&res.stderr);
+        assert!(!res.status.success() && err.contains(want), "{extra:?}: {err}");
+    }
+}
+
 #[test]
 fn attention_critics_come_along_to_another_team_size() {
     use uav_marl::algo::mlp_or_attention::NetKind;
@@ -564,7 +615,7 @@ fn a_curriculum_trains_the_smaller_team_first_and_goes_on_from_its_actor() {
     let (b, c) = (dir.path().join("b"), dir.path().join("c"));
     let refusals: [(&[&str], &str); 6] = [
         (&["--out", out_s], "holds a finished run"),
-        // The task relations are PPO's (MA-SAC's attention networks have none).
+        // The ppo.* relations are PPO's (MA-SAC's attention actor has its own masac.* keys).
         (&["--set", "ppo.task_relations=true", "--out", c.to_str().unwrap()], "ppo.task_relations"),
         // The claims add to the relations.
         (&["--set", "ppo.task_claims=true", "--out", c.to_str().unwrap()], "needs ppo.task_relations = true"),

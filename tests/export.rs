@@ -212,4 +212,13 @@ fn the_attention_actor_exports_as_a_graph_of_standard_operators() {
     assert!(["LessOrEqual", "Greater"].iter().all(|op| ops.contains(op)), "{ops:?}");
     let embed = graph.initializer.iter().find(|t| t.name == "tasks.embed.weight").expect("the task embedding");
     assert_eq!(embed.dims[0], 8, "the claimed task entity: offset, share, none, gap, own claim, claimed, open");
+    // MA-SAC's attention actor with the claims (masac.task_relations, masac.task_claims): the same graph.
+    cfg.algorithm = Algorithm::Masac;
+    (cfg.ppo.task_relations, cfg.ppo.task_claims) = (false, false);
+    (cfg.masac.task_relations, cfg.masac.task_claims) = (true, true);
+    let learner = new_learner(&cfg, &[0], &cpu()).unwrap();
+    let claimed = onnx_policy(&cfg, &learner.policy_net(), None).unwrap();
+    let claimed = ModelProto::parse_from_bytes(&claimed).unwrap();
+    let embed = claimed.graph.as_ref().unwrap().initializer.iter().find(|t| t.name == "tasks.embed.weight").unwrap();
+    assert_eq!(embed.dims[0], 8, "MA-SAC's claimed task entity");
 }

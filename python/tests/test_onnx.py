@@ -1,6 +1,6 @@
 """`uav-marl export RUN --onnx FILE`: ONNX Runtime runs an exported policy of a short training
-(MA-SAC's per-UAV, shared and entity-attention actors, MAPPO's attention actor with the task
-relations and with the claims, VDN's Q networks) and takes `uav-marl eval`'s greedy actions on 200 test episodes
+(MA-SAC's per-UAV, shared and entity-attention actors, the last with the claims too, MAPPO's attention
+actor with the task relations and with the claims, VDN's Q networks) and takes `uav-marl eval`'s greedy actions on 200 test episodes
 (its logits within 1e-5 of the Rust network's at every step); the metadata names what the input must be; a damaged file and
 mismatched inputs are refused by the runtime."""
 
@@ -18,6 +18,8 @@ VARIANTS = {
     "masac": [],
     "masac-shared": ["--set", "train.share_params=true"],
     "masac-attention": ["--set", "masac.actor=attention"],
+    "masac-claims": ["--set", "masac.actor=attention", "--set", "masac.task_relations=true",
+                     "--set", "masac.task_claims=true"],
     "vdn": [],
     "mappo-relations": ["--set", "ppo.actor=attention", "--set", "ppo.task_relations=true",
                         "--set", "sensing.neighbour_state=true"],

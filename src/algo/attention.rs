@@ -48,17 +48,18 @@ const OBSTACLE_DIM: usize = 4;
 pub enum TaskRelations {
     /// The task as observed: offset (2) and open flag.
     Off,
-    /// Its relation to the counted teammates (`ppo.task_relations`): the share nearer to it,
-    /// whether none is, the gap to the nearest one.
+    /// Its relation to the counted teammates (`ppo.task_relations`, `masac.task_relations`):
+    /// the share nearer to it, whether none is, the gap to the nearest one.
     Nearer,
-    /// Those and the claims of a greedy matching (`ppo.task_claims` too): whether the task is
-    /// this UAV's nearest open task, and whether it is a nearer counted teammate's.
+    /// Those and the claims of a greedy matching (`ppo.task_claims` or `masac.task_claims` too):
+    /// whether the task is this UAV's nearest open task, and whether it is a nearer counted
+    /// teammate's.
     Claims,
 }
 
 impl TaskRelations {
-    /// The kind the two config keys `ppo.task_relations` and `ppo.task_claims` select (claims
-    /// only with relations: the config refuses them alone).
+    /// The kind a section's two config keys `task_relations` and `task_claims` select (`ppo.`
+    /// or `masac.`; claims only with relations: the config refuses them alone).
     pub fn of(relations: bool, claims: bool) -> Self {
         match (relations, claims) {
             (false, _) => Self::Off,

@@ -57,7 +57,7 @@ pub enum CriticFit {
 }
 
 /// COMA hyper-parameters. The paper gives none for its baselines; the defaults follow the
-/// references (the original COMA code in pymarl and EPyMARL's COMA, README "Algorithms") with
+/// references (the original COMA code in pymarl and EPyMARL's COMA, docs/baselines.md "Algorithms") with
 /// Table 2's width and discount, and the choices measured best where they disagree.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -32,7 +32,7 @@ use crate::replay::Batch;
 use crate::rng::{Purpose, SeedStreams};
 
 /// MADDPG hyper-parameters. The paper gives none for its baselines; the defaults keep Table 2's
-/// discount and width and take the rest from the references (README "Algorithms"): EPyMARL's
+/// discount and width and take the rest from the references (docs/baselines.md "Algorithms"): EPyMARL's
 /// learning rate 5e-4, the openai/maddpg target pace (tau 0.01 once per 100 transitions, here
 /// tau 0.001 with 6 updates per 64 transitions), Gumbel temperature 1 and logit regularizer
 /// 1e-3, and the clipping and reward standardisation measured best of the references' choices.

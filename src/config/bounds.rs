@@ -202,18 +202,41 @@ impl Config {
         );
         let ppo = matches!(self.algorithm, Algorithm::Mappo | Algorithm::Ippo);
         let attention = self.net_kinds() != (NetKind::Mlp, NetKind::Mlp);
-        check(
-            !self.ppo.task_relations || (ppo && attention),
-            "ppo.task_relations",
-            self.ppo.task_relations.to_string(),
-            "relates the attention networks' tasks to the teammates: it needs algorithm = \"mappo\" or \"ippo\" with ppo.actor or ppo.critic = \"attention\"",
-        );
-        check(
-            !self.ppo.task_claims || self.ppo.task_relations,
-            "ppo.task_claims",
-            self.ppo.task_claims.to_string(),
-            "adds a greedy matching's claims to the task relations: it needs ppo.task_relations = true",
-        );
+        let masac_attention = self.algorithm == Algorithm::Masac && self.masac.actor == NetKind::Attention;
+        let relations = [
+            (
+                "ppo",
+                self.ppo.task_relations,
+                self.ppo.task_claims,
+                ppo && attention,
+                "the attention networks' tasks",
+                "algorithm = \"mappo\" or \"ippo\" with ppo.actor or ppo.critic = \"attention\"",
+            ),
+            (
+                "masac",
+                self.masac.task_relations,
+                self.masac.task_claims,
+                masac_attention,
+                "the attention actor's tasks",
+                "algorithm = \"masac\" with masac.actor = \"attention\"",
+            ),
+        ];
+        for (section, relate, claims, served, what, needs) in relations {
+            check(
+                !relate || served,
+                &format!("{section}.task_relations"),
+                relate.to_string(),
+                &format!("relates {what} to the teammates: it needs {needs}"),
+            );
+            check(
+                !claims || relate,
+                &format!("{section}.task_claims"),
+                claims.to_string(),
+                &format!(
+                    "adds a greedy matching's claims to the task relations: it needs {section}.task_relations = true"
+                ),
+            );
+        }
         let c = &self.curriculum;
         check(
             c.advance_at > 0.0 && c.advance_at <= 1.0,

@@ -76,6 +76,14 @@ pub struct MasacConfig {
     /// team size, on every entity of the scene and the other UAVs' actions; one seed per
     /// training).
     pub critic: NetKind,
+    /// The attention actor's task entities also carry their relations to the sensed
+    /// teammates: whether one is nearer to the task and by how much (as `ppo.task_relations`,
+    /// see [`crate::algo::attention::relate_tasks`]; not the paper's). Off: the tasks as observed.
+    pub task_relations: bool,
+    /// With `task_relations`, the attention actor's task entities also carry a greedy
+    /// matching's claims ([`crate::algo::attention::TaskRelations::Claims`], as `ppo.task_claims`;
+    /// not the paper's). Off: the relations alone.
+    pub task_claims: bool,
 }
 
 impl Default for MasacConfig {
@@ -92,6 +100,8 @@ impl Default for MasacConfig {
             standardise_rewards: RewardScaling::Raw,
             actor: NetKind::Mlp,
             critic: NetKind::Mlp,
+            task_relations: false,
+            task_claims: false,
         }
     }
 }
@@ -180,7 +190,8 @@ impl Masac {
             NetKind::Mlp => Actors::Mlp(StackedMlp::per_agent(n, n, share, obs_dim, cfg.hidden, NUM_ACTIONS, &ad)),
             NetKind::Attention => {
                 assert_eq!(layout.dim(), obs_dim, "the attention actor needs the scenario's entity counts");
-                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, TaskRelations::Off, &ad))
+                let relations = TaskRelations::of(cfg.task_relations, cfg.task_claims);
+                Actors::Attention(EntityAttention::actor(layout, cfg.hidden, relations, &ad))
             }
         };
         let critic = match cfg.critic {
