@@ -37,6 +37,20 @@ pub fn init_device(device: &Device) -> Option<Device> {
     BackendKind::default_cpu().device().ok()
 }
 
+/// Pins burn's default device to this build's CPU backend unless `BURN_DEVICE` names one.
+/// burn 0.22 materializes a loaded optimizer state on its default device (wgpu where built
+/// in) and moves it to each parameter's device at the next step, so without this a resumed CPU
+/// run starts a GPU (or lavapipe) device it never uses. The run's own device is always explicit.
+///
+/// # Safety
+/// Sets an environment variable: call it before any other thread exists.
+pub unsafe fn pin_default_device_to_cpu() {
+    if std::env::var_os("BURN_DEVICE").is_none() {
+        // SAFETY: the caller guarantees that no other thread reads the environment meanwhile.
+        unsafe { std::env::set_var("BURN_DEVICE", BackendKind::default_cpu().name()) };
+    }
+}
+
 /// A burn backend this binary may run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -15,6 +15,8 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     uav_marl::memory::keep_freed_memory();
+    // SAFETY: no other thread exists yet.
+    unsafe { uav_marl::backend::pin_default_device_to_cpu() };
     match cli::run(cli::Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => match e.chain().find_map(|c| c.downcast_ref::<uav_marl::signals::Interrupted>()) {

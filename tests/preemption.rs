@@ -85,10 +85,14 @@ fn stop_and_resume_equal_one_run(extra: &[&str], episodes: &str, sig: i32) {
     assert!(meta.contains("\"exact\":true"), "{meta}");
     assert!(!parts.join("eval.json").exists(), "a stopped run is not evaluated");
     // Without --episodes: the run folder's config.toml holds the count it was started with.
-    let res = run(&["train", "--resume", parts.to_str().unwrap(), "--eval-episodes", "60", "--render-at", episodes]);
+    // The CPU run's resume starts no GPU device to load its optimizer state: where Mesa's
+    // Vulkan driver is installed, one would print "error: XDG_RUNTIME_DIR is invalid ..."
+    // without a session's runtime folder, as on a cluster node.
+    let args = ["train", "--resume", parts.to_str().unwrap(), "--eval-episodes", "60", "--render-at", episodes];
+    let res = uav_marl(&args).env_remove("XDG_RUNTIME_DIR").output().expect("binary runs");
     let err = String::from_utf8_lossy(&res.stderr);
     assert!(res.status.success(), "{err}");
-    assert!(err.contains("resuming"), "{err}");
+    assert!(err.contains("resuming") && !err.lines().any(|l| l.starts_with("error")), "{err}");
     assert_eq!(results(&parts), results(&whole), "the resumed run differs from the uninterrupted one");
 }
 
